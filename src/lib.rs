@@ -1,0 +1,9 @@
+//! pipescout: one binary that surveys a sewer pipe with a robot. The library holds every
+//! stage as a plain type; `main.rs` only parses the command line.
+//!
+//! Data flows one way: [`source`] → [`perception`] → [`estimate`] → [`surveylog`] → views
+//! (`tui`, headless progress, reports). Operator intent → safety gate → device drivers → buses.
+
+pub mod profile;
+pub mod source;
+pub mod surveylog;

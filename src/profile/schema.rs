@@ -1,0 +1,733 @@
+//! The profile's data types, their defaults and their semantic checks. Serde does the shape
+//! (types, unknown keys); [`Profile::validate`] does the meaning (ranges, order, references).
+
+use super::hardware::HardwareConfig;
+use serde::{Deserialize, Serialize};
+
+/// A semantic problem found after parsing, with the dotted key path it concerns
+/// (`pipe.joint_spacing_m`, `manholes[2].chainage_m`), located later in the text.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Invalid {
+    pub key: String,
+    pub message: String,
+}
+
+fn invalid(key: impl Into<String>, message: impl Into<String>) -> Invalid {
+    Invalid {
+        key: key.into(),
+        message: message.into(),
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Profile {
+    pub pipe: Pipe,
+    pub manholes: Vec<Manhole>,
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub segments: Vec<Segment>,
+    pub camera: Camera,
+    #[serde(default)]
+    pub detection: Detection,
+    #[serde(default)]
+    pub estimator: EstimatorParams,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub synth: Option<SynthParams>,
+    #[serde(default)]
+    pub hardware: HardwareConfig,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Pipe {
+    pub name: String,
+    pub diameter_mm: f64,
+    /// L, the distance between pipe joints. When absent the estimator learns it from odometry.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub joint_spacing_m: Option<f64>,
+    pub length_m: f64,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub material: Option<String>,
+    /// Direction of flow relative to the survey: "with" (downstream survey) or "against".
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub flow: Option<FlowDirection>,
+    /// Where the survey starts when it does not start at the first manhole.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub start_chainage_m: Option<f64>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FlowDirection {
+    With,
+    Against,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Manhole {
+    pub id: String,
+    pub chainage_m: f64,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub easting: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub northing: Option<f64>,
+    /// Cover-to-invert depth, for the report.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub depth_m: Option<f64>,
+}
+
+/// Per-segment overrides between two consecutive manholes.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Segment {
+    pub from: String,
+    pub to: String,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub joint_spacing_m: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub diameter_mm: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub material: Option<String>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub flow: Option<FlowDirection>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Camera {
+    pub fx: f64,
+    pub fy: f64,
+    pub cx: f64,
+    pub cy: f64,
+    #[serde(default)]
+    pub dist: [f64; 5],
+    /// Image size the intrinsics were calibrated at; frames of another size are rescaled.
+    #[serde(default = "default_width")]
+    pub width: u32,
+    #[serde(default = "default_height")]
+    pub height: u32,
+}
+fn default_width() -> u32 {
+    320
+}
+fn default_height() -> u32 {
+    240
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum DetectorKind {
+    /// The product's detector: angular coherence of radial edges (survives a change of pipe look).
+    #[default]
+    Ring,
+    /// The paper's bag-of-keypoints detector (Algorithm 1), as published.
+    Keypoints,
+    /// The baseline: OpenCV Hough circles.
+    Hough,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum Extractor {
+    Kaze,
+    #[default]
+    Orb,
+    Akaze,
+    Sift,
+}
+
+impl Extractor {
+    pub fn name(self) -> &'static str {
+        match self {
+            Extractor::Kaze => "kaze",
+            Extractor::Orb => "orb",
+            Extractor::Akaze => "akaze",
+            Extractor::Sift => "sift",
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct Detection {
+    pub detector: DetectorKind,
+    pub features: FeatureParams,
+    pub keypoints: KeypointParams,
+    pub window: WindowParams,
+    pub ring: RingParams,
+    pub manhole: ManholeParams,
+    pub hough: HoughParams,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct FeatureParams {
+    pub extractor: Extractor,
+    pub max_features: u32,
+    /// The centre mask M: features closer than this fraction of the half-diagonal to the
+    /// image centre are dropped (the dark far pipe holds no joints).
+    pub centre_mask_frac: f64,
+    pub undistort: bool,
+}
+impl Default for FeatureParams {
+    fn default() -> Self {
+        FeatureParams {
+            extractor: Extractor::Orb,
+            max_features: 300,
+            centre_mask_frac: 0.12,
+            undistort: false,
+        }
+    }
+}
+
+/// Algorithm 1 of Evans et al.: β, γ, δ1, δ2 and the number of K-means joint keypoints.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct KeypointParams {
+    /// β: maximum descriptor distance to the nearest joint keypoint (in the extractor's metric).
+    pub beta: f64,
+    /// γ: minimum number of kept features to try a circle fit.
+    pub gamma: u32,
+    /// δ1: maximum distance of the fitted centre from the image centre, pixels at 320 wide.
+    pub delta1_px: f64,
+    /// δ2: allowed fitted radius range, pixels at 320 wide.
+    pub delta2_px: [f64; 2],
+    /// K of the K-means joint keypoints.
+    pub clusters: u32,
+}
+impl Default for KeypointParams {
+    fn default() -> Self {
+        KeypointParams {
+            beta: 0.35,
+            gamma: 6,
+            delta1_px: 40.0,
+            delta2_px: [20.0, 150.0],
+            clusters: 32,
+        }
+    }
+}
+
+/// Algorithm 2 of Evans et al.: the windowed detector with hysteresis.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct WindowParams {
+    /// n_w: window length in frames.
+    pub n_w: u32,
+    /// ζ: raise when more than ζ detections in the window...
+    pub zeta: u32,
+    /// η1, η2: ...and the centre / radius variances are at most these (px²).
+    pub eta1: f64,
+    pub eta2: f64,
+    /// κ: lower when at most κ detections remain in the window...
+    pub kappa: u32,
+    /// λ1, λ2: ...or both variances reach these (px²).
+    pub lambda1: f64,
+    pub lambda2: f64,
+}
+impl Default for WindowParams {
+    fn default() -> Self {
+        WindowParams {
+            n_w: 6,
+            zeta: 2,
+            eta1: 400.0,
+            eta2: 2500.0,
+            kappa: 0,
+            lambda1: 900.0,
+            lambda2: 6400.0,
+        }
+    }
+}
+
+/// The ring detector: a joint is a circle about the pipe axis that is coherent in angle.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RingParams {
+    /// Angular sectors in the polar unwrap.
+    pub sectors: u32,
+    /// Radial samples in the polar unwrap.
+    pub radial_bins: u32,
+    /// Minimum fraction of sectors that agree on an edge at the ring's radius.
+    pub min_coherence: f64,
+    /// Minimum contrast of the ring against the wall's own radial variation (robust z-score).
+    pub min_contrast: f64,
+    /// Radius band, as fractions of the image half-height, where a joint is counted.
+    pub band_frac: [f64; 2],
+}
+impl Default for RingParams {
+    fn default() -> Self {
+        RingParams {
+            sectors: 32,
+            radial_bins: 96,
+            min_coherence: 0.55,
+            min_contrast: 3.0,
+            band_frac: [0.45, 0.95],
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ManholeParams {
+    /// Visual words in the bag-of-words vocabulary.
+    pub vocabulary: u32,
+    /// Window length (frames) and the number of positive frames needed to raise / keep.
+    pub n_w: u32,
+    pub raise: u32,
+    pub lower: u32,
+    /// A recognised manhole snaps the estimate only if it lies within this distance of it.
+    pub snap_tolerance_m: f64,
+    /// SVM soft-margin C.
+    pub svm_c: f64,
+}
+impl Default for ManholeParams {
+    fn default() -> Self {
+        ManholeParams {
+            vocabulary: 64,
+            n_w: 10,
+            raise: 7,
+            lower: 2,
+            snap_tolerance_m: 6.0,
+            svm_c: 1.0,
+        }
+    }
+}
+
+/// OpenCV HoughCircles: the baseline of the paper's Table 1.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct HoughParams {
+    /// Canny upper threshold (the "edge threshold").
+    pub param1: f64,
+    /// Accumulator threshold (lower is more sensitive).
+    pub param2: f64,
+    pub dp: f64,
+}
+impl Default for HoughParams {
+    fn default() -> Self {
+        HoughParams {
+            param1: 100.0,
+            param2: 40.0,
+            dp: 1.5,
+        }
+    }
+}
+
+/// How joints, odometry and manholes are fused into a chainage.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EstimatorParams {
+    /// A joint event sooner than this fraction of L after the last one (by odometry) is rejected.
+    pub min_joint_gap_frac: f64,
+    /// With odometry, a joint is inserted when this many L pass with no joint seen.
+    pub missed_joint_frac: f64,
+    /// Use the joint ring's image radius to interpolate between joints when there is no odometry.
+    pub ring_interpolation: bool,
+}
+impl Default for EstimatorParams {
+    fn default() -> Self {
+        EstimatorParams {
+            min_joint_gap_frac: 0.5,
+            missed_joint_frac: 1.6,
+            ring_interpolation: true,
+        }
+    }
+}
+
+/// What `pipescout synth` renders for this profile (look, motion, defects).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SynthParams {
+    pub fps: f64,
+    pub speed_m_s: f64,
+    /// Named look: "concrete", "clay", "plastic", "brick"; "random" picks one per seed.
+    pub look: String,
+    /// Odometry: "drift" (scale error and slips), "exact", or "none" (empty column).
+    pub odometry: String,
+    pub odometry_scale_error: f64,
+    pub jpeg_quality: u32,
+    pub defects: Vec<SynthDefect>,
+}
+impl Default for SynthParams {
+    fn default() -> Self {
+        SynthParams {
+            fps: 10.0,
+            speed_m_s: 0.25,
+            look: "random".into(),
+            odometry: "drift".into(),
+            odometry_scale_error: 0.04,
+            jpeg_quality: 85,
+            defects: Vec::new(),
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SynthDefect {
+    pub class: String,
+    pub chainage_m: f64,
+    #[serde(default = "default_clock")]
+    pub clock: f64,
+    #[serde(default = "default_defect_size")]
+    pub size: f64,
+}
+fn default_clock() -> f64 {
+    6.0
+}
+fn default_defect_size() -> f64 {
+    0.5
+}
+
+/// Defect classes the synthesiser and detector know, with their EN 13508-2 main codes.
+pub const DEFECT_CLASSES: &[(&str, &str)] = &[
+    ("roots", "BBA"),
+    ("crack", "BAB"),
+    ("attached_deposit", "BBB"),
+    ("settled_deposit", "BBC"),
+    ("obstacle", "BBE"),
+    ("intruding_connection", "BAG"),
+];
+
+fn finite_positive(key: &str, v: f64, errs: &mut Vec<Invalid>) {
+    if !v.is_finite() || v <= 0.0 {
+        errs.push(invalid(
+            key,
+            format!("{key} must be greater than 0, found {v}"),
+        ));
+    }
+}
+
+fn in_range(key: &str, v: f64, lo: f64, hi: f64, errs: &mut Vec<Invalid>) {
+    if !v.is_finite() || v < lo || v > hi {
+        errs.push(invalid(
+            key,
+            format!("{key} must be between {lo} and {hi}, found {v}"),
+        ));
+    }
+}
+
+impl Profile {
+    /// Semantic checks. Returns every problem found, in file order as far as practical.
+    pub fn validate(&self) -> Result<(), Vec<Invalid>> {
+        let mut e = Vec::new();
+        let p = &self.pipe;
+        if p.name.trim().is_empty() {
+            e.push(invalid("pipe.name", "pipe.name must not be empty"));
+        }
+        in_range("pipe.diameter_mm", p.diameter_mm, 50.0, 5000.0, &mut e);
+        if let Some(l) = p.joint_spacing_m {
+            in_range("pipe.joint_spacing_m", l, 0.1, 20.0, &mut e);
+        }
+        in_range("pipe.length_m", p.length_m, 0.5, 10_000.0, &mut e);
+        if self.manholes.is_empty() {
+            e.push(invalid(
+                "manholes",
+                "the profile needs at least one [[manholes]] entry",
+            ));
+        }
+        let mut ids = std::collections::HashSet::new();
+        for (i, m) in self.manholes.iter().enumerate() {
+            let key = format!("manholes[{i}]");
+            if m.id.trim().is_empty() {
+                e.push(invalid(
+                    format!("{key}.id"),
+                    format!("{key}.id must not be empty"),
+                ));
+            }
+            if !ids.insert(m.id.as_str()) {
+                e.push(invalid(
+                    format!("{key}.id"),
+                    format!("manhole id {:?} appears twice", m.id),
+                ));
+            }
+            if !m.chainage_m.is_finite() || m.chainage_m < -10_000.0 || m.chainage_m > 100_000.0 {
+                e.push(invalid(
+                    format!("{key}.chainage_m"),
+                    format!(
+                        "{key}.chainage_m must be a finite distance, found {}",
+                        m.chainage_m
+                    ),
+                ));
+            }
+            if i > 0 && m.chainage_m <= self.manholes[i - 1].chainage_m {
+                e.push(invalid(
+                    format!("{key}.chainage_m"),
+                    format!(
+                        "manholes must be in chainage order: {} at {} m comes after {} at {} m",
+                        m.id,
+                        m.chainage_m,
+                        self.manholes[i - 1].id,
+                        self.manholes[i - 1].chainage_m
+                    ),
+                ));
+            }
+            for (name, v) in [("easting", m.easting), ("northing", m.northing)] {
+                if let Some(v) = v {
+                    if !v.is_finite() {
+                        e.push(invalid(
+                            format!("{key}.{name}"),
+                            format!("{key}.{name} must be finite"),
+                        ));
+                    }
+                }
+            }
+        }
+        if let (Some(first), Some(last)) = (self.manholes.first(), self.manholes.last()) {
+            let span = last.chainage_m - first.chainage_m;
+            if self.manholes.len() > 1 && (span - p.length_m).abs() > 0.05 * p.length_m.max(1.0) {
+                e.push(invalid(
+                    "pipe.length_m",
+                    format!(
+                        "pipe.length_m is {} but the manholes span {span} m (first {} to last {})",
+                        p.length_m, first.id, last.id
+                    ),
+                ));
+            }
+        }
+        for (i, s) in self.segments.iter().enumerate() {
+            let key = format!("segments[{i}]");
+            let from = self.manholes.iter().position(|m| m.id == s.from);
+            let to = self.manholes.iter().position(|m| m.id == s.to);
+            match (from, to) {
+                (Some(a), Some(b)) if b == a + 1 => {}
+                (None, _) => e.push(invalid(
+                    format!("{key}.from"),
+                    format!(
+                        "{key}.from names manhole {:?}, which is not in [[manholes]]",
+                        s.from
+                    ),
+                )),
+                (_, None) => e.push(invalid(
+                    format!("{key}.to"),
+                    format!(
+                        "{key}.to names manhole {:?}, which is not in [[manholes]]",
+                        s.to
+                    ),
+                )),
+                _ => e.push(invalid(
+                    format!("{key}.to"),
+                    format!(
+                        "a segment joins consecutive manholes; {} → {} are not",
+                        s.from, s.to
+                    ),
+                )),
+            }
+            if let Some(l) = s.joint_spacing_m {
+                in_range(&format!("{key}.joint_spacing_m"), l, 0.1, 20.0, &mut e);
+            }
+            if let Some(d) = s.diameter_mm {
+                in_range(&format!("{key}.diameter_mm"), d, 50.0, 5000.0, &mut e);
+            }
+        }
+        let c = &self.camera;
+        finite_positive("camera.fx", c.fx, &mut e);
+        finite_positive("camera.fy", c.fy, &mut e);
+        in_range("camera.cx", c.cx, 0.0, 10_000.0, &mut e);
+        in_range("camera.cy", c.cy, 0.0, 10_000.0, &mut e);
+        if c.width == 0 || c.height == 0 || c.width > 8192 || c.height > 8192 {
+            e.push(invalid(
+                "camera.width",
+                "camera.width and camera.height must be 1..8192",
+            ));
+        }
+        for (i, d) in c.dist.iter().enumerate() {
+            if !d.is_finite() || d.abs() > 100.0 {
+                e.push(invalid(
+                    "camera.dist",
+                    format!("camera.dist[{i}] must be finite and small, found {d}"),
+                ));
+            }
+        }
+        let d = &self.detection;
+        in_range(
+            "detection.features.centre_mask_frac",
+            d.features.centre_mask_frac,
+            0.0,
+            0.9,
+            &mut e,
+        );
+        if d.features.max_features == 0 || d.features.max_features > 100_000 {
+            e.push(invalid(
+                "detection.features.max_features",
+                "detection.features.max_features must be 1..100000",
+            ));
+        }
+        let k = &d.keypoints;
+        finite_positive("detection.keypoints.beta", k.beta, &mut e);
+        finite_positive("detection.keypoints.delta1_px", k.delta1_px, &mut e);
+        if !(k.delta2_px[0].is_finite()
+            && k.delta2_px[1].is_finite()
+            && k.delta2_px[0] < k.delta2_px[1])
+        {
+            e.push(invalid(
+                "detection.keypoints.delta2_px",
+                "detection.keypoints.delta2_px must be [min, max] with min < max",
+            ));
+        }
+        if k.clusters == 0 || k.clusters > 4096 {
+            e.push(invalid(
+                "detection.keypoints.clusters",
+                "detection.keypoints.clusters must be 1..4096",
+            ));
+        }
+        let w = &d.window;
+        if w.n_w == 0 || w.n_w > 1000 {
+            e.push(invalid(
+                "detection.window.n_w",
+                format!("detection.window.n_w must be 1..1000, found {}", w.n_w),
+            ));
+        }
+        if w.zeta >= w.n_w {
+            e.push(invalid(
+                "detection.window.zeta",
+                format!(
+                    "detection.window.zeta must be less than n_w ({}), found {}",
+                    w.n_w, w.zeta
+                ),
+            ));
+        }
+        if w.kappa > w.zeta {
+            e.push(invalid(
+                "detection.window.kappa",
+                "detection.window.kappa must not exceed zeta (hysteresis)",
+            ));
+        }
+        for (key, v) in [
+            ("eta1", w.eta1),
+            ("eta2", w.eta2),
+            ("lambda1", w.lambda1),
+            ("lambda2", w.lambda2),
+        ] {
+            finite_positive(&format!("detection.window.{key}"), v, &mut e);
+        }
+        let r = &d.ring;
+        if r.sectors < 8 || r.sectors > 720 {
+            e.push(invalid(
+                "detection.ring.sectors",
+                "detection.ring.sectors must be 8..720",
+            ));
+        }
+        if r.radial_bins < 16 || r.radial_bins > 2048 {
+            e.push(invalid(
+                "detection.ring.radial_bins",
+                "detection.ring.radial_bins must be 16..2048",
+            ));
+        }
+        in_range(
+            "detection.ring.min_coherence",
+            r.min_coherence,
+            0.0,
+            1.0,
+            &mut e,
+        );
+        finite_positive("detection.ring.min_contrast", r.min_contrast, &mut e);
+        if !(r.band_frac[0] >= 0.0 && r.band_frac[0] < r.band_frac[1] && r.band_frac[1] <= 1.5) {
+            e.push(invalid(
+                "detection.ring.band_frac",
+                "detection.ring.band_frac must be [lo, hi] with 0 <= lo < hi <= 1.5",
+            ));
+        }
+        let m = &d.manhole;
+        if m.vocabulary < 2 || m.vocabulary > 4096 {
+            e.push(invalid(
+                "detection.manhole.vocabulary",
+                "detection.manhole.vocabulary must be 2..4096",
+            ));
+        }
+        if m.n_w == 0 || m.raise > m.n_w || m.lower >= m.raise {
+            e.push(invalid(
+                "detection.manhole.raise",
+                "detection.manhole needs lower < raise <= n_w",
+            ));
+        }
+        finite_positive(
+            "detection.manhole.snap_tolerance_m",
+            m.snap_tolerance_m,
+            &mut e,
+        );
+        finite_positive("detection.manhole.svm_c", m.svm_c, &mut e);
+        let h = &d.hough;
+        finite_positive("detection.hough.param1", h.param1, &mut e);
+        finite_positive("detection.hough.param2", h.param2, &mut e);
+        in_range("detection.hough.dp", h.dp, 1.0, 4.0, &mut e);
+        let est = &self.estimator;
+        in_range(
+            "estimator.min_joint_gap_frac",
+            est.min_joint_gap_frac,
+            0.0,
+            1.0,
+            &mut e,
+        );
+        in_range(
+            "estimator.missed_joint_frac",
+            est.missed_joint_frac,
+            1.05,
+            10.0,
+            &mut e,
+        );
+        if let Some(s) = &self.synth {
+            in_range("synth.fps", s.fps, 1.0, 120.0, &mut e);
+            in_range("synth.speed_m_s", s.speed_m_s, 0.01, 3.0, &mut e);
+            if !["concrete", "clay", "plastic", "brick", "random"].contains(&s.look.as_str()) {
+                e.push(invalid(
+                    "synth.look",
+                    format!(
+                        "synth.look must be concrete, clay, plastic, brick or random, found {:?}",
+                        s.look
+                    ),
+                ));
+            }
+            if !["drift", "exact", "none"].contains(&s.odometry.as_str()) {
+                e.push(invalid(
+                    "synth.odometry",
+                    format!(
+                        "synth.odometry must be drift, exact or none, found {:?}",
+                        s.odometry
+                    ),
+                ));
+            }
+            in_range(
+                "synth.odometry_scale_error",
+                s.odometry_scale_error,
+                0.0,
+                0.5,
+                &mut e,
+            );
+            if !(1..=100).contains(&s.jpeg_quality) {
+                e.push(invalid(
+                    "synth.jpeg_quality",
+                    "synth.jpeg_quality must be 1..100",
+                ));
+            }
+            for (i, df) in s.defects.iter().enumerate() {
+                let key = format!("synth.defects[{i}]");
+                if !DEFECT_CLASSES.iter().any(|(c, _)| *c == df.class) {
+                    let names: Vec<&str> = DEFECT_CLASSES.iter().map(|(c, _)| *c).collect();
+                    e.push(invalid(
+                        format!("{key}.class"),
+                        format!(
+                            "{key}.class must be one of {}, found {:?}",
+                            names.join(", "),
+                            df.class
+                        ),
+                    ));
+                }
+                in_range(&format!("{key}.clock"), df.clock, 0.0, 12.0, &mut e);
+                in_range(&format!("{key}.size"), df.size, 0.05, 2.0, &mut e);
+                if !df.chainage_m.is_finite() {
+                    e.push(invalid(
+                        format!("{key}.chainage_m"),
+                        "defect chainage must be finite",
+                    ));
+                }
+            }
+        }
+        e.extend(self.hardware.validate());
+        if e.is_empty() {
+            Ok(())
+        } else {
+            Err(e)
+        }
+    }
+}

@@ -1,0 +1,149 @@
+//! The survey log (CONTRACT section 3): JSON Lines, one record per line, append-only and
+//! crash-safe. This module owns the record types, the writer (whole lines, flushed as
+//! written, fsync at events and at least once a second) and the reader used by replay,
+//! `eval` and reports. It knows nothing of cameras, estimators or terminals.
+
+mod reader;
+mod writer;
+
+pub use reader::{parse_log, read_log, LogReadError, SurveyLogContents};
+pub use writer::{default_log_path, LogSink, MemorySink, SurveyLogWriter};
+
+use serde::{Deserialize, Serialize};
+
+/// What moved the chainage estimate at a frame.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Evidence {
+    /// Start of the survey: the origin from the profile.
+    Origin,
+    /// A counted joint placed the estimate at a joint chainage.
+    Joint,
+    /// Odometry advanced the estimate between joints (re-scaled at the last joints).
+    Odometry,
+    /// The joint ring's image radius advanced the estimate (vision only).
+    Ring,
+    /// No fresh evidence: the estimate held or coasted at the last speed.
+    Hold,
+    /// A recognised manhole snapped the estimate to its profile chainage.
+    Manhole,
+}
+
+/// One line of the log. `type` is the tag; unknown types read back as [`Record::Other`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "type", rename_all = "snake_case")]
+pub enum Record {
+    Header {
+        tool: String,
+        version: String,
+        profile: String,
+        started_at: String,
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        source: Option<String>,
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        detector: Option<String>,
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        model: Option<String>,
+    },
+    Pose {
+        frame: u64,
+        t_s: f64,
+        chainage_m: f64,
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        evidence: Option<Evidence>,
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        segment: Option<String>,
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        from_upstream_m: Option<f64>,
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        odometry_m: Option<f64>,
+    },
+    Joint {
+        frame: u64,
+        t_s: f64,
+        chainage_m: f64,
+        count: u64,
+        /// "detected", "inserted" (missed but plainly passed, by odometry).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        how: Option<String>,
+    },
+    JointRejected {
+        frame: u64,
+        t_s: f64,
+        reason: String,
+    },
+    Manhole {
+        frame: u64,
+        t_s: f64,
+        id: String,
+        chainage_m: f64,
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        correction_m: Option<f64>,
+    },
+    Defect {
+        frame: u64,
+        t_s: f64,
+        class: String,
+        confidence: f64,
+        chainage_m: f64,
+        depth_m: Option<f64>,
+        code: String,
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        clock: Option<f64>,
+    },
+    /// The estimator learned the joint spacing from odometry (the profile did not give it).
+    JointSpacing {
+        frame: u64,
+        joint_spacing_m: f64,
+        from_joints: u64,
+    },
+    FrameSkipped {
+        frame: u64,
+        reason: String,
+    },
+    /// A command sent to, or refused by, the safety gate; a device fault; an operator action.
+    Command {
+        t_s: f64,
+        device: String,
+        command: String,
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        detail: Option<String>,
+    },
+    Refused {
+        t_s: f64,
+        device: String,
+        command: String,
+        reason: String,
+    },
+    Fault {
+        t_s: f64,
+        device: String,
+        fault: String,
+    },
+    Actuators {
+        t_s: f64,
+        state: serde_json::Value,
+    },
+    Operator {
+        t_s: f64,
+        action: String,
+    },
+    Summary {
+        frames: u64,
+        joints: u64,
+        manholes: u64,
+        defects: u64,
+        final_chainage_m: f64,
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        joint_spacing_m: Option<f64>,
+    },
+    #[serde(other)]
+    Other,
+}
+
+impl Record {
+    /// Events are fsynced at once; poses ride on the once-a-second sync.
+    pub fn is_event(&self) -> bool {
+        !matches!(self, Record::Pose { .. } | Record::Actuators { .. })
+    }
+}
