@@ -4,6 +4,8 @@
 //! Data flows one way: [`source`] → [`perception`] → [`estimate`] → [`surveylog`] → views
 //! (`tui`, headless progress, reports). Operator intent → safety gate → device drivers → buses.
 
+pub mod commands;
 pub mod profile;
 pub mod source;
 pub mod surveylog;
+pub mod synth;

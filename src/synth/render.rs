@@ -1,0 +1,434 @@
+//! Per-pixel ray casting into the pipe: a forward camera inside a cylinder of radius R,
+//! a lamp at the camera with inverse-square falloff (so the far pipe is dark), a faint wall
+//! texture, joints, manhole chambers, water at the invert and defects. Output is an 8-bit
+//! BGR image buffer; noise, blur and JPEG are applied by the caller.
+
+use super::look::{JointLook, Look};
+
+#[derive(Debug, Clone)]
+pub struct SceneDefect {
+    pub class: String,
+    pub z_m: f64,
+    /// Angle around the pipe, radians, 0 = top (12 o'clock), clockwise looking downstream.
+    pub clock_rad: f64,
+    pub size_m: f64,
+}
+
+pub struct Scene {
+    pub radius_m: f64,
+    pub joints: Vec<(f64, JointLook)>,
+    /// Manhole chambers as (start z, end z, half-width).
+    pub chambers: Vec<(f64, f64, f64)>,
+    pub defects: Vec<SceneDefect>,
+    pub look: Look,
+}
+
+#[derive(Debug, Clone, Copy)]
+pub struct CameraPose {
+    pub z_m: f64,
+    pub x_m: f64,
+    pub y_m: f64,
+    pub yaw_rad: f64,
+    pub pitch_rad: f64,
+    /// Auto-gain of the camera (brightens in chambers).
+    pub gain: f64,
+}
+
+pub struct Intrinsics {
+    pub fx: f64,
+    pub fy: f64,
+    pub cx: f64,
+    pub cy: f64,
+    pub width: usize,
+    pub height: usize,
+}
+
+fn hash3(x: i32, y: i32, z: i32, seed: u32) -> f32 {
+    let mut h = (x as u32).wrapping_mul(0x8da6_b343)
+        ^ (y as u32).wrapping_mul(0xd816_3841)
+        ^ (z as u32).wrapping_mul(0xcb1a_b31f)
+        ^ seed.wrapping_mul(0x1656_67b1);
+    h ^= h >> 13;
+    h = h.wrapping_mul(0x5bd1_e995);
+    h ^= h >> 15;
+    (h & 0xffff) as f32 / 65535.0
+}
+
+/// Trilinear value noise in 0..1.
+fn value_noise(x: f64, y: f64, z: f64, seed: u32) -> f32 {
+    let (xi, yi, zi) = (x.floor(), y.floor(), z.floor());
+    let (fx, fy, fz) = ((x - xi) as f32, (y - yi) as f32, (z - zi) as f32);
+    let s = |t: f32| t * t * (3.0 - 2.0 * t);
+    let (sx, sy, sz) = (s(fx), s(fy), s(fz));
+    let (xi, yi, zi) = (xi as i32, yi as i32, zi as i32);
+    let mut acc = 0.0;
+    for dz in 0..2 {
+        for dy in 0..2 {
+            for dx in 0..2 {
+                let w = (if dx == 1 { sx } else { 1.0 - sx })
+                    * (if dy == 1 { sy } else { 1.0 - sy })
+                    * (if dz == 1 { sz } else { 1.0 - sz });
+                acc += w * hash3(xi + dx, yi + dy, zi + dz, seed);
+            }
+        }
+    }
+    acc
+}
+
+fn fbm(x: f64, y: f64, z: f64, freq: f64, seed: u32) -> f32 {
+    let mut a = 0.0;
+    let mut amp = 0.5;
+    let mut f = freq;
+    for o in 0..3 {
+        a += amp * (value_noise(x * f, y * f, z * f, seed + o) - 0.5);
+        amp *= 0.5;
+        f *= 2.1;
+    }
+    a
+}
+
+struct Hit {
+    /// Lambertian albedo per channel.
+    albedo: [f32; 3],
+    dist: f64,
+    cos_in: f64,
+    gloss: f32,
+}
+
+impl Scene {
+    fn wall_albedo(&self, x: f64, y: f64, z: f64) -> [f32; 3] {
+        let look = &self.look;
+        let r = self.radius_m;
+        let tex = fbm(x, y, z, look.texture_freq as f64, 11) * 2.0 * look.texture_amp;
+        let speck =
+            (value_noise(x * 180.0, y * 180.0, z * 180.0, 7) - 0.5) * 2.0 * look.speckle_amp;
+        let mut g = 1.0 + tex + speck;
+        if let Some((bl, bh)) = look.brick {
+            let arc = (y.atan2(x) + std::f64::consts::PI) * r;
+            let row = (arc / bh as f64).floor();
+            let off = if row as i64 % 2 == 0 {
+                0.0
+            } else {
+                bl as f64 / 2.0
+            };
+            let u = ((z + off) / bl as f64).fract();
+            let v = (arc / bh as f64).fract();
+            let mortar = 0.012;
+            if u < mortar / bl as f64 || v < mortar / bh as f64 {
+                g *= 0.65;
+            } else {
+                g *= 0.85 + 0.3 * hash3(((z + off) / bl as f64).floor() as i32, row as i32, 3, 5);
+            }
+        }
+        // Joints: a dark gap and a band, with the look of that joint.
+        let idx = self.joints.partition_point(|(jz, _)| *jz < z);
+        for j in [idx.wrapping_sub(1), idx] {
+            if let Some((jz, jl)) = self.joints.get(j) {
+                let d = (z - jz).abs() as f32;
+                let ang = (y.atan2(x) as f32 + std::f32::consts::PI - jl.hidden_start)
+                    .rem_euclid(std::f32::consts::TAU);
+                let visible = ang / std::f32::consts::TAU <= jl.coverage;
+                if visible {
+                    if d < jl.gap_m / 2.0 {
+                        g *= jl.gap_albedo;
+                    } else if d < jl.gap_m / 2.0 + jl.band_m {
+                        g *= jl.band_gain;
+                    }
+                }
+            }
+        }
+        let mut alb = [look.albedo[0] * g, look.albedo[1] * g, look.albedo[2] * g];
+        for d in &self.defects {
+            self.paint_defect(d, x, y, z, &mut alb);
+        }
+        alb
+    }
+
+    fn paint_defect(&self, d: &SceneDefect, x: f64, y: f64, z: f64, alb: &mut [f32; 3]) {
+        let r = self.radius_m;
+        let dz = z - d.z_m;
+        if dz.abs() > d.size_m {
+            return;
+        }
+        // Angle of this point measured like a clock position.
+        let clock = (x.atan2(-y)).rem_euclid(std::f64::consts::TAU);
+        let mut dang = (clock - d.clock_rad).abs();
+        if dang > std::f64::consts::PI {
+            dang = std::f64::consts::TAU - dang;
+        }
+        let arc = dang * r;
+        match d.class.as_str() {
+            "crack" => {
+                let wob = (value_noise(z * 12.0, 1.0, 2.0, 9) as f64 - 0.5) * 0.08 * r;
+                if dz.abs() < d.size_m / 2.0 && (arc - wob.abs()).abs() < 0.004 + 0.002 * r {
+                    for a in alb.iter_mut() {
+                        *a *= 0.25;
+                    }
+                }
+            }
+            "roots" => {
+                if arc < 0.35 * d.size_m && dz.abs() < 0.5 * d.size_m {
+                    let strands = value_noise(x * 60.0, y * 60.0, z * 15.0, 21);
+                    if strands > 0.45 {
+                        *alb = [0.10, 0.18, 0.28];
+                    }
+                }
+            }
+            "attached_deposit" => {
+                if arc < 0.3 * d.size_m && dz.abs() < 0.5 * d.size_m {
+                    let n = value_noise(x * 40.0, y * 40.0, z * 40.0, 31);
+                    *alb = [0.45 + 0.3 * n, 0.60 + 0.3 * n, 0.66 + 0.3 * n];
+                }
+            }
+            "intruding_connection" => {
+                let hole = 0.35 * d.size_m * r.max(0.1);
+                let rr = (arc * arc + dz * dz).sqrt();
+                if rr < hole {
+                    *alb = [0.03, 0.03, 0.03];
+                } else if rr < hole * 1.25 {
+                    *alb = [0.75, 0.75, 0.72];
+                }
+            }
+            _ => {}
+        }
+    }
+
+    /// Cast one ray from `o` along unit `d`.
+    fn cast(&self, o: [f64; 3], d: [f64; 3]) -> Option<Hit> {
+        let r = self.radius_m;
+        let a = d[0] * d[0] + d[1] * d[1];
+        if a < 1e-12 {
+            return None;
+        }
+        let b = 2.0 * (o[0] * d[0] + o[1] * d[1]);
+        let c = o[0] * o[0] + o[1] * o[1] - r * r;
+        let disc = b * b - 4.0 * a * c;
+        if disc < 0.0 {
+            return None;
+        }
+        let t = (-b + disc.sqrt()) / (2.0 * a);
+        if t <= 0.0 {
+            return None;
+        }
+        // Does the ray reach a manhole chamber before the pipe wall?
+        let z_hit = o[2] + t * d[2];
+        for &(z0, z1, half_w) in &self.chambers {
+            let enters = if o[2] < z0 { z_hit > z0 } else { o[2] < z1 };
+            if !enters || d[2] <= 0.0 {
+                continue;
+            }
+            let t0 = ((z0 - o[2]) / d[2]).max(0.0);
+            return self.cast_chamber(o, d, t0, z1, half_w);
+        }
+        // Flat surfaces at the invert: water, settled deposit, obstacle boxes.
+        let p = [o[0] + t * d[0], o[1] + t * d[1], z_hit];
+        if let Some(h) = self.invert_surfaces(o, d, t) {
+            return Some(h);
+        }
+        let n = [-p[0] / r, -p[1] / r, 0.0];
+        let cos_in = -(d[0] * n[0] + d[1] * n[1]);
+        Some(Hit {
+            albedo: self.wall_albedo(p[0], p[1], p[2]),
+            dist: t,
+            cos_in: cos_in.max(0.02),
+            gloss: self.look.gloss,
+        })
+    }
+
+    fn invert_surfaces(&self, o: [f64; 3], d: [f64; 3], t_wall: f64) -> Option<Hit> {
+        let r = self.radius_m;
+        let mut best: Option<Hit> = None;
+        let consider = |plane_y: f64,
+                        albedo: [f32; 3],
+                        gloss: f32,
+                        zr: Option<(f64, f64)>,
+                        best: &mut Option<Hit>| {
+            if d[1] <= 1e-9 {
+                return;
+            }
+            let t = (plane_y - o[1]) / d[1];
+            if t <= 0.0 || t >= t_wall || best.as_ref().is_some_and(|b| b.dist <= t) {
+                return;
+            }
+            let z = o[2] + t * d[2];
+            if let Some((za, zb)) = zr {
+                if z < za || z > zb {
+                    return;
+                }
+            }
+            *best = Some(Hit {
+                albedo,
+                dist: t,
+                cos_in: d[1].max(0.02),
+                gloss,
+            });
+        };
+        let water = self.look.water_frac as f64;
+        if water > 0.01 {
+            consider(r * (1.0 - water), [0.12, 0.13, 0.12], 0.3, None, &mut best);
+        }
+        for df in &self.defects {
+            match df.class.as_str() {
+                "settled_deposit" => consider(
+                    r * (1.0 - 0.35 * df.size_m.min(1.0)),
+                    [0.42, 0.55, 0.62],
+                    0.0,
+                    Some((df.z_m - df.size_m / 2.0, df.z_m + df.size_m / 2.0)),
+                    &mut best,
+                ),
+                "obstacle" => {
+                    // A block on the invert: its top face and front face.
+                    let h = 0.5 * r * df.size_m.min(1.0);
+                    let (za, zb) = (df.z_m - 0.08, df.z_m + 0.08);
+                    consider(r - h, [0.35, 0.30, 0.25], 0.0, Some((za, zb)), &mut best);
+                    if d[2] > 1e-9 && o[2] < za {
+                        let t = (za - o[2]) / d[2];
+                        let y = o[1] + t * d[1];
+                        let x = o[0] + t * d[0];
+                        if t > 0.0
+                            && t < t_wall
+                            && y > r - h
+                            && x.abs() < 0.4 * r
+                            && best.as_ref().is_none_or(|b| b.dist > t)
+                        {
+                            best = Some(Hit {
+                                albedo: [0.30, 0.26, 0.22],
+                                dist: t,
+                                cos_in: d[2],
+                                gloss: 0.0,
+                            });
+                        }
+                    }
+                }
+                _ => {}
+            }
+        }
+        best
+    }
+
+    fn cast_chamber(&self, o: [f64; 3], d: [f64; 3], t0: f64, z1: f64, half_w: f64) -> Option<Hit> {
+        let r = self.radius_m;
+        // Chamber: side walls at x = ±half_w, floor (benching) at y = r, a shaft upward to
+        // y = -3 m, far wall at z1 with the outgoing pipe's hole of radius r.
+        let mut best_t = f64::INFINITY;
+        let mut kind = 0;
+        let mut try_t = |t: f64, k: i32| {
+            if t > t0 && t < best_t {
+                best_t = t;
+                kind = k;
+            }
+        };
+        if d[0].abs() > 1e-9 {
+            try_t((half_w.copysign(d[0]) - o[0]) / d[0], 1);
+        }
+        if d[1] > 1e-9 {
+            try_t((r - o[1]) / d[1], 2);
+        } else if d[1] < -1e-9 {
+            try_t((-3.0 - o[1]) / d[1], 3);
+        }
+        if d[2] > 1e-9 {
+            try_t((z1 - o[2]) / d[2], 4);
+        }
+        if !best_t.is_finite() {
+            return None;
+        }
+        let p = [
+            o[0] + best_t * d[0],
+            o[1] + best_t * d[1],
+            o[2] + best_t * d[2],
+        ];
+        let brick = |a: f64, b: f64| -> f32 {
+            let (bl, bh) = (0.215, 0.075);
+            let row = (b / bh).floor();
+            let off = if row as i64 % 2 == 0 { 0.0 } else { bl / 2.0 };
+            let u = ((a + off) / bl).fract();
+            let v = (b / bh).fract();
+            if u < 0.05 || v < 0.13 {
+                0.45
+            } else {
+                0.8 + 0.35 * hash3(((a + off) / bl).floor() as i32, row as i32, 1, 2)
+            }
+        };
+        let base = [0.30f32, 0.36, 0.52];
+        let (g, cos_in) = match kind {
+            1 => (brick(p[2], p[1]), d[0].abs()),
+            2 => (
+                0.9 + 0.2 * value_noise(p[0] * 20.0, p[2] * 20.0, 0.0, 4),
+                d[1].abs(),
+            ),
+            3 => {
+                // Up the shaft: ladder rungs every 0.3 m, daylight far above is beyond the lamp.
+                (0.3, d[1].abs())
+            }
+            _ => {
+                if p[0] * p[0] + p[1] * p[1] < r * r {
+                    // Through the outgoing pipe's mouth: continue into the next pipe.
+                    let o2 = [p[0], p[1], p[2] + 1e-4];
+                    let inner = Scene {
+                        radius_m: r,
+                        joints: Vec::new(),
+                        chambers: Vec::new(),
+                        defects: Vec::new(),
+                        look: self.look.clone(),
+                    };
+                    return inner.cast(o2, d).map(|mut h| {
+                        h.dist += best_t;
+                        h
+                    });
+                }
+                (brick(p[0], p[1]), d[2].abs())
+            }
+        };
+        let alb = if kind == 2 {
+            [0.35 * g, 0.38 * g, 0.40 * g]
+        } else {
+            [base[0] * g, base[1] * g, base[2] * g]
+        };
+        Some(Hit {
+            albedo: alb,
+            dist: best_t,
+            cos_in: cos_in.max(0.05),
+            gloss: 0.0,
+        })
+    }
+
+    /// Render one frame into a BGR buffer (row-major, 3 bytes a pixel).
+    pub fn render(&self, cam: &CameraPose, k: &Intrinsics, out: &mut Vec<u8>) {
+        out.clear();
+        out.resize(k.width * k.height * 3, 0);
+        let (sy, cy_) = cam.yaw_rad.sin_cos();
+        let (sp, cp) = cam.pitch_rad.sin_cos();
+        let o = [cam.x_m, cam.y_m, cam.z_m];
+        // Exposure scales with R² so pipes of any size come out alike (the camera's AGC).
+        let power = 0.9
+            * self.look.lamp as f64
+            * cam.gain
+            * (self.radius_m * self.radius_m).max(0.004)
+            * 1.6;
+        for v in 0..k.height {
+            for u in 0..k.width {
+                let dx = (u as f64 + 0.5 - k.cx) / k.fx;
+                let dy = (v as f64 + 0.5 - k.cy) / k.fy;
+                // Pitch about x, then yaw about y.
+                let (y1, z1) = (dy * cp - sp, dy * sp + cp);
+                let (x2, z2) = (dx * cy_ + z1 * sy, -dx * sy + z1 * cy_);
+                let n = (x2 * x2 + y1 * y1 + z2 * z2).sqrt();
+                let d = [x2 / n, y1 / n, z2 / n];
+                let px = (v * k.width + u) * 3;
+                if let Some(h) = self.cast(o, d) {
+                    let fall = power / (h.dist * h.dist + 0.02 * self.radius_m);
+                    let spec = if h.gloss > 0.0 {
+                        h.gloss as f64 * h.cos_in.powi(self.look.gloss_exp)
+                    } else {
+                        0.0
+                    };
+                    for ch in 0..3 {
+                        let lin = fall * (h.albedo[ch] as f64 * h.cos_in.sqrt() + spec);
+                        let val = 255.0 * (lin / (1.0 + lin)).powf(0.8);
+                        out[px + ch] = val.clamp(0.0, 255.0) as u8;
+                    }
+                }
+            }
+        }
+    }
+}
