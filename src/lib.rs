@@ -5,7 +5,11 @@
 //! (`tui`, headless progress, reports). Operator intent → safety gate → device drivers → buses.
 
 pub mod commands;
+pub mod estimate;
+pub mod eval;
+pub mod perception;
 pub mod profile;
 pub mod source;
+pub mod survey;
 pub mod surveylog;
 pub mod synth;

@@ -46,6 +46,78 @@ enum Command {
         #[arg(long)]
         fps: Option<f64>,
     },
+    /// Survey a pipe: localize along it from the camera, write the survey log.
+    Survey {
+        /// Run without the terminal UI (progress on stderr, log to file).
+        #[arg(long)]
+        headless: bool,
+        #[arg(long)]
+        profile: PathBuf,
+        /// Trained model (from `pipescout train`): manhole classifier and joint keypoints.
+        #[arg(long)]
+        model: Option<PathBuf>,
+        /// Frame source: a recorded run directory, a video file, or camera:N.
+        #[arg(long)]
+        source: String,
+        /// Survey log to write (never overwritten); default: logs/<pipe>_<time>.jsonl.
+        #[arg(long)]
+        log: Option<PathBuf>,
+        /// Joint detector (default: the profile's detection.detector).
+        #[arg(long, value_enum)]
+        detector: Option<DetectorArg>,
+        /// Also write everything received as a recorded run into DIR.
+        #[arg(long)]
+        record: Option<PathBuf>,
+    },
+    /// Score a survey log against a run's ground truth (MAE, % within L, joint F1, manholes).
+    Eval {
+        #[arg(long)]
+        run: PathBuf,
+        #[arg(long)]
+        log: PathBuf,
+        /// Profile of the pipe (default: the embedded demo).
+        #[arg(long)]
+        profile: Option<PathBuf>,
+        /// Print JSON instead of a table.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Print one JSON line per image: joint, circle, features kept, manhole score.
+    Inspect {
+        #[arg(long)]
+        profile: PathBuf,
+        #[arg(long)]
+        model: Option<PathBuf>,
+        #[arg(long, value_enum)]
+        detector: Option<DetectorArg>,
+        #[arg(required = true)]
+        images: Vec<PathBuf>,
+    },
+    /// Run the whole thing on the embedded synthetic pipe and simulated robot.
+    Demo {
+        #[arg(long)]
+        headless: bool,
+        /// Where the rendered demo run goes (default: a temporary directory).
+        #[arg(long)]
+        run_dir: Option<PathBuf>,
+    },
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum DetectorArg {
+    Ring,
+    Keypoints,
+    Hough,
+}
+
+impl From<DetectorArg> for pipescout::profile::DetectorKind {
+    fn from(d: DetectorArg) -> Self {
+        match d {
+            DetectorArg::Ring => Self::Ring,
+            DetectorArg::Keypoints => Self::Keypoints,
+            DetectorArg::Hough => Self::Hough,
+        }
+    }
 }
 
 #[derive(Subcommand)]
@@ -111,6 +183,76 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 s.seconds,
                 s.frames as f64 / s.seconds.max(1e-9)
             );
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Survey {
+            headless: _,
+            profile,
+            model,
+            source,
+            log,
+            detector,
+            record,
+        } => {
+            let profile = cmd::load_profile(Some(&profile))?;
+            let (summary, log) = cmd::survey::run(cmd::survey::SurveyArgs {
+                profile: &profile,
+                model: model.as_deref(),
+                detector: detector.map(Into::into),
+                source: &source,
+                log,
+                log_dir: PathBuf::from("logs"),
+                record,
+            })?;
+            cmd::survey::print_summary(&summary, &log);
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Eval {
+            run,
+            log,
+            profile,
+            json,
+        } => {
+            let profile = cmd::load_profile(profile.as_deref())?;
+            let r = pipescout::eval::evaluate(&profile, &run, &log)?;
+            if json {
+                println!("{}", serde_json::to_string_pretty(&r)?);
+            } else {
+                print!("{}", r.table(&run.display().to_string()));
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Inspect {
+            profile,
+            model,
+            detector,
+            images,
+        } => {
+            let profile = cmd::load_profile(Some(&profile))?;
+            let model = model
+                .map(|m| pipescout::perception::model::Model::load(&m))
+                .transpose()?;
+            let detector = detector
+                .map(Into::into)
+                .unwrap_or(profile.detection.detector);
+            let failed = cmd::inspect::run(
+                &profile,
+                model.as_ref(),
+                detector,
+                &images,
+                &mut std::io::stdout(),
+            )?;
+            Ok(if failed == 0 {
+                ExitCode::SUCCESS
+            } else {
+                ExitCode::FAILURE
+            })
+        }
+        Command::Demo {
+            headless: _,
+            run_dir,
+        } => {
+            cmd::demo::run(run_dir)?;
             Ok(ExitCode::SUCCESS)
         }
     }

@@ -1,7 +1,10 @@
 //! What each subcommand does, as plain functions of already-parsed arguments, so that
 //! `main.rs` stays a command-line parser and tests can call the work directly.
 
+pub mod demo;
+pub mod inspect;
 pub mod profile_check;
+pub mod survey;
 
 use crate::profile::Profile;
 use std::path::Path;

@@ -279,6 +279,8 @@ pub struct ManholeParams {
     pub snap_tolerance_m: f64,
     /// SVM soft-margin C.
     pub svm_c: f64,
+    /// How far before a manhole's chainage the camera is when its chamber is recognised.
+    pub lead_m: f64,
 }
 impl Default for ManholeParams {
     fn default() -> Self {
@@ -289,6 +291,7 @@ impl Default for ManholeParams {
             lower: 2,
             snap_tolerance_m: 6.0,
             svm_c: 1.0,
+            lead_m: 0.7,
         }
     }
 }
@@ -647,6 +650,7 @@ impl Profile {
             &mut e,
         );
         finite_positive("detection.manhole.svm_c", m.svm_c, &mut e);
+        in_range("detection.manhole.lead_m", m.lead_m, 0.0, 5.0, &mut e);
         let h = &d.hough;
         finite_positive("detection.hough.param1", h.param1, &mut e);
         finite_positive("detection.hough.param2", h.param2, &mut e);

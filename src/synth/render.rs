@@ -400,12 +400,36 @@ impl Scene {
         let (sp, cp) = cam.pitch_rad.sin_cos();
         let o = [cam.x_m, cam.y_m, cam.z_m];
         // Exposure scales with R² so pipes of any size come out alike (the camera's AGC).
-        let power = 0.9
+        let power = 5.0
             * self.look.lamp as f64
             * cam.gain
             * (self.radius_m * self.radius_m).max(0.004)
             * 1.6;
-        for v in 0..k.height {
+        let threads = std::thread::available_parallelism()
+            .map_or(1, |n| n.get())
+            .min(8);
+        let rows_per = k.height.div_ceil(threads);
+        std::thread::scope(|scope| {
+            for (chunk_i, chunk) in out.chunks_mut(rows_per * k.width * 3).enumerate() {
+                let v0 = chunk_i * rows_per;
+                scope.spawn(move || self.render_rows(chunk, v0, o, (sy, cy_, sp, cp), power, k));
+            }
+        });
+    }
+
+    fn render_rows(
+        &self,
+        out: &mut [u8],
+        v0: usize,
+        o: [f64; 3],
+        rot: (f64, f64, f64, f64),
+        power: f64,
+        k: &Intrinsics,
+    ) {
+        let (sy, cy_, sp, cp) = rot;
+        let rows = out.len() / (k.width * 3);
+        for vi in 0..rows {
+            let v = v0 + vi;
             for u in 0..k.width {
                 let dx = (u as f64 + 0.5 - k.cx) / k.fx;
                 let dy = (v as f64 + 0.5 - k.cy) / k.fy;
@@ -414,7 +438,7 @@ impl Scene {
                 let (x2, z2) = (dx * cy_ + z1 * sy, -dx * sy + z1 * cy_);
                 let n = (x2 * x2 + y1 * y1 + z2 * z2).sqrt();
                 let d = [x2 / n, y1 / n, z2 / n];
-                let px = (v * k.width + u) * 3;
+                let px = (vi * k.width + u) * 3;
                 if let Some(h) = self.cast(o, d) {
                     let fall = power / (h.dist * h.dist + 0.02 * self.radius_m);
                     let spec = if h.gloss > 0.0 {

@@ -1,0 +1,385 @@
+//! Estimation: turns per-frame joint and manhole flags, ring distances and odometry into
+//! a chainage, as Evans et al. (X = X₀ + N·L) and then better: odometry re-scaled at every
+//! joint, joints too soon rejected and plainly missed ones inserted, smooth interpolation
+//! between joints (odometry, or the ring's f·R/r when there is none), L learned when the
+//! profile lacks it, and snapping to a manhole only when the estimate makes it plausible.
+//! It never touches a camera, a bus or a file: records come back for the caller to log.
+
+pub mod window;
+
+use crate::profile::Profile;
+use crate::surveylog::{Evidence, Record};
+
+/// What the estimator is told about one frame.
+#[derive(Debug, Clone, Default)]
+pub struct Observation {
+    pub frame: u64,
+    pub t_s: f64,
+    pub odometry_m: Option<f64>,
+    /// Rising edge of the windowed joint flag R_k.
+    pub joint_edge: bool,
+    /// R_k itself.
+    pub joint_flag: bool,
+    /// Distance to the ring in view, from its image radius; `ring_in_band` when it lies in
+    /// the counting band (the joint counted at the last edge), else it is the next joint.
+    pub ring_distance_m: Option<f64>,
+    pub ring_in_band: bool,
+    /// Rising edge of the windowed manhole flag, and the flag.
+    pub manhole_edge: bool,
+    pub manhole_flag: bool,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct Estimate {
+    pub chainage_m: f64,
+    pub evidence: Evidence,
+    pub upstream: String,
+    pub downstream: String,
+    pub from_upstream_m: f64,
+    pub joint_count: u64,
+    pub joint_spacing_m: Option<f64>,
+}
+
+struct Manholes {
+    ids: Vec<String>,
+    chainage: Vec<f64>,
+}
+
+pub struct Estimator {
+    profile: Profile,
+    mh: Manholes,
+    x: f64,
+    started: bool,
+    seg: usize,
+    seg_start_m: f64,
+    seg_joints: u32,
+    count: u64,
+    /// Odometry anchor: chainage and reading at the last fix.
+    anchor: Option<(f64, f64)>,
+    scale: f64,
+    /// Odometry reading and chainage of the camera at the last joint event.
+    last_joint_odo: Option<f64>,
+    last_joint_cam: Option<(f64, f64)>,
+    speed_m_s: Option<f64>,
+    last_t: f64,
+    learned_l: Option<f64>,
+    odo_intervals: Vec<f64>,
+    last_manhole: Option<usize>,
+    /// Distance ahead at which a ring enters the counting band (f·R / r_lo).
+    band_far_m: f64,
+    band_near_m: f64,
+}
+
+impl Estimator {
+    pub fn new(profile: &Profile) -> Estimator {
+        let x0 = profile.start_chainage_m();
+        let mh = Manholes {
+            ids: profile.manholes.iter().map(|m| m.id.clone()).collect(),
+            chainage: profile.manholes.iter().map(|m| m.chainage_m).collect(),
+        };
+        let seg = mh.chainage.windows(2).position(|w| x0 < w[1]).unwrap_or(0);
+        let half_h = profile.camera.height as f64 / 2.0;
+        let r = profile.pipe.diameter_mm / 2000.0;
+        let band = profile.detection.ring.band_frac;
+        Estimator {
+            profile: profile.clone(),
+            x: x0,
+            started: false,
+            seg,
+            seg_start_m: mh.chainage.get(seg).copied().unwrap_or(x0),
+            mh,
+            seg_joints: 0,
+            count: 0,
+            anchor: None,
+            scale: 1.0,
+            last_joint_odo: None,
+            last_joint_cam: None,
+            speed_m_s: None,
+            last_t: 0.0,
+            learned_l: None,
+            odo_intervals: Vec::new(),
+            last_manhole: None,
+            band_far_m: profile.camera.fy * r / (band[0] * half_h),
+            band_near_m: profile.camera.fy * r / (band[1] * half_h),
+        }
+    }
+
+    fn spacing(&self) -> Option<f64> {
+        self.profile
+            .joint_spacing_at(self.seg_start_m + 0.01)
+            .or(self.learned_l)
+    }
+
+    fn downstream_m(&self) -> f64 {
+        self.mh
+            .chainage
+            .get(self.seg + 1)
+            .copied()
+            .unwrap_or(f64::INFINITY)
+    }
+
+    fn odo_position(&self, odo: Option<f64>) -> Option<f64> {
+        let (x_a, o_a) = self.anchor?;
+        Some(x_a + self.scale * (odo? - o_a))
+    }
+
+    pub fn update(&mut self, ob: &Observation) -> (Estimate, Vec<Record>) {
+        let mut records = Vec::new();
+        let mut evidence = Evidence::Hold;
+        let dt = (ob.t_s - self.last_t).max(0.0);
+        self.last_t = ob.t_s;
+        if !self.started {
+            self.started = true;
+            evidence = Evidence::Origin;
+            if let Some(o) = ob.odometry_m {
+                self.anchor = Some((self.x, o));
+                self.last_joint_odo = Some(o);
+            }
+        } else if self.anchor.is_none() {
+            if let Some(o) = ob.odometry_m {
+                self.anchor = Some((self.x, o));
+            }
+        }
+        let l = self.spacing();
+        let odo_x = self.odo_position(ob.odometry_m);
+
+        // Manholes first: a recognised chamber resets the segment and its joint count.
+        if ob.manhole_edge {
+            if let Some(rec) = self.try_snap(ob) {
+                records.push(rec);
+                evidence = Evidence::Manhole;
+            }
+        }
+
+        let mut joint_placed = false;
+        if ob.joint_edge && evidence != Evidence::Manhole {
+            if ob.manhole_flag {
+                records.push(Record::JointRejected {
+                    frame: ob.frame,
+                    t_s: ob.t_s,
+                    reason: "inside a manhole chamber".into(),
+                });
+            } else {
+                match self.place_joint(ob, l, odo_x) {
+                    Ok(rec) => {
+                        records.extend(rec);
+                        evidence = Evidence::Joint;
+                        joint_placed = true;
+                    }
+                    Err(reason) => records.push(Record::JointRejected {
+                        frame: ob.frame,
+                        t_s: ob.t_s,
+                        reason,
+                    }),
+                }
+            }
+        }
+
+        if !joint_placed && evidence != Evidence::Manhole {
+            // A joint plainly passed by odometry but never seen: count it.
+            if let (Some(l), Some(o), Some(lo)) = (l, ob.odometry_m, self.last_joint_odo) {
+                let travelled = self.scale * (o - lo);
+                let next_j = self.seg_start_m + (self.seg_joints + 1) as f64 * l;
+                if travelled > self.profile.estimator.missed_joint_frac * l
+                    && !ob.joint_flag
+                    && next_j < self.downstream_m() - 0.3
+                {
+                    self.seg_joints += 1;
+                    self.count += 1;
+                    self.last_joint_odo = Some(lo + l / self.scale);
+                    records.push(Record::Joint {
+                        frame: ob.frame,
+                        t_s: ob.t_s,
+                        chainage_m: round3(next_j),
+                        count: self.count,
+                        how: Some("inserted".into()),
+                    });
+                }
+            }
+            match odo_x {
+                Some(x) => {
+                    self.x = x;
+                    if evidence == Evidence::Hold {
+                        evidence = Evidence::Odometry;
+                    }
+                }
+                None => {
+                    if let Some(x) = self.vision_between_joints(ob, l, dt) {
+                        self.x = x.0;
+                        if evidence == Evidence::Hold {
+                            evidence = x.1;
+                        }
+                    }
+                }
+            }
+        }
+        let up = self.mh.ids.get(self.seg).cloned().unwrap_or_default();
+        let down = self
+            .mh
+            .ids
+            .get(self.seg + 1)
+            .cloned()
+            .unwrap_or_else(|| up.clone());
+        let est = Estimate {
+            chainage_m: self.x,
+            evidence,
+            from_upstream_m: self.x - self.mh.chainage.get(self.seg).copied().unwrap_or(0.0),
+            upstream: up,
+            downstream: down,
+            joint_count: self.count,
+            joint_spacing_m: l,
+        };
+        (est, records)
+    }
+
+    fn place_joint(
+        &mut self,
+        ob: &Observation,
+        l: Option<f64>,
+        odo_x: Option<f64>,
+    ) -> Result<Vec<Record>, String> {
+        let mut out = Vec::new();
+        let delta = ob
+            .ring_distance_m
+            .unwrap_or(self.band_far_m)
+            .clamp(self.band_near_m * 0.5, self.band_far_m * 1.5);
+        if let (Some(o), Some(lo), Some(l)) = (ob.odometry_m, self.last_joint_odo, l) {
+            let travelled = self.scale * (o - lo);
+            if self.seg_joints > 0 && travelled < self.profile.estimator.min_joint_gap_frac * l {
+                return Err(format!(
+                    "only {travelled:.2} m by odometry since the last joint (L = {l} m)"
+                ));
+            }
+        }
+        let j = match l {
+            Some(l) => self.seg_start_m + (self.seg_joints + 1) as f64 * l,
+            None => odo_x.unwrap_or(self.x) + delta,
+        };
+        if j > self.downstream_m() - 0.3 {
+            return Err(format!(
+                "a joint at {j:.2} m would pass the next manhole; waiting for it"
+            ));
+        }
+        let cam = j - delta;
+        if let (Some(o), Some(lo)) = (ob.odometry_m, self.last_joint_odo) {
+            let raw = o - lo;
+            if let Some(l) = l {
+                // Joints give the scale, odometry the fine position between them.
+                if self.seg_joints > 0 && raw > 0.2 * l {
+                    let s = (l / raw).clamp(0.6, 1.6);
+                    self.scale = 0.6 * self.scale + 0.4 * s;
+                }
+            } else if self.count > 0 && raw > 0.05 {
+                self.odo_intervals.push(raw);
+                if self.odo_intervals.len() >= 3 {
+                    let mut v = self.odo_intervals.clone();
+                    v.sort_by(|a, b| a.total_cmp(b));
+                    let learned = v[v.len() / 2];
+                    self.learned_l = Some(learned);
+                    out.push(Record::JointSpacing {
+                        frame: ob.frame,
+                        joint_spacing_m: round3(learned),
+                        from_joints: v.len() as u64,
+                    });
+                }
+            }
+        }
+        if let Some((t0, x0)) = self.last_joint_cam {
+            if ob.t_s > t0 + 0.1 && cam > x0 {
+                let v = (cam - x0) / (ob.t_s - t0);
+                self.speed_m_s = Some(self.speed_m_s.map_or(v, |s| 0.5 * s + 0.5 * v));
+            }
+        }
+        self.seg_joints += 1;
+        self.count += 1;
+        self.x = cam;
+        if let Some(o) = ob.odometry_m {
+            self.anchor = Some((cam, o));
+            self.last_joint_odo = Some(o);
+        }
+        self.last_joint_cam = Some((ob.t_s, cam));
+        out.insert(
+            0,
+            Record::Joint {
+                frame: ob.frame,
+                t_s: ob.t_s,
+                chainage_m: round3(j),
+                count: self.count,
+                how: Some("detected".into()),
+            },
+        );
+        Ok(out)
+    }
+
+    /// Vision only: follow the ring in view; else coast at the last speed, never past the
+    /// point where the next joint would already be in the band.
+    fn vision_between_joints(
+        &mut self,
+        ob: &Observation,
+        l: Option<f64>,
+        dt: f64,
+    ) -> Option<(f64, Evidence)> {
+        let l = l?;
+        let j_n = self.seg_start_m + self.seg_joints as f64 * l;
+        let j_next = j_n + l;
+        let cap = j_next - self.band_far_m;
+        if self.profile.estimator.ring_interpolation {
+            if let Some(d) = ob.ring_distance_m {
+                let target = if ob.ring_in_band && ob.joint_flag {
+                    j_n - d
+                } else {
+                    j_next - d
+                };
+                if (target - self.x).abs() < 0.5 * l && target <= cap + 0.05 * l {
+                    let x = self.x + 0.5 * (target - self.x);
+                    return Some((x.max(self.x - 0.05 * l), Evidence::Ring));
+                }
+            }
+        }
+        let v = self.speed_m_s?;
+        let x = (self.x + v * dt).min(cap.max(self.x));
+        Some((x, Evidence::Hold))
+    }
+
+    fn try_snap(&mut self, ob: &Observation) -> Option<Record> {
+        let tol = self.profile.detection.manhole.snap_tolerance_m;
+        let lead = self.profile.detection.manhole.lead_m;
+        let idx = (0..self.mh.chainage.len())
+            .filter(|&i| Some(i) != self.last_manhole && self.last_manhole.is_none_or(|m| i > m))
+            .filter(|&i| (self.mh.chainage[i] - lead - self.x).abs() <= tol)
+            .min_by(|&a, &b| {
+                (self.mh.chainage[a] - self.x)
+                    .abs()
+                    .total_cmp(&(self.mh.chainage[b] - self.x).abs())
+            })?;
+        let mh = self.mh.chainage[idx];
+        // At the start the robot sits in the first chamber: it is where it is.
+        let target = if idx == 0 && (self.x - self.profile.start_chainage_m()).abs() < 1.5 {
+            self.x
+        } else {
+            mh - lead
+        };
+        let correction = target - self.x;
+        self.x = target;
+        self.last_manhole = Some(idx);
+        self.seg = idx.min(self.mh.chainage.len().saturating_sub(2));
+        self.seg_start_m = self.mh.chainage[self.seg];
+        self.seg_joints = 0;
+        if let Some(o) = ob.odometry_m {
+            self.anchor = Some((target, o));
+            self.last_joint_odo = Some(o);
+        }
+        self.last_joint_cam = None;
+        Some(Record::Manhole {
+            frame: ob.frame,
+            t_s: ob.t_s,
+            id: self.mh.ids[idx].clone(),
+            chainage_m: round3(target),
+            correction_m: Some(round3(correction)),
+        })
+    }
+}
+
+pub fn round3(v: f64) -> f64 {
+    (v * 1000.0).round() / 1000.0
+}

@@ -1,0 +1,202 @@
+//! `pipescout eval`: score a survey log against a run's truth (the only place truth is
+//! read). Localization: MAE and the share of frames within L (Evans et al. eq. 8–10).
+//! Joints: precision, recall, F1 under this matching rule — a counted joint at frame k
+//! matches the first true joint not yet matched that lies ahead of the camera's true
+//! position x_k by at most the counting band's far distance plus a tolerance of L/4, and
+//! behind it by at most L/4; one-to-one, in order. Manholes: recognised when a `manhole`
+//! line names it while the camera is truly within 3 m of it; else missed; other manhole
+//! lines are spurious.
+
+use crate::profile::Profile;
+use crate::source::read_truth;
+use crate::surveylog::{read_log, Record};
+use serde::Serialize;
+use std::path::Path;
+
+#[derive(Debug, Clone, Serialize)]
+pub struct EvalReport {
+    pub frames: usize,
+    pub joint_spacing_m: f64,
+    pub mae_m: f64,
+    pub mae_over_l: f64,
+    pub within_l_pct: f64,
+    pub max_error_m: f64,
+    pub joints_true: usize,
+    pub joints_counted: usize,
+    pub joint_tp: usize,
+    pub precision: f64,
+    pub recall: f64,
+    pub f1: f64,
+    pub manholes_passed: usize,
+    pub manholes_recognised: usize,
+    pub manholes_missed: Vec<String>,
+    pub manholes_spurious: usize,
+}
+
+fn true_joints(run: &Path, profile: &Profile) -> anyhow::Result<Vec<f64>> {
+    let p = run.join("truth_joints.csv");
+    if p.exists() {
+        let mut rdr = csv::Reader::from_path(&p)?;
+        let mut v = Vec::new();
+        for (i, r) in rdr.records().enumerate() {
+            let r = r?;
+            let z: f64 = r
+                .get(1)
+                .and_then(|s| s.trim().parse().ok())
+                .ok_or_else(|| anyhow::anyhow!("{}:{}: bad chainage_m", p.display(), i + 2))?;
+            v.push(z);
+        }
+        return Ok(v);
+    }
+    // Without a joint list, assume the profile's convention: every L from each manhole.
+    let mut rng = rand::rngs::mock::StepRng::new(0, 0);
+    Ok(crate::synth::joint_chainages(profile, 0.0, &mut rng))
+}
+
+pub fn evaluate(profile: &Profile, run: &Path, log: &Path) -> anyhow::Result<EvalReport> {
+    let truth = read_truth(&run.join("truth.csv"))?;
+    let contents = read_log(log)?;
+    let l = profile.pipe.joint_spacing_m.unwrap_or(1.0);
+    let mut est = vec![None; truth.len()];
+    let mut joints = Vec::new();
+    let mut manholes = Vec::new();
+    for r in &contents.records {
+        match r {
+            Record::Pose {
+                frame, chainage_m, ..
+            } => {
+                if let Some(e) = est.get_mut(*frame as usize) {
+                    *e = Some(*chainage_m);
+                }
+            }
+            Record::Joint { frame, .. } => joints.push(*frame as usize),
+            Record::Manhole { frame, id, .. } => manholes.push((*frame as usize, id.clone())),
+            _ => {}
+        }
+    }
+    let mut errs = Vec::new();
+    for (t, e) in truth.iter().zip(&est) {
+        if let Some(e) = e {
+            errs.push((t.chainage_m - e).abs());
+        }
+    }
+    if errs.is_empty() {
+        anyhow::bail!(
+            "{}: no pose lines match the frames of {}",
+            log.display(),
+            run.display()
+        );
+    }
+    let mae = errs.iter().sum::<f64>() / errs.len() as f64;
+    let within = errs.iter().filter(|e| **e <= l).count() as f64 / errs.len() as f64 * 100.0;
+    let max_err = errs.iter().cloned().fold(0.0, f64::max);
+
+    let x_min = truth.first().map_or(0.0, |t| t.chainage_m);
+    let x_max = truth
+        .iter()
+        .map(|t| t.chainage_m)
+        .fold(f64::NEG_INFINITY, f64::max);
+    let half_h = profile.camera.height as f64 / 2.0;
+    let band_far = profile.camera.fy * (profile.pipe.diameter_mm / 2000.0)
+        / (profile.detection.ring.band_frac[0] * half_h);
+    let tj: Vec<f64> = true_joints(run, profile)?
+        .into_iter()
+        .filter(|j| *j - band_far <= x_max && *j > x_min)
+        .collect();
+    let tol = 0.25 * l;
+    let mut next = 0;
+    let mut tp = 0;
+    for &f in &joints {
+        let Some(x) = truth.get(f).map(|t| t.chainage_m) else {
+            continue;
+        };
+        while next < tj.len() && tj[next] < x - tol {
+            next += 1;
+        }
+        if next < tj.len() && tj[next] - x <= band_far + tol {
+            tp += 1;
+            next += 1;
+        }
+    }
+    // Only joints the camera actually brought into the band count as true.
+    let joints_true = tj.iter().filter(|j| **j - band_far <= x_max).count();
+    let precision = if joints.is_empty() {
+        0.0
+    } else {
+        tp as f64 / joints.len() as f64
+    };
+    let recall = if joints_true == 0 {
+        1.0
+    } else {
+        tp as f64 / joints_true as f64
+    };
+    let f1 = if precision + recall > 0.0 {
+        2.0 * precision * recall / (precision + recall)
+    } else {
+        0.0
+    };
+
+    let passed: Vec<&crate::profile::Manhole> = profile
+        .manholes
+        .iter()
+        .filter(|m| m.chainage_m >= x_min - 0.5 && m.chainage_m <= x_max + 0.5)
+        .collect();
+    let mut recognised = 0;
+    let mut missed = Vec::new();
+    let mut used = vec![false; manholes.len()];
+    for m in &passed {
+        let hit = manholes.iter().enumerate().position(|(i, (f, id))| {
+            !used[i]
+                && *id == m.id
+                && truth
+                    .get(*f)
+                    .is_some_and(|t| (t.chainage_m - m.chainage_m).abs() <= 3.0)
+        });
+        match hit {
+            Some(i) => {
+                used[i] = true;
+                recognised += 1;
+            }
+            None => missed.push(m.id.clone()),
+        }
+    }
+    let spurious = used.iter().filter(|u| !**u).count();
+    Ok(EvalReport {
+        frames: truth.len(),
+        joint_spacing_m: l,
+        mae_m: mae,
+        mae_over_l: mae / l,
+        within_l_pct: within,
+        max_error_m: max_err,
+        joints_true,
+        joints_counted: joints.len(),
+        joint_tp: tp,
+        precision,
+        recall,
+        f1,
+        manholes_passed: passed.len(),
+        manholes_recognised: recognised,
+        manholes_missed: missed,
+        manholes_spurious: spurious,
+    })
+}
+
+impl EvalReport {
+    /// A table in the layout of the paper's Table 2.
+    pub fn table(&self, name: &str) -> String {
+        format!(
+            "| run | frames | recall | precision | F1 | MAE (m) | MAE/L | time within L (%) | max error (m) | manholes recognised / missed / spurious |\n|---|---|---|---|---|---|---|---|---|---|\n| {name} | {} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.1} | {:.2} | {} / {} / {} |\n",
+            self.frames,
+            self.recall,
+            self.precision,
+            self.f1,
+            self.mae_m,
+            self.mae_over_l,
+            self.within_l_pct,
+            self.max_error_m,
+            self.manholes_recognised,
+            self.manholes_missed.len(),
+            self.manholes_spurious
+        )
+    }
+}

@@ -1,0 +1,224 @@
+//! Perception: one frame in, what it shows out — is a joint ring in the counting band
+//! (J_k of Evans et al.) and where, does it look like a manhole chamber. Features are
+//! computed once per frame and shared by the joint and manhole stages. Knows nothing of
+//! chainage, odometry, logs or screens.
+
+pub mod features;
+pub mod hough;
+pub mod keypoints;
+pub mod manhole;
+pub mod model;
+pub mod ring;
+
+use crate::profile::{DetectorKind, Profile};
+use features::{FeatureExtractor, Features};
+use model::Model;
+use opencv::core::{Mat, Size};
+use opencv::prelude::*;
+pub use ring::Circle;
+
+/// Everything perception says about one frame.
+#[derive(Debug, Clone, Default)]
+pub struct FramePerception {
+    /// J_k: a joint ring lies in the counting band.
+    pub joint: bool,
+    /// The ring or fitted circle, in the working image's pixels (also when outside the band).
+    pub circle: Option<Circle>,
+    /// Distance ahead of the camera of the seen ring, from its radius (f·R/r), m.
+    pub ring_distance_m: Option<f64>,
+    pub features_kept: usize,
+    pub features_total: usize,
+    /// Linear SVM decision value (positive: manhole), when a manhole model is loaded.
+    pub manhole_score: Option<f64>,
+    /// The ring detector's own figures, when it ran.
+    pub ring: Option<ring::RingObservation>,
+}
+
+/// Image geometry at the working scale.
+#[derive(Debug, Clone, Copy)]
+pub struct Geometry {
+    pub width: i32,
+    pub height: i32,
+    pub fy: f64,
+    pub radius_m: f64,
+}
+
+pub struct Perceiver {
+    detector: DetectorKind,
+    geometry: Geometry,
+    band_px: (f64, f64),
+    ring: ring::RingDetector,
+    extractor: Option<FeatureExtractor>,
+    keypoints: Option<keypoints::KeypointJointDetector>,
+    hough: hough::HoughDetector,
+    manhole: Option<manhole::ManholeClassifier>,
+    grey: Mat,
+    work: Mat,
+    undistort: Option<(Mat, Mat)>,
+    centre_mask_frac: f64,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum PerceptionError {
+    #[error("model {model}: {message}")]
+    Model { model: String, message: String },
+    #[error("opencv: {0}")]
+    OpenCv(#[from] opencv::Error),
+}
+
+impl Perceiver {
+    pub fn new(
+        profile: &Profile,
+        model: Option<&Model>,
+        detector: DetectorKind,
+    ) -> Result<Perceiver, PerceptionError> {
+        let cam = &profile.camera;
+        let d = &profile.detection;
+        if let Some(m) = model {
+            m.check_compatible(profile)?;
+        }
+        let needs_features =
+            detector == DetectorKind::Keypoints || model.is_some_and(|m| m.manhole.is_some());
+        let extractor = if needs_features {
+            let ext = model.map_or(d.features.extractor, |m| m.extractor);
+            Some(FeatureExtractor::new(ext, d.features.max_features)?)
+        } else {
+            None
+        };
+        let keypoints = if detector == DetectorKind::Keypoints {
+            let m = model.ok_or_else(|| PerceptionError::Model {
+                model: "(none)".into(),
+                message: "the keypoints detector needs a trained model (--model); train one with `pipescout train`".into(),
+            })?;
+            Some(keypoints::KeypointJointDetector::new(
+                &d.keypoints,
+                &m.joint_keypoints,
+                m.extractor,
+            ))
+        } else {
+            None
+        };
+        let manhole = model
+            .and_then(|m| m.manhole.as_ref())
+            .map(manhole::ManholeClassifier::new);
+        let half_h = cam.height as f64 / 2.0;
+        let undistort = if d.features.undistort && cam.dist.iter().any(|v| *v != 0.0) {
+            Some(features::undistort_maps(cam)?)
+        } else {
+            None
+        };
+        Ok(Perceiver {
+            detector,
+            geometry: Geometry {
+                width: cam.width as i32,
+                height: cam.height as i32,
+                fy: cam.fy,
+                radius_m: profile.pipe.diameter_mm / 2000.0,
+            },
+            band_px: (d.ring.band_frac[0] * half_h, d.ring.band_frac[1] * half_h),
+            ring: ring::RingDetector::new(&d.ring),
+            extractor,
+            keypoints,
+            hough: hough::HoughDetector::new(&d.hough),
+            manhole,
+            grey: Mat::default(),
+            work: Mat::default(),
+            undistort,
+            centre_mask_frac: d.features.centre_mask_frac,
+        })
+    }
+
+    pub fn geometry(&self) -> Geometry {
+        self.geometry
+    }
+
+    /// Grey image at the profile camera's size (so intrinsics and thresholds apply).
+    pub fn prepare(&mut self, image: &Mat) -> opencv::Result<&Mat> {
+        if image.channels() == 3 {
+            opencv::imgproc::cvt_color_def(image, &mut self.work, opencv::imgproc::COLOR_BGR2GRAY)?;
+        } else {
+            image.copy_to(&mut self.work)?;
+        }
+        let want = Size::new(self.geometry.width, self.geometry.height);
+        if self.work.size()? != want {
+            opencv::imgproc::resize(
+                &self.work,
+                &mut self.grey,
+                want,
+                0.0,
+                0.0,
+                opencv::imgproc::INTER_AREA,
+            )?;
+        } else {
+            std::mem::swap(&mut self.grey, &mut self.work);
+        }
+        if let Some((m1, m2)) = &self.undistort {
+            opencv::imgproc::remap(
+                &self.grey,
+                &mut self.work,
+                m1,
+                m2,
+                opencv::imgproc::INTER_LINEAR,
+                opencv::core::BORDER_CONSTANT,
+                opencv::core::Scalar::default(),
+            )?;
+            std::mem::swap(&mut self.grey, &mut self.work);
+        }
+        Ok(&self.grey)
+    }
+
+    /// Features of the prepared image (centre-masked), when this perceiver uses any.
+    fn features(&mut self) -> opencv::Result<Option<Features>> {
+        match &mut self.extractor {
+            Some(ext) => Ok(Some(ext.extract(&self.grey, self.centre_mask_frac)?)),
+            None => Ok(None),
+        }
+    }
+
+    pub fn perceive(&mut self, image: &Mat) -> Result<FramePerception, PerceptionError> {
+        self.prepare(image)?;
+        let feats = self.features()?;
+        let mut out = FramePerception::default();
+        if let Some(f) = &feats {
+            out.features_total = f.len();
+        }
+        match self.detector {
+            DetectorKind::Ring => {
+                // Search from well inside the band so the next ring is seen early (for
+                // interpolation); only a ring inside the band counts as J_k.
+                let (lo, hi) = self.band_px;
+                let (near, far) = self.ring.detect_pair(&self.grey, lo * 0.5, lo, hi)?;
+                if let Some(obs) = near.or(far) {
+                    out.circle = Some(obs.circle);
+                    out.joint = near.is_some_and(|n| n.circle.r >= lo && n.circle.r <= hi);
+                    out.ring = Some(obs);
+                }
+            }
+            DetectorKind::Keypoints => {
+                if let (Some(det), Some(f)) = (&self.keypoints, &feats) {
+                    let (w, h) = (self.geometry.width as f64, self.geometry.height as f64);
+                    let r = det.detect(f, w, h);
+                    out.joint = r.joint;
+                    out.circle = r.circle;
+                    out.features_kept = r.kept;
+                }
+            }
+            DetectorKind::Hough => {
+                let (lo, hi) = self.band_px;
+                if let Some(c) = self.hough.detect(&self.grey, lo, hi)? {
+                    out.circle = Some(c);
+                    out.joint = true;
+                }
+            }
+        }
+        if let Some(c) = out.circle {
+            if c.r > 1.0 {
+                out.ring_distance_m = Some(self.geometry.fy * self.geometry.radius_m / c.r);
+            }
+        }
+        if let (Some(m), Some(f)) = (&self.manhole, &feats) {
+            out.manhole_score = Some(m.score(f, &self.grey)?);
+        }
+        Ok(out)
+    }
+}

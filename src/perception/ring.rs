@@ -1,0 +1,366 @@
+//! The product's joint detector: a pipe joint is a ring about the pipe's axis, so it shows
+//! as an intensity dip (the gap) or bump (mortar, sealing ring) at one radius in most
+//! directions around the vanishing point. Wall texture, whatever the pipe is made of, puts
+//! its dips at random radii. So: unwrap the image to polar form around the dark centre,
+//! take a relative (log) radial band-pass in each angular sector, and look for the radius
+//! where the most sectors agree; then fit a circle to the agreeing dips and keep it only
+//! if they really lie on one. No training, no look-specific thresholds: contrasts are
+//! measured against each sector's own noise.
+
+use crate::profile::RingParams;
+use opencv::core::{Mat, Point2f, Size};
+use opencv::prelude::*;
+
+/// A fitted circle in image pixels.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Circle {
+    pub cx: f64,
+    pub cy: f64,
+    pub r: f64,
+}
+
+/// What the ring detector saw in one frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RingObservation {
+    pub circle: Circle,
+    /// Fraction of sectors (longest contiguous run) that agree on the ring.
+    pub coherence: f64,
+    /// Median contrast of the agreeing sectors, in units of their noise.
+    pub contrast: f64,
+    /// Circle-fit residual, pixels.
+    pub residual_px: f64,
+}
+
+pub struct RingDetector {
+    params: RingParams,
+    angle_rows: i32,
+    polar: Mat,
+    small: Mat,
+    vp: (f64, f64),
+}
+
+const ROWS_PER_SECTOR: i32 = 8;
+
+impl RingDetector {
+    pub fn new(params: &RingParams) -> RingDetector {
+        RingDetector {
+            params: params.clone(),
+            angle_rows: params.sectors as i32 * ROWS_PER_SECTOR,
+            polar: Mat::default(),
+            small: Mat::default(),
+            vp: (0.0, 0.0),
+        }
+    }
+
+    /// Where the pipe goes: the weighted centroid of the darkest part of a tiny copy.
+    pub fn vanishing_point(&mut self, grey: &Mat) -> opencv::Result<(f64, f64)> {
+        let (w, h) = (grey.cols(), grey.rows());
+        opencv::imgproc::resize(
+            grey,
+            &mut self.small,
+            Size::new(40, 30),
+            0.0,
+            0.0,
+            opencv::imgproc::INTER_AREA,
+        )?;
+        let data = self.small.data_bytes()?;
+        let (mut lo, mut hi) = (255u8, 0u8);
+        for &v in data {
+            lo = lo.min(v);
+            hi = hi.max(v);
+        }
+        let cut = lo as f64 + 0.12 * (hi as f64 - lo as f64);
+        let (mut sx, mut sy, mut sw) = (0.0, 0.0, 0.0);
+        for (i, &v) in data.iter().enumerate() {
+            let v = v as f64;
+            if v <= cut {
+                let wgt = (cut - v + 1.0).powi(2);
+                sx += wgt * ((i % 40) as f64 + 0.5);
+                sy += wgt * ((i / 40) as f64 + 0.5);
+                sw += wgt;
+            }
+        }
+        if sw == 0.0 {
+            return Ok((w as f64 / 2.0, h as f64 / 2.0));
+        }
+        Ok((sx / sw * w as f64 / 40.0, sy / sw * h as f64 / 30.0))
+    }
+
+    /// Find the best ring whose radius lies in `[r_lo, r_hi]` pixels.
+    /// The best ring in the counting band `[r_lo, r_hi]` and, separately, the best ring
+    /// further away (radius in `[r_far, r_lo)`), which is the next joint coming.
+    pub fn detect_pair(
+        &mut self,
+        grey: &Mat,
+        r_far: f64,
+        r_lo: f64,
+        r_hi: f64,
+    ) -> opencv::Result<(Option<RingObservation>, Option<RingObservation>)> {
+        let near = self.detect(grey, r_lo, r_hi)?;
+        let (cx, cy) = self.vp;
+        let far = self.detect_about(grey, cx, cy, r_far, r_lo, 0.12)?;
+        Ok((near, far))
+    }
+
+    pub fn detect(
+        &mut self,
+        grey: &Mat,
+        r_lo: f64,
+        r_hi: f64,
+    ) -> opencv::Result<Option<RingObservation>> {
+        let (cx, cy) = self.vanishing_point(grey)?;
+        self.vp = (cx, cy);
+        let first = self.detect_about(grey, cx, cy, r_lo, r_hi, 0.12)?;
+        // The camera is rarely on the pipe's axis, so a near ring is not centred on the
+        // vanishing point: look again about the fitted centre, with a tighter tolerance.
+        let Some(f) = first else { return Ok(None) };
+        let second = self.detect_about(grey, f.circle.cx, f.circle.cy, r_lo, r_hi, 0.06)?;
+        Ok(match second {
+            Some(s) if s.coherence >= f.coherence => Some(s),
+            _ => Some(f),
+        })
+    }
+
+    fn detect_about(
+        &mut self,
+        grey: &Mat,
+        cx: f64,
+        cy: f64,
+        r_lo: f64,
+        r_hi: f64,
+        tol: f64,
+    ) -> opencv::Result<Option<RingObservation>> {
+        let r_max = r_hi * 1.25;
+        let nr = r_max.ceil() as i32;
+        opencv::imgproc::warp_polar(
+            grey,
+            &mut self.polar,
+            Size::new(nr, self.angle_rows),
+            Point2f::new(cx as f32, cy as f32),
+            r_max,
+            opencv::imgproc::INTER_LINEAR | opencv::imgproc::WARP_POLAR_LINEAR,
+        )?;
+        let s = self.params.sectors as usize;
+        let nr = nr as usize;
+        let data = self.polar.data_bytes()?;
+        // Sector profiles of log intensity (brightness-invariant contrast under lamp falloff).
+        let mut prof = vec![0f32; s * nr];
+        for row in 0..self.angle_rows as usize {
+            let sec = row / ROWS_PER_SECTOR as usize;
+            let line = &data[row * nr..(row + 1) * nr];
+            for (r, &v) in line.iter().enumerate() {
+                prof[sec * nr + r] += v as f32;
+            }
+        }
+        let lut: Vec<f32> = (0..=(255 * ROWS_PER_SECTOR) as usize)
+            .map(|v| (1.0 + v as f32 / ROWS_PER_SECTOR as f32).ln())
+            .collect();
+        for v in prof.iter_mut() {
+            *v = lut[*v as usize];
+        }
+        // Band-pass: value minus the mean of its neighbours at ±3 px (a dip is negative).
+        let lo = (r_lo.floor() as usize).max(4);
+        let hi = (r_hi.ceil() as usize).min(nr.saturating_sub(4));
+        if hi <= lo + 2 {
+            return Ok(None);
+        }
+        let mut z = vec![0f32; s * nr];
+        // Noise is measured where rings are looked for, not in the dark far pipe.
+        let noise_lo = ((lo as f64) * 0.8) as usize;
+        let mut scratch = Vec::with_capacity(nr);
+        for sec in 0..s {
+            let p = &prof[sec * nr..(sec + 1) * nr];
+            scratch.clear();
+            for r in 3..nr - 3 {
+                let d = p[r] - 0.25 * (p[r - 3] + p[r - 2] + p[r + 2] + p[r + 3]);
+                z[sec * nr + r] = d;
+                if r >= noise_lo {
+                    scratch.push(d.abs());
+                }
+            }
+            // Robust noise of this sector: median absolute response.
+            let mid = scratch.len() / 2;
+            let mad = if scratch.is_empty() {
+                1.0
+            } else {
+                *scratch.select_nth_unstable_by(mid, |a, b| a.total_cmp(b)).1
+            };
+            let sigma = (1.4826 * mad).max(1e-3);
+            for r in 3..nr - 3 {
+                z[sec * nr + r] /= sigma;
+            }
+        }
+        let mut best: Option<RingObservation> = None;
+        for polarity in [-1.0f32, 1.0] {
+            if let Some(obs) = self.best_ring(&z, s, nr, lo, hi, polarity, cx, cy, tol) {
+                if best.is_none_or(|b| obs.coherence > b.coherence) {
+                    best = Some(obs);
+                }
+            }
+        }
+        Ok(best)
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn best_ring(
+        &self,
+        z: &[f32],
+        s: usize,
+        nr: usize,
+        lo: usize,
+        hi: usize,
+        polarity: f32,
+        cx: f64,
+        cy: f64,
+        tol: f64,
+    ) -> Option<RingObservation> {
+        let k = self.params.min_contrast as f32;
+        // Per sector, prefix counts of "strong response of this polarity" for O(1) window tests.
+        let mut prefix = vec![0u16; s * (nr + 1)];
+        for sec in 0..s {
+            for r in 0..nr {
+                let hit = (z[sec * nr + r] * polarity >= k) as u16;
+                prefix[sec * (nr + 1) + r + 1] = prefix[sec * (nr + 1) + r] + hit;
+            }
+        }
+        // An eccentric camera makes a ring's radius wobble with angle: allow ±tol.
+        let mut best_r = 0;
+        let mut best_run = 0usize;
+        let mut agree = vec![false; s];
+        for r in lo..=hi {
+            let a = ((r as f64) * (1.0 - tol)).floor() as usize;
+            let b = (((r as f64) * (1.0 + tol)).ceil() as usize).min(nr - 1);
+            for (sec, ag) in agree.iter_mut().enumerate() {
+                let base = sec * (nr + 1);
+                *ag = prefix[base + b + 1] > prefix[base + a];
+            }
+            let run = longest_circular_run(&agree);
+            if run > best_run {
+                best_run = run;
+                best_r = r;
+            }
+        }
+        let coherence = best_run as f64 / s as f64;
+        if coherence < self.params.min_coherence {
+            return None;
+        }
+        // Points: in each sector, the strongest response near best_r.
+        let a = ((best_r as f64) * (1.0 - tol)).floor() as usize;
+        let b = (((best_r as f64) * (1.0 + tol)).ceil() as usize).min(nr - 1);
+        let mut pts = Vec::with_capacity(s);
+        let mut contrasts = Vec::with_capacity(s);
+        for sec in 0..s {
+            let (mut bz, mut br) = (0f32, 0usize);
+            for r in a..=b {
+                let v = z[sec * nr + r] * polarity;
+                if v > bz {
+                    bz = v;
+                    br = r;
+                }
+            }
+            if bz >= k {
+                let ang = (sec as f64 + 0.5) / s as f64 * std::f64::consts::TAU;
+                pts.push((cx + br as f64 * ang.cos(), cy + br as f64 * ang.sin()));
+                contrasts.push(bz);
+            }
+        }
+        let circle = fit_circle(&pts)?;
+        let residual = (pts
+            .iter()
+            .map(|(x, y)| {
+                let d = ((x - circle.cx).powi(2) + (y - circle.cy).powi(2)).sqrt() - circle.r;
+                d * d
+            })
+            .sum::<f64>()
+            / pts.len() as f64)
+            .sqrt();
+        let mid = contrasts.len() / 2;
+        let contrast = *contrasts
+            .select_nth_unstable_by(mid, |a, b| a.total_cmp(b))
+            .1 as f64;
+        if residual > (0.06 * circle.r).max(2.5) {
+            return None;
+        }
+        Some(RingObservation {
+            circle,
+            coherence,
+            contrast,
+            residual_px: residual,
+        })
+    }
+}
+
+fn longest_circular_run(v: &[bool]) -> usize {
+    let n = v.len();
+    if v.iter().all(|&b| b) {
+        return n;
+    }
+    let mut best = 0;
+    let mut cur = 0;
+    for i in 0..2 * n {
+        if v[i % n] {
+            cur += 1;
+            best = best.max(cur.min(n));
+        } else {
+            cur = 0;
+        }
+    }
+    best
+}
+
+/// Algebraic (Kåsa) least-squares circle fit.
+pub fn fit_circle(pts: &[(f64, f64)]) -> Option<Circle> {
+    if pts.len() < 3 {
+        return None;
+    }
+    let n = pts.len() as f64;
+    let (mx, my) = pts.iter().fold((0.0, 0.0), |(a, b), (x, y)| (a + x, b + y));
+    let (mx, my) = (mx / n, my / n);
+    let (mut suu, mut svv, mut suv, mut suuu, mut svvv, mut suvv, mut svuu) =
+        (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+    for (x, y) in pts {
+        let (u, v) = (x - mx, y - my);
+        suu += u * u;
+        svv += v * v;
+        suv += u * v;
+        suuu += u * u * u;
+        svvv += v * v * v;
+        suvv += u * v * v;
+        svuu += v * u * u;
+    }
+    let m = nalgebra::Matrix2::new(suu, suv, suv, svv);
+    let rhs = nalgebra::Vector2::new(0.5 * (suuu + suvv), 0.5 * (svvv + svuu));
+    let sol = m.lu().solve(&rhs)?;
+    let r = (sol[0] * sol[0] + sol[1] * sol[1] + (suu + svv) / n).sqrt();
+    r.is_finite().then_some(Circle {
+        cx: sol[0] + mx,
+        cy: sol[1] + my,
+        r,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn circle_fit_recovers_a_known_circle() {
+        let pts: Vec<_> = (0..20)
+            .map(|i| {
+                let a = i as f64 * 0.3;
+                (100.0 + 40.0 * a.cos(), 80.0 + 40.0 * a.sin())
+            })
+            .collect();
+        let c = fit_circle(&pts).unwrap();
+        assert!(
+            (c.cx - 100.0).abs() < 1e-6 && (c.cy - 80.0).abs() < 1e-6 && (c.r - 40.0).abs() < 1e-6
+        );
+    }
+
+    #[test]
+    fn circular_run_wraps_around() {
+        assert_eq!(longest_circular_run(&[true, false, false, true, true]), 3);
+        assert_eq!(longest_circular_run(&[true, true]), 2);
+        assert_eq!(longest_circular_run(&[false, false]), 0);
+    }
+}
