@@ -13,3 +13,4 @@ pub mod source;
 pub mod survey;
 pub mod surveylog;
 pub mod synth;
+pub mod train;

@@ -69,6 +69,17 @@ enum Command {
         #[arg(long)]
         record: Option<PathBuf>,
     },
+    /// Train the joint keypoints and the manhole classifier from labelled runs.
+    Train {
+        #[arg(long)]
+        profile: PathBuf,
+        #[arg(long = "run", required = true)]
+        runs: Vec<PathBuf>,
+        #[arg(long)]
+        out: PathBuf,
+        #[arg(long, default_value_t = 7)]
+        seed: u64,
+    },
     /// Score a survey log against a run's ground truth (MAE, % within L, joint F1, manholes).
     Eval {
         #[arg(long)]
@@ -205,6 +216,21 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 record,
             })?;
             cmd::survey::print_summary(&summary, &log);
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Train {
+            profile,
+            runs,
+            out,
+            seed,
+        } => {
+            let profile = cmd::load_profile(Some(&profile))?;
+            let report = pipescout::train::train(&profile, &runs, seed)?;
+            for m in &report.messages {
+                eprintln!("{m}");
+            }
+            report.model.save(&out)?;
+            eprintln!("model written to {}", out.display());
             Ok(ExitCode::SUCCESS)
         }
         Command::Eval {

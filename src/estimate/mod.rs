@@ -131,6 +131,7 @@ impl Estimator {
         if !self.started {
             self.started = true;
             evidence = Evidence::Origin;
+            self.last_joint_cam = Some((ob.t_s, self.x));
             if let Some(o) = ob.odometry_m {
                 self.anchor = Some((self.x, o));
                 self.last_joint_odo = Some(o);
@@ -187,6 +188,9 @@ impl Estimator {
                     self.seg_joints += 1;
                     self.count += 1;
                     self.last_joint_odo = Some(lo + l / self.scale);
+                    if let Some((t0, x0)) = self.last_joint_cam {
+                        self.last_joint_cam = Some((t0, x0 + l));
+                    }
                     records.push(Record::Joint {
                         frame: ob.frame,
                         t_s: ob.t_s,
@@ -232,6 +236,35 @@ impl Estimator {
         (est, records)
     }
 
+    /// The joint after `k` more joints from the current count, rolling over into the next
+    /// segment past a manhole: (segment, joints counted in it, chainage).
+    fn joint_ahead(&self, k: u32, l: f64) -> Option<(usize, u32, f64)> {
+        let (mut seg, mut n) = (self.seg, self.seg_joints);
+        let mut start = self.seg_start_m;
+        let mut j = start;
+        for _ in 0..k {
+            j = start + (n + 1) as f64 * l;
+            n += 1;
+            let down = self
+                .mh
+                .chainage
+                .get(seg + 1)
+                .copied()
+                .unwrap_or(f64::INFINITY);
+            if j > down - 0.3 {
+                // Past the segment's last joint: through the chamber into the next segment.
+                if seg + 2 >= self.mh.chainage.len() {
+                    return None;
+                }
+                seg += 1;
+                start = self.mh.chainage[seg];
+                n = 1;
+                j = start + l;
+            }
+        }
+        Some((seg, n, j))
+    }
+
     fn place_joint(
         &mut self,
         ob: &Observation,
@@ -251,23 +284,83 @@ impl Estimator {
                 ));
             }
         }
+        let tol = self.profile.estimator.joint_agreement_frac;
         let j = match l {
-            Some(l) => self.seg_start_m + (self.seg_joints + 1) as f64 * l,
+            Some(l) => {
+                let (seg, n, j) = match odo_x {
+                    // Odometry says where we are: take the joint (this one or, if one was
+                    // missed, the one after) that puts the camera where odometry does.
+                    Some(xo) => {
+                        let mut pick = None;
+                        for k in 1..=2 {
+                            if let Some(c) = self.joint_ahead(k, l) {
+                                if (c.2 - delta - xo).abs() <= tol * l {
+                                    pick = Some((k, c));
+                                    break;
+                                }
+                            }
+                        }
+                        let Some((k, c)) = pick else {
+                            return Err(format!(
+                                "a joint here would put the camera at {:.2} m, odometry says {xo:.2} m",
+                                self.joint_ahead(1, l).map_or(f64::NAN, |c| c.2 - delta)
+                            ));
+                        };
+                        if k == 2 {
+                            if let Some(m) = self.joint_ahead(1, l) {
+                                self.count += 1;
+                                out.push(Record::Joint {
+                                    frame: ob.frame,
+                                    t_s: ob.t_s,
+                                    chainage_m: round3(m.2),
+                                    count: self.count,
+                                    how: Some("inserted".into()),
+                                });
+                            }
+                        }
+                        c
+                    }
+                    None => {
+                        let c = self.joint_ahead(1, l).ok_or_else(|| {
+                            "a joint here would pass the last manhole".to_string()
+                        })?;
+                        // Vision only: the robot cannot have gone further than its top speed
+                        // allows since the last fix.
+                        if let Some((t0, x0)) = self.last_joint_cam {
+                            let reach =
+                                x0 + self.profile.estimator.max_speed_m_s * (ob.t_s - t0) + tol * l;
+                            if c.2 - delta > reach {
+                                return Err(format!(
+                                    "a joint here would put the camera at {:.2} m, beyond reach ({reach:.2} m) since the last fix",
+                                    c.2 - delta
+                                ));
+                            }
+                        }
+                        c
+                    }
+                };
+                self.seg = seg;
+                self.seg_start_m = self
+                    .mh
+                    .chainage
+                    .get(seg)
+                    .copied()
+                    .unwrap_or(self.seg_start_m);
+                self.seg_joints = n - 1;
+                j
+            }
             None => odo_x.unwrap_or(self.x) + delta,
         };
-        if j > self.downstream_m() - 0.3 {
-            return Err(format!(
-                "a joint at {j:.2} m would pass the next manhole; waiting for it"
-            ));
-        }
         let cam = j - delta;
         if let (Some(o), Some(lo)) = (ob.odometry_m, self.last_joint_odo) {
             let raw = o - lo;
             if let Some(l) = l {
                 // Joints give the scale, odometry the fine position between them.
-                if self.seg_joints > 0 && raw > 0.2 * l {
-                    let s = (l / raw).clamp(0.6, 1.6);
-                    self.scale = 0.6 * self.scale + 0.4 * s;
+                if let Some((_, x0)) = self.last_joint_cam {
+                    if raw > 0.5 * l && cam > x0 {
+                        let s = ((cam - x0) / raw).clamp(0.6, 1.6);
+                        self.scale = 0.6 * self.scale + 0.4 * s;
+                    }
                 }
             } else if self.count > 0 && raw > 0.05 {
                 self.odo_intervals.push(raw);
@@ -298,8 +391,12 @@ impl Estimator {
             self.last_joint_odo = Some(o);
         }
         self.last_joint_cam = Some((ob.t_s, cam));
+        let pos = out
+            .iter()
+            .take_while(|r| matches!(r, Record::Joint { .. }))
+            .count();
         out.insert(
-            0,
+            pos,
             Record::Joint {
                 frame: ob.frame,
                 t_s: ob.t_s,
@@ -369,7 +466,7 @@ impl Estimator {
             self.anchor = Some((target, o));
             self.last_joint_odo = Some(o);
         }
-        self.last_joint_cam = None;
+        self.last_joint_cam = Some((ob.t_s, target));
         Some(Record::Manhole {
             frame: ob.frame,
             t_s: ob.t_s,

@@ -43,6 +43,28 @@ pub struct Geometry {
     pub radius_m: f64,
 }
 
+/// Grey at the working size `width × height` (the profile camera's), via `scratch`.
+pub fn to_working_grey(
+    image: &Mat,
+    width: i32,
+    height: i32,
+    scratch: &mut Mat,
+    grey: &mut Mat,
+) -> opencv::Result<()> {
+    if image.channels() == 3 {
+        opencv::imgproc::cvt_color_def(image, scratch, opencv::imgproc::COLOR_BGR2GRAY)?;
+    } else {
+        image.copy_to(scratch)?;
+    }
+    let want = Size::new(width, height);
+    if scratch.size()? != want {
+        opencv::imgproc::resize(scratch, grey, want, 0.0, 0.0, opencv::imgproc::INTER_AREA)?;
+    } else {
+        std::mem::swap(grey, scratch);
+    }
+    Ok(())
+}
+
 pub struct Perceiver {
     detector: DetectorKind,
     geometry: Geometry,

@@ -259,7 +259,7 @@ impl Default for RingParams {
         RingParams {
             sectors: 32,
             radial_bins: 96,
-            min_coherence: 0.55,
+            min_coherence: 0.35,
             min_contrast: 3.0,
             band_frac: [0.45, 0.95],
         }
@@ -326,6 +326,11 @@ pub struct EstimatorParams {
     pub missed_joint_frac: f64,
     /// Use the joint ring's image radius to interpolate between joints when there is no odometry.
     pub ring_interpolation: bool,
+    /// A joint is accepted when the camera position it implies agrees with odometry
+    /// within this fraction of L.
+    pub joint_agreement_frac: f64,
+    /// Top speed of the robot: bounds how far it can have gone between fixes (vision only).
+    pub max_speed_m_s: f64,
 }
 impl Default for EstimatorParams {
     fn default() -> Self {
@@ -333,6 +338,8 @@ impl Default for EstimatorParams {
             min_joint_gap_frac: 0.5,
             missed_joint_frac: 1.6,
             ring_interpolation: true,
+            joint_agreement_frac: 0.45,
+            max_speed_m_s: 0.6,
         }
     }
 }
