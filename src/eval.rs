@@ -5,7 +5,8 @@
 //! position x_k by at most the counting band's far distance plus a tolerance of L/4, and
 //! behind it by at most L/4; one-to-one, in order. Manholes: recognised when a `manhole`
 //! line names it while the camera is truly within 3 m of it; else missed; other manhole
-//! lines are spurious.
+//! lines are spurious. The manhole the survey starts in is known, not recognised, and is
+//! not scored.
 
 use crate::profile::Profile;
 use crate::source::read_truth;
@@ -139,7 +140,7 @@ pub fn evaluate(profile: &Profile, run: &Path, log: &Path) -> anyhow::Result<Eva
     let passed: Vec<&crate::profile::Manhole> = profile
         .manholes
         .iter()
-        .filter(|m| m.chainage_m >= x_min - 0.5 && m.chainage_m <= x_max + 0.5)
+        .filter(|m| m.chainage_m > x_min + 1.0 && m.chainage_m <= x_max + 0.5)
         .collect();
     let mut recognised = 0;
     let mut missed = Vec::new();

@@ -132,6 +132,21 @@ impl Estimator {
             self.started = true;
             evidence = Evidence::Origin;
             self.last_joint_cam = Some((ob.t_s, self.x));
+            let start_mh = self
+                .mh
+                .chainage
+                .iter()
+                .position(|c| (c - self.x).abs() < 0.5);
+            if let Some(i) = start_mh {
+                // The robot is put in at this manhole: it is known, not recognised.
+                self.last_manhole = Some(i);
+            }
+            records.push(Record::Origin {
+                frame: ob.frame,
+                t_s: ob.t_s,
+                chainage_m: round3(self.x),
+                manhole: start_mh.map(|i| self.mh.ids[i].clone()),
+            });
             if let Some(o) = ob.odometry_m {
                 self.anchor = Some((self.x, o));
                 self.last_joint_odo = Some(o);
@@ -442,20 +457,15 @@ impl Estimator {
         let tol = self.profile.detection.manhole.snap_tolerance_m;
         let lead = self.profile.detection.manhole.lead_m;
         let idx = (0..self.mh.chainage.len())
-            .filter(|&i| Some(i) != self.last_manhole && self.last_manhole.is_none_or(|m| i > m))
+            // Only manholes ahead of the last one passed: the robot surveys one way.
+            .filter(|&i| self.last_manhole.is_none_or(|m| i > m))
             .filter(|&i| (self.mh.chainage[i] - lead - self.x).abs() <= tol)
             .min_by(|&a, &b| {
                 (self.mh.chainage[a] - self.x)
                     .abs()
                     .total_cmp(&(self.mh.chainage[b] - self.x).abs())
             })?;
-        let mh = self.mh.chainage[idx];
-        // At the start the robot sits in the first chamber: it is where it is.
-        let target = if idx == 0 && (self.x - self.profile.start_chainage_m()).abs() < 1.5 {
-            self.x
-        } else {
-            mh - lead
-        };
+        let target = self.mh.chainage[idx] - lead;
         let correction = target - self.x;
         self.x = target;
         self.last_manhole = Some(idx);

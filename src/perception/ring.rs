@@ -234,7 +234,11 @@ impl RingDetector {
                 let base = sec * (nr + 1);
                 *ag = prefix[base + b + 1] > prefix[base + a];
             }
-            let run = longest_circular_run(&agree);
+            let run = if self.params.contiguous {
+                longest_circular_run(&agree)
+            } else {
+                agree.iter().filter(|a| **a).count()
+            };
             if run > best_run {
                 best_run = run;
                 best_r = r;

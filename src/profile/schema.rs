@@ -253,6 +253,9 @@ pub struct RingParams {
     pub min_contrast: f64,
     /// Radius band, as fractions of the image half-height, where a joint is counted.
     pub band_frac: [f64; 2],
+    /// Count only the longest run of agreeing sectors (else all of them: joints hidden in
+    /// places by flow or debris show as several arcs).
+    pub contiguous: bool,
 }
 impl Default for RingParams {
     fn default() -> Self {
@@ -262,6 +265,7 @@ impl Default for RingParams {
             min_coherence: 0.35,
             min_contrast: 3.0,
             band_frac: [0.45, 0.95],
+            contiguous: true,
         }
     }
 }

@@ -67,6 +67,14 @@ pub enum Record {
         #[serde(default, skip_serializing_if = "Option::is_none")]
         how: Option<String>,
     },
+    /// Where the survey starts: the start node (a manhole) or a given chainage.
+    Origin {
+        frame: u64,
+        t_s: f64,
+        chainage_m: f64,
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        manhole: Option<String>,
+    },
     JointRejected {
         frame: u64,
         t_s: f64,
