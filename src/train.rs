@@ -11,8 +11,8 @@ use crate::perception::to_working_grey;
 use crate::profile::Profile;
 use crate::source::{read_labels, FrameSource, RunDirSource};
 use anyhow::{bail, Context, Result};
-use opencv::core::{Mat, TermCriteria, Vector};
-use opencv::ml::{SVMTrait, SVMTraitConst, StatModelTrait, StatModelTraitConst};
+use opencv::core::{Mat, TermCriteria};
+use opencv::ml::{SVMTrait, SVMTraitConst, StatModelTrait};
 use opencv::prelude::*;
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
@@ -254,9 +254,11 @@ pub fn train(profile: &Profile, runs: &[PathBuf], seed: u64) -> Result<TrainRepo
         let k = d.manhole.vocabulary as usize;
         let vocab = kmeans(&all_rows, dim, k, seed + 1)?;
         let maxf = d.features.max_features as usize;
+        let search =
+            crate::perception::features::SearchCentres::new(vocab.k, vocab.dim, &vocab.data);
         let x: Vec<Vec<f32>> = samples
             .iter()
-            .map(|(f, g, _)| frame_vector(f, g, &vocab.data, k, maxf))
+            .map(|(f, g, _)| frame_vector(f, g, &search, maxf))
             .collect::<opencv::Result<_>>()?;
         let y: Vec<i32> = samples.iter().map(|s| if s.2 { 1 } else { -1 }).collect();
         // 10-fold cross-validation, folds drawn with the seeded generator.

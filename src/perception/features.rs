@@ -16,6 +16,10 @@ pub struct Features {
     /// Row-major descriptors, `dim` floats a feature.
     pub descriptors: Vec<f32>,
     pub dim: usize,
+    /// For binary descriptors (ORB, AKAZE): the same bits packed, `words` u64 a feature, so
+    /// nearest-centre search is a few popcounts instead of hundreds of float products.
+    pub packed: Vec<u64>,
+    pub words: usize,
 }
 
 impl Features {
@@ -115,12 +119,16 @@ impl FeatureExtractor {
             out.points.push((p.x, p.y));
             if binary {
                 let row = self.desc.at_row::<u8>(i as i32)?;
-                for byte in row {
+                out.words = cols.div_ceil(8);
+                let mut packed = vec![0u64; out.words];
+                for (bi, byte) in row.iter().enumerate() {
+                    packed[bi / 8] |= (*byte as u64) << ((bi % 8) * 8);
                     for b in 0..8 {
                         out.descriptors
                             .push(if byte >> b & 1 == 1 { bit_scale } else { 0.0 });
                     }
                 }
+                out.packed.extend_from_slice(&packed);
             } else {
                 let row = self.desc.at_row::<f32>(i as i32)?;
                 let norm = row.iter().map(|v| v * v).sum::<f32>().sqrt().max(1e-9);
@@ -128,6 +136,66 @@ impl FeatureExtractor {
             }
         }
         Ok(out)
+    }
+}
+
+/// Cluster centres ready for fast search: as floats, and for binary descriptors also
+/// binarised (the k-majority centre) and packed like [`Features::packed`].
+#[derive(Debug, Clone, Default)]
+pub struct SearchCentres {
+    pub k: usize,
+    pub dim: usize,
+    pub data: Vec<f32>,
+    packed: Vec<u64>,
+    words: usize,
+    /// Squared distance of one differing bit (binary descriptors), to report distances in
+    /// the same units as the float metric.
+    bit_d2: f32,
+}
+
+impl SearchCentres {
+    pub fn new(k: usize, dim: usize, data: &[f32]) -> SearchCentres {
+        let mut c = SearchCentres {
+            k,
+            dim,
+            data: data.to_vec(),
+            ..Default::default()
+        };
+        // Binary descriptors were unpacked to {0, s} with s = 1/sqrt(bits/2); float ones
+        // are unit vectors and have components well above s for 256 and more dimensions.
+        let s = 1.0 / ((dim.max(1) as f32) / 2.0).sqrt();
+        let binary =
+            dim >= 256 && dim % 64 == 0 && data.iter().all(|v| *v >= -1e-6 && *v <= s + 1e-6);
+        if binary {
+            c.words = dim / 64;
+            c.bit_d2 = s * s;
+            for row in data.chunks_exact(dim) {
+                let mut w = vec![0u64; c.words];
+                for (i, v) in row.iter().enumerate() {
+                    if *v > s / 2.0 {
+                        w[i / 64] |= 1u64 << (i % 64);
+                    }
+                }
+                c.packed.extend_from_slice(&w);
+            }
+        }
+        c
+    }
+
+    /// Index and squared distance of the centre nearest to feature `i` of `f`.
+    pub fn nearest(&self, f: &Features, i: usize) -> (usize, f32) {
+        if self.words > 0 && f.words == self.words {
+            let q = &f.packed[i * f.words..(i + 1) * f.words];
+            let mut best = (0, u32::MAX);
+            for (ci, c) in self.packed.chunks_exact(self.words).enumerate() {
+                let h: u32 = q.iter().zip(c).map(|(a, b)| (a ^ b).count_ones()).sum();
+                if h < best.1 {
+                    best = (ci, h);
+                }
+            }
+            return (best.0, best.1 as f32 * self.bit_d2);
+        }
+        nearest(f.row(i), &self.data, self.dim)
     }
 }
 

@@ -2,14 +2,14 @@
 //! keypoint, and if at least γ remain, fit a circle by mean centre and mean radius and
 //! accept it when the centre is within δ1 of the image centre and the radius within δ2.
 
-use super::features::{nearest, Features};
+use super::features::{Features, SearchCentres};
 use super::model::Centres;
 use super::ring::Circle;
 use crate::profile::{Extractor, KeypointParams};
 
 pub struct KeypointJointDetector {
     params: KeypointParams,
-    centres: Centres,
+    centres: SearchCentres,
     _extractor: Extractor,
 }
 
@@ -27,7 +27,7 @@ impl KeypointJointDetector {
     ) -> KeypointJointDetector {
         KeypointJointDetector {
             params: params.clone(),
-            centres: centres.clone(),
+            centres: SearchCentres::new(centres.k, centres.dim, &centres.data),
             _extractor: extractor,
         }
     }
@@ -35,9 +35,7 @@ impl KeypointJointDetector {
     pub fn detect(&self, f: &Features, width: f64, height: f64) -> KeypointResult {
         let beta2 = (self.params.beta * self.params.beta) as f32;
         let kept: Vec<(f32, f32)> = (0..f.len())
-            .filter(|&i| {
-                self.centres.dim == f.dim && nearest(f.row(i), &self.centres.data, f.dim).1 <= beta2
-            })
+            .filter(|&i| self.centres.dim == f.dim && self.centres.nearest(f, i).1 <= beta2)
             .map(|i| f.points[i])
             .collect();
         let mut res = KeypointResult {

@@ -3,13 +3,14 @@
 //! (w·x + b). A few global image statistics ride along with the histogram: a chamber is
 //! brighter-walled, wider and less ring-like than a pipe, whatever the pipe is made of.
 
-use super::features::{nearest, Features};
+use super::features::{Features, SearchCentres};
 use super::model::ManholeModel;
 use opencv::core::Mat;
 use opencv::prelude::*;
 
 pub struct ManholeClassifier {
     model: ManholeModel,
+    vocab: SearchCentres,
 }
 
 /// Number of global statistics appended to the histogram.
@@ -19,14 +20,14 @@ pub const GLOBALS: usize = 4;
 pub fn frame_vector(
     f: &Features,
     grey: &Mat,
-    vocab: &[f32],
-    words: usize,
+    vocab: &SearchCentres,
     max_features: usize,
 ) -> opencv::Result<Vec<f32>> {
+    let words = vocab.k;
     let mut x = vec![0f32; words + GLOBALS];
-    if f.dim > 0 && !vocab.is_empty() {
+    if f.dim > 0 && f.dim == vocab.dim {
         for i in 0..f.len() {
-            let (w, _) = nearest(f.row(i), vocab, f.dim);
+            let (w, _) = vocab.nearest(f, i);
             x[w] += 1.0;
         }
     }
@@ -49,14 +50,16 @@ pub fn frame_vector(
 
 impl ManholeClassifier {
     pub fn new(model: &ManholeModel) -> ManholeClassifier {
+        let v = &model.vocabulary;
         ManholeClassifier {
             model: model.clone(),
+            vocab: SearchCentres::new(v.k, v.dim, &v.data),
         }
     }
 
     pub fn score(&self, f: &Features, grey: &Mat) -> opencv::Result<f64> {
         let m = &self.model;
-        let x = frame_vector(f, grey, &m.vocabulary.data, m.vocabulary.k, m.max_features)?;
+        let x = frame_vector(f, grey, &self.vocab, m.max_features)?;
         Ok(m.decide(&x))
     }
 }
