@@ -34,7 +34,7 @@ pub struct EvalReport {
     pub manholes_spurious: usize,
 }
 
-fn true_joints(run: &Path, profile: &Profile) -> anyhow::Result<Vec<f64>> {
+pub fn true_joints(run: &Path, profile: &Profile) -> anyhow::Result<Vec<f64>> {
     let p = run.join("truth_joints.csv");
     if p.exists() {
         let mut rdr = csv::Reader::from_path(&p)?;
@@ -57,11 +57,23 @@ fn true_joints(run: &Path, profile: &Profile) -> anyhow::Result<Vec<f64>> {
 pub fn evaluate(profile: &Profile, run: &Path, log: &Path) -> anyhow::Result<EvalReport> {
     let truth = read_truth(&run.join("truth.csv"))?;
     let contents = read_log(log)?;
+    let joints = true_joints(run, profile)?;
+    evaluate_records(profile, &truth, &joints, &contents.records)
+        .map_err(|e| anyhow::anyhow!("{}: {e}", log.display()))
+}
+
+/// Score records against truth already in memory (`tune` scores thousands of candidates).
+pub fn evaluate_records(
+    profile: &Profile,
+    truth: &[crate::source::TruthRow],
+    true_joint_chainages: &[f64],
+    records: &[Record],
+) -> anyhow::Result<EvalReport> {
     let l = profile.pipe.joint_spacing_m.unwrap_or(1.0);
     let mut est = vec![None; truth.len()];
     let mut joints = Vec::new();
     let mut manholes = Vec::new();
-    for r in &contents.records {
+    for r in records {
         match r {
             Record::Pose {
                 frame, chainage_m, ..
@@ -82,11 +94,7 @@ pub fn evaluate(profile: &Profile, run: &Path, log: &Path) -> anyhow::Result<Eva
         }
     }
     if errs.is_empty() {
-        anyhow::bail!(
-            "{}: no pose lines match the frames of {}",
-            log.display(),
-            run.display()
-        );
+        anyhow::bail!("no pose lines match the frames of the run");
     }
     let mae = errs.iter().sum::<f64>() / errs.len() as f64;
     let within = errs.iter().filter(|e| **e <= l).count() as f64 / errs.len() as f64 * 100.0;
@@ -100,8 +108,9 @@ pub fn evaluate(profile: &Profile, run: &Path, log: &Path) -> anyhow::Result<Eva
     let half_h = profile.camera.height as f64 / 2.0;
     let band_far = profile.camera.fy * (profile.pipe.diameter_mm / 2000.0)
         / (profile.detection.ring.band_frac[0] * half_h);
-    let tj: Vec<f64> = true_joints(run, profile)?
-        .into_iter()
+    let tj: Vec<f64> = true_joint_chainages
+        .iter()
+        .copied()
         .filter(|j| *j - band_far <= x_max && *j > x_min)
         .collect();
     let tol = 0.25 * l;

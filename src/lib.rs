@@ -14,3 +14,4 @@ pub mod survey;
 pub mod surveylog;
 pub mod synth;
 pub mod train;
+pub mod tune;

@@ -80,6 +80,21 @@ enum Command {
         #[arg(long, default_value_t = 7)]
         seed: u64,
     },
+    /// Search detection thresholds on runs with truth (features cached once), validate on
+    /// a held-out run, write the tuned profile.
+    Tune {
+        #[arg(long)]
+        profile: PathBuf,
+        #[arg(long)]
+        model: Option<PathBuf>,
+        #[arg(long = "run", required = true)]
+        runs: Vec<PathBuf>,
+        /// Held-out run(s) for validation (never used in the search).
+        #[arg(long)]
+        validate: Vec<PathBuf>,
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Score a survey log against a run's ground truth (MAE, % within L, joint F1, manholes).
     Eval {
         #[arg(long)]
@@ -231,6 +246,45 @@ fn run(cli: Cli) -> Result<ExitCode> {
             }
             report.model.save(&out)?;
             eprintln!("model written to {}", out.display());
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Tune {
+            profile,
+            model,
+            runs,
+            validate,
+            out,
+        } => {
+            let profile = cmd::load_profile(Some(&profile))?;
+            let model = model
+                .map(|m| pipescout::perception::model::Model::load(&m))
+                .transpose()?;
+            let r = pipescout::tune::tune(&profile, model.as_ref(), &runs, &validate)?;
+            eprintln!(
+                "cached perception in {:.1} s; searched {} candidates in {:.1} s; best {:?}",
+                r.cache_seconds, r.candidates, r.search_seconds, r.best
+            );
+            for (name, e) in r
+                .training
+                .iter()
+                .map(|t| ("train", t))
+                .chain(r.validation.iter().map(|v| ("validate", v)))
+            {
+                eprintln!("  {name} {}: MAE {:.2} m ({:.2} L), within L {:.1} %, joint F1 {:.2}, manholes {}/{} missed {}", e.0, e.1.mae_m, e.1.mae_over_l, e.1.within_l_pct, e.1.f1, e.1.manholes_recognised, e.1.manholes_passed, e.1.manholes_missed.len());
+            }
+            if out.exists() {
+                anyhow::bail!("{}: exists; tune never overwrites a profile", out.display());
+            }
+            std::fs::write(
+                &out,
+                format!(
+                    "# Tuned by `pipescout tune` from {} run(s).
+{}",
+                    runs.len(),
+                    r.profile.to_toml_string()
+                ),
+            )?;
+            eprintln!("tuned profile written to {}", out.display());
             Ok(ExitCode::SUCCESS)
         }
         Command::Eval {

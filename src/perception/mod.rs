@@ -30,8 +30,26 @@ pub struct FramePerception {
     pub features_total: usize,
     /// Linear SVM decision value (positive: manhole), when a manhole model is loaded.
     pub manhole_score: Option<f64>,
-    /// The ring detector's own figures, when it ran.
+    /// The ring detector's own figures, when it ran: the ring in the band, and the next
+    /// one further away.
     pub ring: Option<ring::RingObservation>,
+    pub ring_far: Option<ring::RingObservation>,
+}
+
+impl FramePerception {
+    /// Fill J_k, the circle and the ring distance from the ring observations, keeping rings
+    /// of at least `min_coherence`. `tune` re-applies this to cached observations.
+    pub fn apply_rings(&mut self, g: &Geometry, band_px: (f64, f64), min_coherence: f64) {
+        let keep = |o: Option<ring::RingObservation>| o.filter(|o| o.coherence >= min_coherence);
+        let (near, far) = (keep(self.ring), keep(self.ring_far));
+        let (lo, hi) = band_px;
+        self.joint = near.is_some_and(|n| n.circle.r >= lo && n.circle.r <= hi);
+        self.circle = near.or(far).map(|o| o.circle);
+        self.ring_distance_m = self
+            .circle
+            .filter(|c| c.r > 1.0)
+            .map(|c| g.fy * g.radius_m / c.r);
+    }
 }
 
 /// Image geometry at the working scale.
@@ -78,6 +96,7 @@ pub struct Perceiver {
     work: Mat,
     undistort: Option<(Mat, Mat)>,
     centre_mask_frac: f64,
+    min_coherence: f64,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -147,11 +166,16 @@ impl Perceiver {
             work: Mat::default(),
             undistort,
             centre_mask_frac: d.features.centre_mask_frac,
+            min_coherence: d.ring.min_coherence,
         })
     }
 
     pub fn geometry(&self) -> Geometry {
         self.geometry
+    }
+
+    pub fn band_px(&self) -> (f64, f64) {
+        self.band_px
     }
 
     /// Grey image at the profile camera's size (so intrinsics and thresholds apply).
@@ -210,11 +234,9 @@ impl Perceiver {
                 // interpolation); only a ring inside the band counts as J_k.
                 let (lo, hi) = self.band_px;
                 let (near, far) = self.ring.detect_pair(&self.grey, lo * 0.5, lo, hi)?;
-                if let Some(obs) = near.or(far) {
-                    out.circle = Some(obs.circle);
-                    out.joint = near.is_some_and(|n| n.circle.r >= lo && n.circle.r <= hi);
-                    out.ring = Some(obs);
-                }
+                out.ring = near;
+                out.ring_far = far;
+                out.apply_rings(&self.geometry, self.band_px, self.min_coherence);
             }
             DetectorKind::Keypoints => {
                 if let (Some(det), Some(f)) = (&self.keypoints, &feats) {
