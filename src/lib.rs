@@ -4,6 +4,7 @@
 //! Data flows one way: [`source`] → [`perception`] → [`estimate`] → [`surveylog`] → views
 //! (`tui`, headless progress, reports). Operator intent → safety gate → device drivers → buses.
 
+pub mod bench;
 pub mod commands;
 pub mod estimate;
 pub mod eval;

@@ -95,6 +95,16 @@ enum Command {
         #[arg(long)]
         out: PathBuf,
     },
+    /// Measure per-stage and whole-pipeline speed on one core (320×240 and 720×576).
+    Bench {
+        #[arg(long)]
+        profile: Option<PathBuf>,
+        /// A trained model, to time the default pipeline with manhole recognition.
+        #[arg(long)]
+        model: Option<PathBuf>,
+        #[arg(long, default_value_t = 200)]
+        frames: usize,
+    },
     /// Score a survey log against a run's ground truth (MAE, % within L, joint F1, manholes).
     Eval {
         #[arg(long)]
@@ -285,6 +295,21 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 ),
             )?;
             eprintln!("tuned profile written to {}", out.display());
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Bench {
+            profile,
+            model,
+            frames,
+        } => {
+            let profile = cmd::load_profile(profile.as_deref())?;
+            let model = model
+                .map(|m| pipescout::perception::model::Model::load(&m))
+                .transpose()?;
+            print!(
+                "{}",
+                pipescout::bench::run(&profile, model.as_ref(), frames)?
+            );
             Ok(ExitCode::SUCCESS)
         }
         Command::Eval {
