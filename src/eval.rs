@@ -210,3 +210,117 @@ impl EvalReport {
         )
     }
 }
+
+/// Per-frame detection scores (Algorithm 1 level, no windowing), as in the paper's Table 1.
+#[derive(Debug, Clone, Serialize)]
+pub struct FrameDetectionScore {
+    pub detector: String,
+    pub setting: String,
+    pub accuracy: f64,
+    pub precision: Option<f64>,
+    pub recall: f64,
+    pub f1: Option<f64>,
+}
+
+fn score_frames(
+    detector: &str,
+    setting: String,
+    pred: &[bool],
+    truth: &[bool],
+) -> FrameDetectionScore {
+    let (mut tp, mut fp, mut tn, mut fn_) = (0usize, 0usize, 0usize, 0usize);
+    for (p, t) in pred.iter().zip(truth) {
+        match (p, t) {
+            (true, true) => tp += 1,
+            (true, false) => fp += 1,
+            (false, false) => tn += 1,
+            (false, true) => fn_ += 1,
+        }
+    }
+    let n = (tp + fp + tn + fn_).max(1) as f64;
+    let precision = (tp + fp > 0).then(|| tp as f64 / (tp + fp) as f64);
+    let recall = if tp + fn_ > 0 {
+        tp as f64 / (tp + fn_) as f64
+    } else {
+        0.0
+    };
+    let f1 = precision
+        .filter(|p| p + recall > 0.0)
+        .map(|p| 2.0 * p * recall / (p + recall));
+    FrameDetectionScore {
+        detector: detector.into(),
+        setting,
+        accuracy: (tp + tn) as f64 / n,
+        precision,
+        recall,
+        f1,
+    }
+}
+
+/// Score single-frame joint detection against labels.csv: the given detector, and OpenCV
+/// Hough circles over a sweep of edge threshold and sensitivity (the paper's Table 1).
+pub fn frame_detection_table(
+    profile: &Profile,
+    model: Option<&crate::perception::model::Model>,
+    detector: crate::profile::DetectorKind,
+    run: &Path,
+) -> anyhow::Result<Vec<FrameDetectionScore>> {
+    use crate::perception::hough::HoughDetector;
+    use crate::perception::{to_working_grey, Perceiver};
+    use crate::source::{read_labels, FrameSource, RunDirSource};
+    let labels = read_labels(&run.join("labels.csv"))?;
+    let mut perceiver = Perceiver::new(profile, model, detector)?;
+    let band = perceiver.band_px();
+    // The sweep: Canny upper threshold ("edge threshold") × accumulator threshold (inverse
+    // sensitivity), as the paper varied imfindcircles' edge threshold and sensitivity.
+    let sweep: Vec<(f64, f64)> = [30.0, 60.0, 100.0, 150.0]
+        .iter()
+        .flat_map(|e| [15.0, 25.0, 40.0, 60.0].iter().map(move |s| (*e, *s)))
+        .collect();
+    let mut houghs: Vec<HoughDetector> = sweep
+        .iter()
+        .map(|(e, s)| {
+            HoughDetector::new(&crate::profile::HoughParams {
+                param1: *e,
+                param2: *s,
+                dp: profile.detection.hough.dp,
+            })
+        })
+        .collect();
+    let mut ours = Vec::new();
+    let mut hough_pred = vec![Vec::new(); sweep.len()];
+    let mut truth = Vec::new();
+    let mut src = RunDirSource::open(run)?;
+    let (mut scratch, mut grey) = (opencv::core::Mat::default(), opencv::core::Mat::default());
+    while let Some(f) = src.next_frame() {
+        let f = f?;
+        let Some(img) = &f.image else { continue };
+        truth.push(labels.joint.get(f.index as usize).copied().unwrap_or(false));
+        ours.push(perceiver.perceive(img)?.joint);
+        to_working_grey(
+            img,
+            profile.camera.width as i32,
+            profile.camera.height as i32,
+            &mut scratch,
+            &mut grey,
+        )?;
+        for (h, pred) in houghs.iter_mut().zip(hough_pred.iter_mut()) {
+            pred.push(h.detect(&grey, band.0, band.1)?.is_some());
+        }
+    }
+    let mut out = vec![score_frames(
+        &format!("{detector:?}").to_lowercase(),
+        "profile".into(),
+        &ours,
+        &truth,
+    )];
+    for ((e, s), pred) in sweep.iter().zip(&hough_pred) {
+        out.push(score_frames(
+            "hough",
+            format!("edge {e}, accumulator {s}"),
+            pred,
+            &truth,
+        ));
+    }
+    Ok(out)
+}

@@ -105,6 +105,18 @@ enum Command {
         #[arg(long, default_value_t = 200)]
         frames: usize,
     },
+    /// Single-frame joint detection against labels.csv, with the Hough sweep of the paper's
+    /// Table 1 beside it.
+    DetectEval {
+        #[arg(long)]
+        profile: PathBuf,
+        #[arg(long)]
+        run: PathBuf,
+        #[arg(long)]
+        model: Option<PathBuf>,
+        #[arg(long, value_enum)]
+        detector: Option<DetectorArg>,
+    },
     /// Score a survey log against a run's ground truth (MAE, % within L, joint F1, manholes).
     Eval {
         #[arg(long)]
@@ -310,6 +322,35 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 "{}",
                 pipescout::bench::run(&profile, model.as_ref(), frames)?
             );
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::DetectEval {
+            profile,
+            run,
+            model,
+            detector,
+        } => {
+            let profile = cmd::load_profile(Some(&profile))?;
+            let model = model
+                .map(|m| pipescout::perception::model::Model::load(&m))
+                .transpose()?;
+            let det = detector
+                .map(Into::into)
+                .unwrap_or(profile.detection.detector);
+            let rows = pipescout::eval::frame_detection_table(&profile, model.as_ref(), det, &run)?;
+            println!("| detector | setting | accuracy | precision | recall | F1 |\n|---|---|---|---|---|---|");
+            let f = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.2}"));
+            for r in rows {
+                println!(
+                    "| {} | {} | {:.1} % | {} | {:.2} | {} |",
+                    r.detector,
+                    r.setting,
+                    r.accuracy * 100.0,
+                    f(r.precision),
+                    r.recall,
+                    f(r.f1)
+                );
+            }
             Ok(ExitCode::SUCCESS)
         }
         Command::Eval {

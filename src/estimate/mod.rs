@@ -159,8 +159,12 @@ impl Estimator {
         let l = self.spacing();
         let odo_x = self.odo_position(ob.odometry_m);
 
-        // Manholes first: a recognised chamber resets the segment and its joint count.
+        // Manholes first: a recognised chamber resets the segment and its joint count. Its
+        // plausibility is judged at where odometry says the robot is now.
         if ob.manhole_edge {
+            if let Some(x) = odo_x {
+                self.x = x;
+            }
             if let Some(rec) = self.try_snap(ob) {
                 records.push(rec);
                 evidence = Evidence::Manhole;
@@ -490,3 +494,6 @@ impl Estimator {
 pub fn round3(v: f64) -> f64 {
     (v * 1000.0).round() / 1000.0
 }
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,196 @@
+use super::*;
+
+/// A robot driving at 0.3 m/s through the demo pipe (L = 2 m, manholes at 0, 20, 40), with
+/// the joint flag raised when a joint enters the band, as perception would.
+struct Drive {
+    est: Estimator,
+    band_far: f64,
+    frame: u64,
+}
+
+impl Drive {
+    fn new(profile: &Profile) -> Drive {
+        let est = Estimator::new(profile);
+        let band_far = est.band_far_m;
+        Drive {
+            est,
+            band_far,
+            frame: 0,
+        }
+    }
+
+    fn step(
+        &mut self,
+        x_true: f64,
+        odo: Option<f64>,
+        joint_edge: bool,
+        manhole_edge: bool,
+    ) -> (Estimate, Vec<Record>) {
+        let ob = Observation {
+            frame: self.frame,
+            t_s: self.frame as f64 * 0.1,
+            odometry_m: odo,
+            joint_edge,
+            joint_flag: joint_edge,
+            ring_distance_m: joint_edge.then_some(self.band_far),
+            ring_in_band: joint_edge,
+            manhole_edge,
+            manhole_flag: manhole_edge,
+        };
+        let _ = x_true;
+        self.frame += 1;
+        self.est.update(&ob)
+    }
+}
+
+fn joints_in(records: &[Record]) -> Vec<(f64, String)> {
+    records
+        .iter()
+        .filter_map(|r| match r {
+            Record::Joint {
+                chainage_m, how, ..
+            } => Some((*chainage_m, how.clone().unwrap_or_default())),
+            _ => None,
+        })
+        .collect()
+}
+
+/// Drive from 0 to `end` at 3 cm a frame; a joint edge fires when a true joint is
+/// `band_far` ahead, unless `hide` says it was not seen; odometry reads `scale`·x.
+fn drive(
+    profile: &Profile,
+    end: f64,
+    scale: Option<f64>,
+    hide: &[f64],
+    extra_edges_at: &[f64],
+) -> (Vec<(f64, f64)>, Vec<Record>) {
+    let mut d = Drive::new(profile);
+    let joints: Vec<f64> = (1..)
+        .map(|k| k as f64 * 2.0)
+        .take_while(|j| *j < end + 3.0)
+        .filter(|j| (*j % 20.0).abs() > 1e-9)
+        .collect();
+    let mut out = Vec::new();
+    let mut recs = Vec::new();
+    let mut x = 0.0;
+    while x < end {
+        let edge = joints
+            .iter()
+            .any(|j| !hide.contains(j) && (j - d.band_far - x).abs() < 0.015)
+            || extra_edges_at.iter().any(|e| (e - x).abs() < 0.015);
+        let (e, r) = d.step(x, scale.map(|s| s * x), edge, false);
+        out.push((x, e.chainage_m));
+        recs.extend(r);
+        x += 0.03;
+    }
+    (out, recs)
+}
+
+fn demo() -> Profile {
+    Profile::demo()
+}
+
+#[test]
+fn odometry_rescaled_at_joints_tracks_the_true_chainage() {
+    // Odometry over-reads by 8 %: joints must pull it back.
+    let (track, recs) = drive(&demo(), 38.0, Some(1.08), &[], &[]);
+    let worst = track.iter().map(|(t, e)| (t - e).abs()).fold(0.0, f64::max);
+    assert!(worst < 0.35, "worst error {worst:.2} m");
+    let joints = joints_in(&recs);
+    assert_eq!(joints.len(), 18, "{joints:?}");
+    assert!(joints.iter().all(|(_, how)| how == "detected"));
+}
+
+#[test]
+fn joint_too_soon_by_odometry_is_rejected() {
+    // A spurious edge 0.4 m after a real one.
+    let (_, recs) = drive(&demo(), 9.0, Some(1.0), &[], &[4.0 - 0.96 + 0.4]);
+    assert!(recs
+        .iter()
+        .any(|r| matches!(r, Record::JointRejected { .. })));
+    assert_eq!(joints_in(&recs).len(), 4);
+}
+
+#[test]
+fn plainly_missed_joint_is_inserted_from_odometry() {
+    let (track, recs) = drive(&demo(), 12.0, Some(1.0), &[6.0], &[]);
+    let joints = joints_in(&recs);
+    assert!(
+        joints
+            .iter()
+            .any(|(c, how)| (*c - 6.0).abs() < 1e-6 && how == "inserted"),
+        "{joints:?}"
+    );
+    let worst = track.iter().map(|(t, e)| (t - e).abs()).fold(0.0, f64::max);
+    assert!(worst < 0.35, "worst error {worst:.2} m");
+}
+
+#[test]
+fn snaps_to_manhole_only_when_plausible() {
+    let p = demo();
+    let mut d = Drive::new(&p);
+    d.step(0.0, Some(0.0), false, false);
+    // At 8 m no manhole is within the 6 m tolerance: no snap.
+    let (e, r) = d.step(8.0, Some(8.0), false, true);
+    assert!(
+        r.iter().all(|r| !matches!(r, Record::Manhole { .. })),
+        "{r:?}"
+    );
+    assert!((e.chainage_m - 8.0).abs() < 1e-9);
+    // At 18.6 m, MH2 (20 m) is plausible: snap to its recognition point.
+    let (e, r) = d.step(18.6, Some(18.6), false, true);
+    let m = r.iter().find_map(|r| match r {
+        Record::Manhole { id, chainage_m, .. } => Some((id.clone(), *chainage_m)),
+        _ => None,
+    });
+    assert_eq!(m.as_ref().map(|m| m.0.as_str()), Some("MH2"));
+    assert!((e.chainage_m - (20.0 - p.detection.manhole.lead_m)).abs() < 1e-9);
+    assert_eq!(e.upstream, "MH2");
+    assert_eq!(e.downstream, "MH3");
+}
+
+#[test]
+fn learns_the_joint_spacing_from_odometry_when_the_profile_lacks_it() {
+    let mut p = demo();
+    p.pipe.joint_spacing_m = None;
+    let (_, recs) = drive(&p, 12.0, Some(1.0), &[], &[]);
+    let learned = recs.iter().find_map(|r| match r {
+        Record::JointSpacing {
+            joint_spacing_m, ..
+        } => Some(*joint_spacing_m),
+        _ => None,
+    });
+    let l = learned.expect("a joint_spacing record");
+    assert!((l - 2.0).abs() < 0.1, "learned {l}");
+}
+
+#[test]
+fn vision_only_follows_the_ring_between_joints() {
+    let p = demo();
+    let mut d = Drive::new(&p);
+    d.step(0.0, None, false, false);
+    // Three seconds later (the robot could have come that far), the first joint at 2 m
+    // enters the band at 2 - band_far.
+    d.frame = 30;
+    let x0 = 2.0 - d.band_far;
+    let (e, _) = d.step(x0, None, true, false);
+    assert!((e.chainage_m - x0).abs() < 0.05);
+    // The ring keeps growing: distance shrinks, the estimate moves forward with it.
+    let mut last = e.chainage_m;
+    for k in 1..10 {
+        let x = x0 + k as f64 * 0.05;
+        let ob = Observation {
+            frame: 30 + k,
+            t_s: 3.1 + k as f64 * 0.1,
+            odometry_m: None,
+            joint_flag: true,
+            ring_distance_m: Some(2.0 - x),
+            ring_in_band: true,
+            ..Observation::default()
+        };
+        let (e, _) = d.est.update(&ob);
+        assert!(e.chainage_m >= last - 1e-9, "moved backwards");
+        last = e.chainage_m;
+    }
+    assert!((last - (x0 + 0.45)).abs() < 0.1, "ended at {last}");
+}
