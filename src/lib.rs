@@ -9,6 +9,7 @@ pub mod commands;
 pub mod estimate;
 pub mod eval;
 pub mod perception;
+pub mod hw;
 pub mod profile;
 pub mod source;
 pub mod survey;

@@ -1,25 +1,821 @@
 //! The profile's `[hardware]` section: which devices the robot has, on which bus, with which
-//! register map and limits. Filled in by the hardware drivers; here it only has to parse,
-//! default to the simulated robot, and validate.
+//! register map, CAN id, scaling and limit. Every register address and scaling is data with a
+//! built-in preset (ZLAC8015D hub drivers, MyActuator RMD-X roll motor, placeholder maps for the
+//! actuator, gimbal and cutter controllers), so another driver model is a profile change.
+//! This module only parses, defaults (to the simulated SCR robot) and validates; the drivers in
+//! `crate::hw` read it. It never opens a port.
 
 use super::schema::Invalid;
 use serde::{Deserialize, Serialize};
+
+fn invalid(key: impl Into<String>, message: impl Into<String>) -> Invalid {
+    Invalid {
+        key: key.into(),
+        message: message.into(),
+    }
+}
+
+fn range(key: &str, v: f64, lo: f64, hi: f64, e: &mut Vec<Invalid>) {
+    if !v.is_finite() || v < lo || v > hi {
+        e.push(invalid(
+            key,
+            format!("{key} must be between {lo} and {hi}, found {v}"),
+        ));
+    }
+}
+
+fn ordered(key_lo: &str, lo: f64, key_hi: &str, hi: f64, e: &mut Vec<Invalid>) {
+    if lo.is_finite() && hi.is_finite() && lo >= hi {
+        e.push(invalid(
+            key_hi,
+            format!("{key_hi} must be greater than {key_lo} ({lo}), found {hi}"),
+        ));
+    }
+}
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct HardwareConfig {
     /// Run against the built-in simulated robot instead of real ports.
     pub simulated: bool,
+    /// Control loop period: every device is polled and commanded once per period.
+    pub control_period_ms: u64,
+    /// Motion stops when no operator command or heartbeat arrives for this long.
+    pub operator_timeout_ms: u64,
+    /// Failed transactions in a row after which a device counts as lost (motion stops).
+    pub lost_after_failures: u32,
+    pub rs485: Vec<Rs485BusConfig>,
+    pub can: CanBusConfig,
+    pub hubs: Vec<HubConfig>,
+    pub press: ActuatorConfig,
+    pub arm_pitch: Vec<ArmJointConfig>,
+    pub roll: RollConfig,
+    pub cutter: CutterConfig,
+    pub gimbal: GimbalConfig,
 }
 
 impl Default for HardwareConfig {
     fn default() -> Self {
-        HardwareConfig { simulated: true }
+        HardwareConfig {
+            simulated: true,
+            control_period_ms: 20,
+            operator_timeout_ms: 500,
+            lost_after_failures: 1,
+            rs485: vec![Rs485BusConfig::default()],
+            can: CanBusConfig::default(),
+            hubs: vec![
+                HubConfig::default(),
+                HubConfig {
+                    name: "hub-rear".into(),
+                    slave: 2,
+                    ..HubConfig::default()
+                },
+            ],
+            press: ActuatorConfig::default(),
+            arm_pitch: vec![
+                ArmJointConfig::default(),
+                ArmJointConfig {
+                    actuator: ActuatorConfig {
+                        name: "arm-dof3".into(),
+                        slave: 5,
+                        ..ArmJointConfig::default().actuator
+                    },
+                    m_mm: 420.0,
+                    n_mm: 260.0,
+                    phi_deg: 58.0,
+                    min_angle_deg: -10.0,
+                    max_angle_deg: 60.0,
+                    ..ArmJointConfig::default()
+                },
+            ],
+            roll: RollConfig::default(),
+            cutter: CutterConfig::default(),
+            gimbal: GimbalConfig::default(),
+        }
     }
 }
 
+/// One RS485 line (half duplex, one master).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Rs485BusConfig {
+    pub name: String,
+    pub port: String,
+    pub baud: u32,
+    /// Time to wait for an answer before a try counts as failed.
+    pub timeout_ms: u64,
+    /// Further tries after the first fails (reads and writes alike).
+    pub retries: u32,
+    /// Silence kept between frames (Modbus asks for 3.5 characters; drivers like more).
+    pub gap_ms: u64,
+}
+
+impl Default for Rs485BusConfig {
+    fn default() -> Self {
+        Rs485BusConfig {
+            name: "rs485-a".into(),
+            port: "/dev/ttyUSB0".into(),
+            baud: 115_200,
+            timeout_ms: 30,
+            retries: 2,
+            gap_ms: 1,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum CanKind {
+    /// Linux SocketCAN interface (`interface`).
+    Socketcan,
+    /// Lawicel SLCAN adapter on a serial port (`port`).
+    Slcan,
+    /// In-process bus (tests).
+    Memory,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CanBusConfig {
+    pub name: String,
+    pub kind: CanKind,
+    pub interface: String,
+    pub port: String,
+    pub bitrate: u32,
+    pub timeout_ms: u64,
+    pub retries: u32,
+}
+
+impl Default for CanBusConfig {
+    fn default() -> Self {
+        CanBusConfig {
+            name: "can0".into(),
+            kind: CanKind::Slcan,
+            interface: "can0".into(),
+            port: "/dev/ttyACM0".into(),
+            bitrate: 1_000_000,
+            timeout_ms: 30,
+            retries: 2,
+        }
+    }
+}
+
+/// A named fault bit of a status register.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FaultBit {
+    pub mask: u16,
+    pub name: String,
+    /// A fatal fault stops all motion (the e-stop path); others are reported.
+    #[serde(default = "yes")]
+    pub fatal: bool,
+}
+
+fn yes() -> bool {
+    true
+}
+
+fn bits(list: &[(u16, &str, bool)]) -> Vec<FaultBit> {
+    list.iter()
+        .map(|(mask, name, fatal)| FaultBit {
+            mask: *mask,
+            name: (*name).into(),
+            fatal: *fatal,
+        })
+        .collect()
+}
+
+/// Register map of a dual-channel hub-motor servo driver. Default: ZLTECH ZLAC8015D.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct HubRegisters {
+    pub mode: u16,
+    pub control: u16,
+    pub accel_time_left: u16,
+    pub accel_time_right: u16,
+    pub decel_time_left: u16,
+    pub decel_time_right: u16,
+    pub target_speed_left: u16,
+    pub target_speed_right: u16,
+    pub actual_speed_left: u16,
+    pub actual_speed_right: u16,
+    pub fault_left: u16,
+    pub fault_right: u16,
+    /// Encoder counts, int32 as high word then low word.
+    pub encoder_left_hi: u16,
+    pub encoder_right_hi: u16,
+    /// Driver-side communication-loss timeout register (ms), when the model has one.
+    pub comm_timeout: Option<u16>,
+    pub target_speed_unit_rpm: f64,
+    pub actual_speed_unit_rpm: f64,
+    pub mode_velocity: u16,
+    pub cmd_estop: u16,
+    pub cmd_clear_alarm: u16,
+    pub cmd_disable: u16,
+    pub cmd_enable: u16,
+    pub fault_bits: Vec<FaultBit>,
+}
+
+impl Default for HubRegisters {
+    fn default() -> Self {
+        HubRegisters {
+            mode: 0x200D,
+            control: 0x200E,
+            accel_time_left: 0x2080,
+            accel_time_right: 0x2081,
+            decel_time_left: 0x2082,
+            decel_time_right: 0x2083,
+            target_speed_left: 0x2088,
+            target_speed_right: 0x2089,
+            actual_speed_left: 0x20AB,
+            actual_speed_right: 0x20AC,
+            fault_left: 0x20A5,
+            fault_right: 0x20A6,
+            encoder_left_hi: 0x20A7,
+            encoder_right_hi: 0x20A9,
+            // Not confirmed in the mirrored manual: left out until checked (docs/hardware.md).
+            comm_timeout: None,
+            target_speed_unit_rpm: 1.0,
+            actual_speed_unit_rpm: 0.1,
+            mode_velocity: 3,
+            cmd_estop: 0x05,
+            cmd_clear_alarm: 0x06,
+            cmd_disable: 0x07,
+            cmd_enable: 0x08,
+            fault_bits: bits(&[
+                (0x0001, "over-voltage", true),
+                (0x0002, "under-voltage", true),
+                (0x0004, "over-current", true),
+                (0x0008, "overload", true),
+                (0x0010, "current out of tolerance", true),
+                (0x0020, "encoder out of tolerance", true),
+                (0x0040, "motor fault", true),
+                (0x0080, "reference-voltage error", true),
+                (0x0100, "EEPROM error", true),
+                (0x0200, "Hall error", true),
+                (0x0400, "over-temperature", true),
+            ]),
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct HubConfig {
+    pub name: String,
+    pub model: String,
+    pub bus: String,
+    pub slave: u8,
+    pub wheel_diameter_mm: f64,
+    pub counts_per_rev: f64,
+    /// The right channel's motor is mounted mirrored: forward is negative rpm.
+    pub invert_right: bool,
+    pub invert_left: bool,
+    pub max_speed_rpm: f64,
+    pub max_accel_rpm_s: f64,
+    /// Acceleration / deceleration time programmed into the driver (ms to full speed).
+    pub drive_accel_time_ms: u16,
+    pub registers: HubRegisters,
+}
+
+impl Default for HubConfig {
+    fn default() -> Self {
+        HubConfig {
+            name: "hub-front".into(),
+            model: "zlac8015d".into(),
+            bus: "rs485-a".into(),
+            slave: 1,
+            wheel_diameter_mm: 165.0,
+            counts_per_rev: 4096.0,
+            invert_right: true,
+            invert_left: false,
+            max_speed_rpm: 100.0,
+            max_accel_rpm_s: 200.0,
+            drive_accel_time_ms: 500,
+            registers: HubRegisters::default(),
+        }
+    }
+}
+
+/// Register map of an RS485 linear-actuator controller. There is no common standard; the
+/// default is a placeholder map (32-bit big-endian positions in 0.01 mm) that the simulator
+/// speaks. Set the real controller's map here.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ActuatorRegisters {
+    /// Control word: `cmd_move` starts a move to the target, `cmd_stop` stops at once.
+    pub control: u16,
+    pub target_position_hi: u16,
+    pub speed: u16,
+    pub actual_position_hi: u16,
+    pub fault: u16,
+    pub current: u16,
+    pub comm_timeout: Option<u16>,
+    pub position_unit_mm: f64,
+    pub speed_unit_mm_s: f64,
+    pub current_unit_a: f64,
+    pub cmd_move: u16,
+    pub cmd_stop: u16,
+    pub fault_bits: Vec<FaultBit>,
+}
+
+impl Default for ActuatorRegisters {
+    fn default() -> Self {
+        ActuatorRegisters {
+            control: 0x0001,
+            target_position_hi: 0x0010,
+            speed: 0x0012,
+            actual_position_hi: 0x0020,
+            fault: 0x0022,
+            current: 0x0023,
+            comm_timeout: Some(0x0030),
+            position_unit_mm: 0.01,
+            speed_unit_mm_s: 0.1,
+            current_unit_a: 0.01,
+            cmd_move: 1,
+            cmd_stop: 0,
+            fault_bits: bits(&[
+                (0x0001, "over-current", true),
+                (0x0002, "stall", true),
+                (0x0004, "limit switch", false),
+                (0x0008, "sync error", true),
+            ]),
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ActuatorConfig {
+    pub name: String,
+    pub bus: String,
+    pub slave: u8,
+    pub min_stroke_mm: f64,
+    pub max_stroke_mm: f64,
+    pub max_speed_mm_s: f64,
+    /// Pressing mechanism only: at or beyond this stroke it presses on the pipe wall.
+    pub engaged_stroke_mm: f64,
+    pub registers: ActuatorRegisters,
+}
+
+impl Default for ActuatorConfig {
+    fn default() -> Self {
+        ActuatorConfig {
+            name: "press".into(),
+            bus: "rs485-a".into(),
+            slave: 3,
+            min_stroke_mm: 0.0,
+            max_stroke_mm: 400.0,
+            max_speed_mm_s: 20.0,
+            engaged_stroke_mm: 150.0,
+            registers: ActuatorRegisters::default(),
+        }
+    }
+}
+
+/// A pitch joint driven by (a synchronous pair of) linear actuators. Actuator length
+/// `l = retracted_length_mm + stroke_mm` and joint angle θ obey the law of cosines in the
+/// triangle (m, n, l): `l² = m² + n² − 2·m·n·cos(φ + θ)`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ArmJointConfig {
+    pub actuator: ActuatorConfig,
+    pub m_mm: f64,
+    pub n_mm: f64,
+    /// The triangle's angle at the pivot when the joint angle is 0.
+    pub phi_deg: f64,
+    pub retracted_length_mm: f64,
+    pub min_angle_deg: f64,
+    pub max_angle_deg: f64,
+}
+
+impl Default for ArmJointConfig {
+    fn default() -> Self {
+        ArmJointConfig {
+            actuator: ActuatorConfig {
+                name: "arm-dof2".into(),
+                slave: 4,
+                max_speed_mm_s: 25.0,
+                ..ActuatorConfig::default()
+            },
+            m_mm: 500.0,
+            n_mm: 300.0,
+            phi_deg: 62.7,
+            retracted_length_mm: 350.0,
+            min_angle_deg: -15.0,
+            max_angle_deg: 70.0,
+        }
+    }
+}
+
+/// MyActuator RMD-X (protocol V3) roll motor on CAN.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RollConfig {
+    pub name: String,
+    pub model: String,
+    pub bus: String,
+    pub motor_id: u16,
+    pub command_base_id: u16,
+    pub reply_base_id: u16,
+    pub min_angle_deg: f64,
+    pub max_angle_deg: f64,
+    pub max_speed_dps: f64,
+    pub max_temperature_c: f64,
+    pub max_current_a: f64,
+    pub current_unit_a: f64,
+}
+
+impl Default for RollConfig {
+    fn default() -> Self {
+        RollConfig {
+            name: "roll".into(),
+            model: "rmd-x-v3".into(),
+            bus: "can0".into(),
+            motor_id: 1,
+            command_base_id: 0x140,
+            reply_base_id: 0x240,
+            min_angle_deg: -180.0,
+            max_angle_deg: 180.0,
+            max_speed_dps: 60.0,
+            max_temperature_c: 70.0,
+            max_current_a: 10.0,
+            current_unit_a: 0.01,
+        }
+    }
+}
+
+/// The cutting motor's driver behind an RS485 I/O module (placeholder register map).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CutterConfig {
+    pub name: String,
+    pub bus: String,
+    pub slave: u8,
+    pub max_speed_rpm: f64,
+    /// The cutter may run only while all wheels stand still (|speed| below this).
+    pub require_stopped: bool,
+    pub stopped_below_rpm: f64,
+    /// The cutter may run only while the pressing mechanism is engaged.
+    pub require_press_engaged: bool,
+    pub max_current_a: f64,
+    pub reg_enable: u16,
+    pub reg_speed: u16,
+    pub reg_actual_speed: u16,
+    pub reg_fault: u16,
+    pub reg_current: u16,
+    pub comm_timeout: Option<u16>,
+    pub current_unit_a: f64,
+    pub fault_bits: Vec<FaultBit>,
+}
+
+impl Default for CutterConfig {
+    fn default() -> Self {
+        CutterConfig {
+            name: "cutter".into(),
+            bus: "rs485-a".into(),
+            slave: 7,
+            max_speed_rpm: 3000.0,
+            require_stopped: true,
+            stopped_below_rpm: 1.0,
+            require_press_engaged: true,
+            max_current_a: 30.0,
+            reg_enable: 0x0000,
+            reg_speed: 0x0001,
+            reg_actual_speed: 0x0002,
+            reg_fault: 0x0003,
+            reg_current: 0x0004,
+            comm_timeout: Some(0x0010),
+            current_unit_a: 0.1,
+            fault_bits: bits(&[(0x0001, "over-current", true), (0x0002, "stall", true)]),
+        }
+    }
+}
+
+/// The camera gimbal's DC servo (placeholder register map, 0.1° units).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct GimbalConfig {
+    pub name: String,
+    pub bus: String,
+    pub slave: u8,
+    pub min_tilt_deg: f64,
+    pub max_tilt_deg: f64,
+    pub reg_target: u16,
+    pub reg_actual: u16,
+    pub reg_fault: u16,
+    pub angle_unit_deg: f64,
+}
+
+impl Default for GimbalConfig {
+    fn default() -> Self {
+        GimbalConfig {
+            name: "gimbal".into(),
+            bus: "rs485-a".into(),
+            slave: 6,
+            min_tilt_deg: 0.0,
+            max_tilt_deg: 90.0,
+            reg_target: 0x0000,
+            reg_actual: 0x0001,
+            reg_fault: 0x0002,
+            angle_unit_deg: 0.1,
+        }
+    }
+}
+
+/// Actuator length for a joint angle (law of cosines), in mm of stroke.
+pub fn stroke_for_angle_mm(j: &ArmJointConfig, angle_deg: f64) -> f64 {
+    let a = (j.phi_deg + angle_deg).to_radians();
+    let l2 = j.m_mm * j.m_mm + j.n_mm * j.n_mm - 2.0 * j.m_mm * j.n_mm * a.cos();
+    l2.max(0.0).sqrt() - j.retracted_length_mm
+}
+
+/// Joint angle for a stroke (inverse of [`stroke_for_angle_mm`] on the branch 0 < φ+θ < 180°).
+pub fn angle_for_stroke_deg(j: &ArmJointConfig, stroke_mm: f64) -> f64 {
+    let l = j.retracted_length_mm + stroke_mm;
+    let c = (j.m_mm * j.m_mm + j.n_mm * j.n_mm - l * l) / (2.0 * j.m_mm * j.n_mm);
+    c.clamp(-1.0, 1.0).acos().to_degrees() - j.phi_deg
+}
+
 impl HardwareConfig {
+    /// Every RS485 device: (key, name, bus, slave).
+    fn rs485_devices(&self) -> Vec<(String, &str, &str, u8)> {
+        let mut v = Vec::new();
+        for (i, h) in self.hubs.iter().enumerate() {
+            v.push((format!("hardware.hubs[{i}]"), &*h.name, &*h.bus, h.slave));
+        }
+        v.push((
+            "hardware.press".into(),
+            &*self.press.name,
+            &*self.press.bus,
+            self.press.slave,
+        ));
+        for (i, j) in self.arm_pitch.iter().enumerate() {
+            v.push((
+                format!("hardware.arm_pitch[{i}].actuator"),
+                &*j.actuator.name,
+                &*j.actuator.bus,
+                j.actuator.slave,
+            ));
+        }
+        v.push((
+            "hardware.cutter".into(),
+            &*self.cutter.name,
+            &*self.cutter.bus,
+            self.cutter.slave,
+        ));
+        v.push((
+            "hardware.gimbal".into(),
+            &*self.gimbal.name,
+            &*self.gimbal.bus,
+            self.gimbal.slave,
+        ));
+        v
+    }
+
     pub fn validate(&self) -> Vec<Invalid> {
-        Vec::new()
+        let mut e = Vec::new();
+        range(
+            "hardware.control_period_ms",
+            self.control_period_ms as f64,
+            2.0,
+            1000.0,
+            &mut e,
+        );
+        range(
+            "hardware.operator_timeout_ms",
+            self.operator_timeout_ms as f64,
+            50.0,
+            60_000.0,
+            &mut e,
+        );
+        if self.rs485.is_empty() {
+            e.push(invalid("hardware.rs485", "hardware.rs485 needs at least one bus"));
+        }
+        for (i, b) in self.rs485.iter().enumerate() {
+            let k = format!("hardware.rs485[{i}]");
+            if b.name.trim().is_empty() {
+                e.push(invalid(format!("{k}.name"), format!("{k}.name must not be empty")));
+            }
+            if self.rs485[..i].iter().any(|o| o.name == b.name) {
+                e.push(invalid(
+                    format!("{k}.name"),
+                    format!("{k}.name {:?} is used by another bus", b.name),
+                ));
+            }
+            range(&format!("{k}.baud"), b.baud as f64, 1200.0, 4_000_000.0, &mut e);
+            range(&format!("{k}.timeout_ms"), b.timeout_ms as f64, 2.0, 5000.0, &mut e);
+            range(&format!("{k}.retries"), b.retries as f64, 0.0, 10.0, &mut e);
+        }
+        let devs = self.rs485_devices();
+        for (i, (key, name, bus, slave)) in devs.iter().enumerate() {
+            if !self.rs485.iter().any(|b| b.name == *bus) {
+                let names: Vec<&str> = self.rs485.iter().map(|b| b.name.as_str()).collect();
+                e.push(invalid(
+                    format!("{key}.bus"),
+                    format!(
+                        "{key}.bus {bus:?} is not an RS485 bus of this profile (buses: {})",
+                        names.join(", ")
+                    ),
+                ));
+            }
+            if *slave == 0 || *slave > 247 {
+                e.push(invalid(
+                    format!("{key}.slave"),
+                    format!("{key}.slave must be 1..247, found {slave}"),
+                ));
+            }
+            if let Some((k2, n2, _, _)) = devs[..i]
+                .iter()
+                .find(|(_, _, b2, s2)| b2 == bus && s2 == slave)
+            {
+                e.push(invalid(
+                    format!("{key}.slave"),
+                    format!("{key}.slave {slave} on bus {bus:?} is already used by {n2} ({k2})"),
+                ));
+            }
+            if devs[..i].iter().any(|(_, n2, _, _)| n2 == name) || *name == self.roll.name {
+                e.push(invalid(
+                    format!("{key}.name"),
+                    format!("{key}.name {name:?} names two devices"),
+                ));
+            }
+        }
+        if self.hubs.is_empty() {
+            e.push(invalid("hardware.hubs", "hardware.hubs needs at least one driver"));
+        }
+        for (i, h) in self.hubs.iter().enumerate() {
+            let k = format!("hardware.hubs[{i}]");
+            if h.model != "zlac8015d" {
+                e.push(invalid(
+                    format!("{k}.model"),
+                    format!(
+                        "{k}.model {:?} has no preset (known: zlac8015d); keep \"zlac8015d\" and \
+                         set [..registers] for another model",
+                        h.model
+                    ),
+                ));
+            }
+            range(&format!("{k}.wheel_diameter_mm"), h.wheel_diameter_mm, 10.0, 2000.0, &mut e);
+            range(&format!("{k}.counts_per_rev"), h.counts_per_rev, 1.0, 1e7, &mut e);
+            range(&format!("{k}.max_speed_rpm"), h.max_speed_rpm, 0.1, 3000.0, &mut e);
+            range(&format!("{k}.max_accel_rpm_s"), h.max_accel_rpm_s, 0.1, 100_000.0, &mut e);
+            let r = &h.registers;
+            range(
+                &format!("{k}.registers.target_speed_unit_rpm"),
+                r.target_speed_unit_rpm,
+                1e-4,
+                1e4,
+                &mut e,
+            );
+            range(
+                &format!("{k}.registers.actual_speed_unit_rpm"),
+                r.actual_speed_unit_rpm,
+                1e-4,
+                1e4,
+                &mut e,
+            );
+        }
+        let actuator = |k: &str, a: &ActuatorConfig, e: &mut Vec<Invalid>| {
+            range(&format!("{k}.min_stroke_mm"), a.min_stroke_mm, 0.0, 5000.0, e);
+            range(&format!("{k}.max_stroke_mm"), a.max_stroke_mm, 0.0, 5000.0, e);
+            ordered(
+                &format!("{k}.min_stroke_mm"),
+                a.min_stroke_mm,
+                &format!("{k}.max_stroke_mm"),
+                a.max_stroke_mm,
+                e,
+            );
+            range(&format!("{k}.max_speed_mm_s"), a.max_speed_mm_s, 0.01, 1000.0, e);
+            range(
+                &format!("{k}.registers.position_unit_mm"),
+                a.registers.position_unit_mm,
+                1e-6,
+                100.0,
+                e,
+            );
+            range(
+                &format!("{k}.registers.speed_unit_mm_s"),
+                a.registers.speed_unit_mm_s,
+                1e-6,
+                100.0,
+                e,
+            );
+        };
+        actuator("hardware.press", &self.press, &mut e);
+        range(
+            "hardware.press.engaged_stroke_mm",
+            self.press.engaged_stroke_mm,
+            self.press.min_stroke_mm,
+            self.press.max_stroke_mm,
+            &mut e,
+        );
+        for (i, j) in self.arm_pitch.iter().enumerate() {
+            let k = format!("hardware.arm_pitch[{i}]");
+            actuator(&format!("{k}.actuator"), &j.actuator, &mut e);
+            range(&format!("{k}.m_mm"), j.m_mm, 1.0, 5000.0, &mut e);
+            range(&format!("{k}.n_mm"), j.n_mm, 1.0, 5000.0, &mut e);
+            range(&format!("{k}.min_angle_deg"), j.min_angle_deg, -180.0, 180.0, &mut e);
+            range(&format!("{k}.max_angle_deg"), j.max_angle_deg, -180.0, 180.0, &mut e);
+            ordered(
+                &format!("{k}.min_angle_deg"),
+                j.min_angle_deg,
+                &format!("{k}.max_angle_deg"),
+                j.max_angle_deg,
+                &mut e,
+            );
+            let lo = j.phi_deg + j.min_angle_deg;
+            let hi = j.phi_deg + j.max_angle_deg;
+            if lo <= 0.0 || hi >= 180.0 {
+                e.push(invalid(
+                    format!("{k}.phi_deg"),
+                    format!(
+                        "{k}: phi_deg + joint angle must stay within 0..180° over the joint range, \
+                         found {lo:.1}..{hi:.1}°"
+                    ),
+                ));
+            } else {
+                for (name, angle) in [("min_angle_deg", j.min_angle_deg), ("max_angle_deg", j.max_angle_deg)] {
+                    let s = stroke_for_angle_mm(j, angle);
+                    if s < j.actuator.min_stroke_mm - 1e-6 || s > j.actuator.max_stroke_mm + 1e-6 {
+                        e.push(invalid(
+                            format!("{k}.{name}"),
+                            format!(
+                                "{k}.{name} = {angle}° needs an actuator stroke of {s:.1} mm, outside \
+                                 the actuator's {}..{} mm",
+                                j.actuator.min_stroke_mm, j.actuator.max_stroke_mm
+                            ),
+                        ));
+                    }
+                }
+            }
+        }
+        let r = &self.roll;
+        range("hardware.roll.min_angle_deg", r.min_angle_deg, -36_000.0, 36_000.0, &mut e);
+        range("hardware.roll.max_angle_deg", r.max_angle_deg, -36_000.0, 36_000.0, &mut e);
+        ordered(
+            "hardware.roll.min_angle_deg",
+            r.min_angle_deg,
+            "hardware.roll.max_angle_deg",
+            r.max_angle_deg,
+            &mut e,
+        );
+        range("hardware.roll.max_speed_dps", r.max_speed_dps, 0.1, 65_535.0, &mut e);
+        range("hardware.roll.motor_id", r.motor_id as f64, 1.0, 32.0, &mut e);
+        if r.bus != self.can.name {
+            e.push(invalid(
+                "hardware.roll.bus",
+                format!(
+                    "hardware.roll.bus {:?} is not the profile's CAN bus {:?}",
+                    r.bus, self.can.name
+                ),
+            ));
+        }
+        range("hardware.cutter.max_speed_rpm", self.cutter.max_speed_rpm, 1.0, 65_535.0, &mut e);
+        let g = &self.gimbal;
+        range("hardware.gimbal.min_tilt_deg", g.min_tilt_deg, -180.0, 180.0, &mut e);
+        range("hardware.gimbal.max_tilt_deg", g.max_tilt_deg, -180.0, 180.0, &mut e);
+        ordered(
+            "hardware.gimbal.min_tilt_deg",
+            g.min_tilt_deg,
+            "hardware.gimbal.max_tilt_deg",
+            g.max_tilt_deg,
+            &mut e,
+        );
+        e
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn stroke_and_angle_are_inverse_over_the_joint_range() {
+        let j = ArmJointConfig::default();
+        let mut a = j.min_angle_deg;
+        while a <= j.max_angle_deg {
+            let s = stroke_for_angle_mm(&j, a);
+            assert!((angle_for_stroke_deg(&j, s) - a).abs() < 1e-6, "angle {a}");
+            a += 0.5;
+        }
+    }
+
+    #[test]
+    fn default_hardware_is_valid() {
+        assert!(HardwareConfig::default().validate().is_empty());
+    }
+
+    #[test]
+    fn law_of_cosines_matches_a_right_angle() {
+        // φ+θ = 90°: l = sqrt(m²+n²).
+        let j = ArmJointConfig {
+            phi_deg: 90.0,
+            retracted_length_mm: 0.0,
+            m_mm: 3.0,
+            n_mm: 4.0,
+            ..ArmJointConfig::default()
+        };
+        assert!((stroke_for_angle_mm(&j, 0.0) - 5.0).abs() < 1e-9);
     }
 }

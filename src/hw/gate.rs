@@ -1,0 +1,529 @@
+//! The safety gate: every operator command passes through [`SafetyGate::check`], and only the
+//! gate's output ([`DeviceCommand`]s from [`SafetyGate::tick`]) reaches the drivers. It holds
+//! the profile's limits (wheel speed and acceleration, strokes, joint ranges, roll, gimbal,
+//! cutter), the e-stop latch and the cutter's arming and interlocks. It is a plain value with
+//! time passed in (`now_s`): no bus, no clock, no task, so it is tested without hardware.
+
+use serde::Serialize;
+
+use crate::profile::hardware::{stroke_for_angle_mm, HardwareConfig};
+
+/// What an operator (key, TUI, script) asks for.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(tag = "cmd", rename_all = "snake_case")]
+pub enum OperatorCommand {
+    /// Skid steer: wheel speeds of the left and right side, forward positive.
+    Drive { left_rpm: f64, right_rpm: f64 },
+    /// Bring the wheels to rest (ramped) and stop the cutter.
+    Stop,
+    Press { stroke_mm: f64 },
+    /// Pitch joint `joint` (0 = DoF 2, 1 = DoF 3) to an angle.
+    Joint { joint: usize, angle_deg: f64 },
+    Roll { angle_deg: f64, speed_dps: Option<f64> },
+    Gimbal { tilt_deg: f64 },
+    ArmCutter,
+    DisarmCutter,
+    Cutter { speed_rpm: f64 },
+    EStop,
+    /// Release the e-stop latch (refused while a device is lost or reports a fatal fault).
+    ClearEStop,
+    /// "The operator is still there": keeps the operator watchdog fed.
+    Heartbeat,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub enum Verdict {
+    Accepted,
+    Refused(String),
+}
+
+impl Verdict {
+    pub fn is_accepted(&self) -> bool {
+        matches!(self, Verdict::Accepted)
+    }
+}
+
+/// A set-point the gate lets through to a driver. Values are within the profile's limits.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub enum DeviceCommand {
+    /// All hub drivers: left and right side speeds, forward positive.
+    Wheels { left_rpm: f64, right_rpm: f64 },
+    Actuator {
+        device: String,
+        stroke_mm: f64,
+        speed_mm_s: f64,
+    },
+    Roll { angle_deg: f64, speed_dps: f64 },
+    Gimbal { tilt_deg: f64 },
+    Cutter { enabled: bool, speed_rpm: f64 },
+    /// After an e-stop is cleared: clear alarms and enable the drives again.
+    EnableDrives,
+}
+
+/// What the gate needs to know of the robot (from the latest polled state).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct GateInputs {
+    /// Largest |wheel speed| measured.
+    pub max_wheel_rpm: f64,
+    pub press_stroke_mm: Option<f64>,
+    /// Every device answers and none reports a fatal fault.
+    pub all_devices_ok: bool,
+}
+
+#[derive(Debug, Clone)]
+pub struct SafetyGate {
+    hw: HardwareConfig,
+    estop: Option<String>,
+    cutter_armed: bool,
+    cutter_rpm: f64,
+    wheel_target: (f64, f64),
+    wheel_out: (f64, f64),
+    last_tick_s: Option<f64>,
+    pending: Vec<DeviceCommand>,
+    inputs: GateInputs,
+    notes: Vec<String>,
+}
+
+fn finite(name: &str, v: f64) -> Result<(), String> {
+    if v.is_finite() {
+        Ok(())
+    } else {
+        Err(format!("{name} must be a number, found {v}"))
+    }
+}
+
+fn within(name: &str, v: f64, lo: f64, hi: f64, unit: &str) -> Result<(), String> {
+    finite(name, v)?;
+    if v < lo || v > hi {
+        return Err(format!(
+            "{name} {v}{unit} is outside the profile's {lo}..{hi}{unit}"
+        ));
+    }
+    Ok(())
+}
+
+impl SafetyGate {
+    pub fn new(hw: &HardwareConfig) -> SafetyGate {
+        SafetyGate {
+            hw: hw.clone(),
+            estop: None,
+            cutter_armed: false,
+            cutter_rpm: 0.0,
+            wheel_target: (0.0, 0.0),
+            wheel_out: (0.0, 0.0),
+            last_tick_s: None,
+            pending: Vec::new(),
+            inputs: GateInputs::default(),
+            notes: Vec::new(),
+        }
+    }
+
+    pub fn estopped(&self) -> Option<&str> {
+        self.estop.as_deref()
+    }
+
+    pub fn cutter_armed(&self) -> bool {
+        self.cutter_armed
+    }
+
+    pub fn cutter_running(&self) -> bool {
+        self.cutter_rpm > 0.0
+    }
+
+    /// Wheels commanded to move (target or ramp not at rest) or cutter running.
+    pub fn in_motion(&self) -> bool {
+        self.wheel_target != (0.0, 0.0) || self.wheel_out != (0.0, 0.0) || self.cutter_running()
+    }
+
+    pub fn observe(&mut self, inputs: GateInputs) {
+        self.inputs = inputs;
+    }
+
+    /// Explanations of what the gate did on its own (cutter interlock tripped …) since last call.
+    pub fn take_notes(&mut self) -> Vec<String> {
+        std::mem::take(&mut self.notes)
+    }
+
+    fn max_wheel_rpm(&self) -> f64 {
+        self.hw
+            .hubs
+            .iter()
+            .map(|h| h.max_speed_rpm)
+            .fold(f64::INFINITY, f64::min)
+    }
+
+    fn max_accel(&self) -> f64 {
+        self.hw
+            .hubs
+            .iter()
+            .map(|h| h.max_accel_rpm_s)
+            .fold(f64::INFINITY, f64::min)
+    }
+
+    fn press_engaged(&self) -> bool {
+        self.inputs
+            .press_stroke_mm
+            .is_some_and(|s| s >= self.hw.press.engaged_stroke_mm)
+    }
+
+    fn robot_stopped(&self) -> bool {
+        self.wheel_target == (0.0, 0.0)
+            && self.wheel_out == (0.0, 0.0)
+            && self.inputs.max_wheel_rpm.abs() < self.hw.cutter.stopped_below_rpm
+    }
+
+    /// Why the cutter may not run now, if it may not.
+    fn cutter_blocked(&self) -> Option<String> {
+        let c = &self.hw.cutter;
+        if c.require_stopped && !self.robot_stopped() {
+            return Some("the robot is moving (the cutter runs only at rest)".into());
+        }
+        if c.require_press_engaged && !self.press_engaged() {
+            return Some(format!(
+                "the pressing mechanism is not engaged (stroke {} < {} mm)",
+                self.inputs
+                    .press_stroke_mm
+                    .map_or("unknown".to_string(), |s| format!("{s:.1}")),
+                self.hw.press.engaged_stroke_mm
+            ));
+        }
+        None
+    }
+
+    /// Decide on one operator command. Accepted set-points are emitted by the next `tick`.
+    pub fn check(&mut self, cmd: &OperatorCommand) -> Verdict {
+        match self.check_inner(cmd) {
+            Ok(()) => Verdict::Accepted,
+            Err(r) => Verdict::Refused(r),
+        }
+    }
+
+    fn check_inner(&mut self, cmd: &OperatorCommand) -> Result<(), String> {
+        use OperatorCommand as C;
+        let moving_cmd = !matches!(
+            cmd,
+            C::Stop | C::EStop | C::ClearEStop | C::Heartbeat | C::DisarmCutter | C::Gimbal { .. }
+        );
+        if let (Some(why), true) = (&self.estop, moving_cmd) {
+            return Err(format!("e-stop is latched ({why}); clear it first"));
+        }
+        match cmd {
+            C::Heartbeat => Ok(()),
+            C::Drive {
+                left_rpm,
+                right_rpm,
+            } => {
+                let max = self.max_wheel_rpm();
+                within("left wheel speed", *left_rpm, -max, max, " rpm")?;
+                within("right wheel speed", *right_rpm, -max, max, " rpm")?;
+                if self.cutter_running() && (*left_rpm != 0.0 || *right_rpm != 0.0) {
+                    return Err("the cutter is running; stop it before driving".into());
+                }
+                self.wheel_target = (*left_rpm, *right_rpm);
+                Ok(())
+            }
+            C::Stop => {
+                self.wheel_target = (0.0, 0.0);
+                self.stop_cutter();
+                Ok(())
+            }
+            C::Press { stroke_mm } => {
+                let p = &self.hw.press;
+                within("press stroke", *stroke_mm, p.min_stroke_mm, p.max_stroke_mm, " mm")?;
+                if self.cutter_running()
+                    && self.hw.cutter.require_press_engaged
+                    && *stroke_mm < p.engaged_stroke_mm
+                {
+                    return Err("the cutter is running; the press must stay engaged".into());
+                }
+                self.pending.push(DeviceCommand::Actuator {
+                    device: p.name.clone(),
+                    stroke_mm: *stroke_mm,
+                    speed_mm_s: p.max_speed_mm_s,
+                });
+                Ok(())
+            }
+            C::Joint { joint, angle_deg } => {
+                let Some(j) = self.hw.arm_pitch.get(*joint) else {
+                    return Err(format!(
+                        "no pitch joint {joint} (the profile has {})",
+                        self.hw.arm_pitch.len()
+                    ));
+                };
+                within(
+                    &format!("{} angle", j.actuator.name),
+                    *angle_deg,
+                    j.min_angle_deg,
+                    j.max_angle_deg,
+                    "°",
+                )?;
+                let stroke = stroke_for_angle_mm(j, *angle_deg);
+                within(
+                    &format!("{} stroke", j.actuator.name),
+                    stroke,
+                    j.actuator.min_stroke_mm,
+                    j.actuator.max_stroke_mm,
+                    " mm",
+                )?;
+                self.pending.push(DeviceCommand::Actuator {
+                    device: j.actuator.name.clone(),
+                    stroke_mm: stroke,
+                    speed_mm_s: j.actuator.max_speed_mm_s,
+                });
+                Ok(())
+            }
+            C::Roll {
+                angle_deg,
+                speed_dps,
+            } => {
+                let r = &self.hw.roll;
+                within("roll angle", *angle_deg, r.min_angle_deg, r.max_angle_deg, "°")?;
+                let speed = speed_dps.unwrap_or(r.max_speed_dps);
+                within("roll speed", speed, 0.1, r.max_speed_dps, " °/s")?;
+                self.pending.push(DeviceCommand::Roll {
+                    angle_deg: *angle_deg,
+                    speed_dps: speed,
+                });
+                Ok(())
+            }
+            C::Gimbal { tilt_deg } => {
+                let g = &self.hw.gimbal;
+                within("gimbal tilt", *tilt_deg, g.min_tilt_deg, g.max_tilt_deg, "°")?;
+                self.pending.push(DeviceCommand::Gimbal {
+                    tilt_deg: *tilt_deg,
+                });
+                Ok(())
+            }
+            C::ArmCutter => {
+                self.cutter_armed = true;
+                Ok(())
+            }
+            C::DisarmCutter => {
+                self.cutter_armed = false;
+                self.stop_cutter();
+                Ok(())
+            }
+            C::Cutter { speed_rpm } => {
+                within(
+                    "cutter speed",
+                    *speed_rpm,
+                    0.0,
+                    self.hw.cutter.max_speed_rpm,
+                    " rpm",
+                )?;
+                if *speed_rpm == 0.0 {
+                    self.stop_cutter();
+                    return Ok(());
+                }
+                if !self.cutter_armed {
+                    return Err("the cutter is not armed by the operator".into());
+                }
+                if let Some(why) = self.cutter_blocked() {
+                    return Err(format!("cutter refused: {why}"));
+                }
+                if !self.inputs.all_devices_ok {
+                    return Err("cutter refused: a device is lost or faulted".into());
+                }
+                self.cutter_rpm = *speed_rpm;
+                self.pending.push(DeviceCommand::Cutter {
+                    enabled: true,
+                    speed_rpm: *speed_rpm,
+                });
+                Ok(())
+            }
+            C::EStop => {
+                self.estop("e-stop command");
+                Ok(())
+            }
+            C::ClearEStop => {
+                if self.estop.is_none() {
+                    return Ok(());
+                }
+                if !self.inputs.all_devices_ok {
+                    return Err("e-stop stays latched: a device is lost or reports a fault".into());
+                }
+                self.estop = None;
+                self.pending.push(DeviceCommand::EnableDrives);
+                Ok(())
+            }
+        }
+    }
+
+    fn stop_cutter(&mut self) {
+        if self.cutter_rpm > 0.0 || !self.pending.is_empty() {
+            self.pending
+                .retain(|c| !matches!(c, DeviceCommand::Cutter { .. }));
+        }
+        self.cutter_rpm = 0.0;
+        self.pending.push(DeviceCommand::Cutter {
+            enabled: false,
+            speed_rpm: 0.0,
+        });
+    }
+
+    /// Latch the e-stop: wheels to zero at once (no ramp), cutter off and disarmed, queued
+    /// set-points dropped. The robot sends the drivers' stop frames itself, urgently.
+    pub fn estop(&mut self, reason: &str) {
+        if self.estop.is_none() {
+            self.estop = Some(reason.to_string());
+        }
+        self.halt_inner();
+    }
+
+    /// Stop motion without latching (operator link quiet): same as an e-stop's set-points.
+    pub fn halt(&mut self, reason: &str) {
+        self.notes.push(format!("motion stopped: {reason}"));
+        self.halt_inner();
+    }
+
+    fn halt_inner(&mut self) {
+        self.wheel_target = (0.0, 0.0);
+        self.wheel_out = (0.0, 0.0);
+        self.cutter_armed = false;
+        self.pending.clear();
+        self.cutter_rpm = 0.0;
+        self.pending.push(DeviceCommand::Wheels {
+            left_rpm: 0.0,
+            right_rpm: 0.0,
+        });
+        self.pending.push(DeviceCommand::Cutter {
+            enabled: false,
+            speed_rpm: 0.0,
+        });
+    }
+
+    /// Set-points to send now: queued ones, the cutter interlock, and the wheel ramp
+    /// (stepping toward the target by at most the profile's acceleration × elapsed time).
+    pub fn tick(&mut self, now_s: f64) -> Vec<DeviceCommand> {
+        let dt = self
+            .last_tick_s
+            .map_or(0.0, |t| (now_s - t).clamp(0.0, 1.0));
+        self.last_tick_s = Some(now_s);
+        if self.cutter_running() {
+            if let Some(why) = self.cutter_blocked() {
+                self.notes.push(format!("cutter stopped: {why}"));
+                self.cutter_armed = false;
+                self.stop_cutter();
+            }
+        }
+        let mut out = std::mem::take(&mut self.pending);
+        let step = self.max_accel() * dt;
+        let ramp = |cur: f64, target: f64| cur + (target - cur).clamp(-step, step);
+        let next = (
+            ramp(self.wheel_out.0, self.wheel_target.0),
+            ramp(self.wheel_out.1, self.wheel_target.1),
+        );
+        let wheel_in_out = out
+            .iter()
+            .any(|c| matches!(c, DeviceCommand::Wheels { .. }));
+        if next != self.wheel_out || (!wheel_in_out && self.wheel_target != (0.0, 0.0)) {
+            self.wheel_out = next;
+            out.retain(|c| !matches!(c, DeviceCommand::Wheels { .. }));
+            out.push(DeviceCommand::Wheels {
+                left_rpm: next.0,
+                right_rpm: next.1,
+            });
+        }
+        out
+    }
+
+    /// The wheel set-point last emitted.
+    pub fn wheel_output(&self) -> (f64, f64) {
+        self.wheel_out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn gate() -> SafetyGate {
+        let mut g = SafetyGate::new(&HardwareConfig::default());
+        g.observe(GateInputs {
+            max_wheel_rpm: 0.0,
+            press_stroke_mm: Some(0.0),
+            all_devices_ok: true,
+        });
+        g
+    }
+
+    #[test]
+    fn drive_faster_than_the_profile_allows_is_refused() {
+        let mut g = gate();
+        let v = g.check(&OperatorCommand::Drive {
+            left_rpm: 500.0,
+            right_rpm: 0.0,
+        });
+        assert!(matches!(v, Verdict::Refused(r) if r.contains("outside")));
+    }
+
+    #[test]
+    fn wheel_speed_ramps_at_the_profile_acceleration() {
+        let mut g = gate();
+        g.tick(0.0);
+        assert!(g
+            .check(&OperatorCommand::Drive {
+                left_rpm: 100.0,
+                right_rpm: 100.0
+            })
+            .is_accepted());
+        let out = g.tick(0.1);
+        // 200 rpm/s × 0.1 s = 20 rpm.
+        assert_eq!(
+            out,
+            vec![DeviceCommand::Wheels {
+                left_rpm: 20.0,
+                right_rpm: 20.0
+            }]
+        );
+    }
+
+    #[test]
+    fn cutter_needs_arming_rest_and_an_engaged_press() {
+        let mut g = gate();
+        let cut = OperatorCommand::Cutter { speed_rpm: 1000.0 };
+        assert!(matches!(g.check(&cut), Verdict::Refused(r) if r.contains("not armed")));
+        g.check(&OperatorCommand::ArmCutter);
+        assert!(matches!(g.check(&cut), Verdict::Refused(r) if r.contains("pressing")));
+        g.observe(GateInputs {
+            max_wheel_rpm: 0.0,
+            press_stroke_mm: Some(200.0),
+            all_devices_ok: true,
+        });
+        assert!(g.check(&cut).is_accepted());
+        let drive = OperatorCommand::Drive {
+            left_rpm: 10.0,
+            right_rpm: 10.0,
+        };
+        assert!(!g.check(&drive).is_accepted());
+    }
+
+    #[test]
+    fn estop_latches_until_cleared_and_zeroes_wheels_at_once() {
+        let mut g = gate();
+        g.tick(0.0);
+        g.check(&OperatorCommand::Drive {
+            left_rpm: 50.0,
+            right_rpm: 50.0,
+        });
+        g.tick(1.0);
+        g.check(&OperatorCommand::EStop);
+        assert!(g.tick(1.01).contains(&DeviceCommand::Wheels {
+            left_rpm: 0.0,
+            right_rpm: 0.0
+        }));
+        assert!(!g
+            .check(&OperatorCommand::Drive {
+                left_rpm: 1.0,
+                right_rpm: 1.0
+            })
+            .is_accepted());
+        assert!(g.check(&OperatorCommand::ClearEStop).is_accepted());
+        assert!(g
+            .check(&OperatorCommand::Drive {
+                left_rpm: 1.0,
+                right_rpm: 1.0
+            })
+            .is_accepted());
+    }
+}

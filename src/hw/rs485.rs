@@ -1,0 +1,549 @@
+//! One RS485 bus: a Modbus RTU master (tokio-modbus) on a byte stream, and the scheduler that
+//! owns it. Half duplex means one transaction at a time; the scheduler keeps an inter-frame
+//! gap, times every try out, retries boundedly, rebuilds the link after any failure (so a
+//! half-read or late frame never poisons the next transaction) and serves urgent requests
+//! (stops) before normal ones. It knows register numbers only as numbers given by drivers.
+
+use std::collections::VecDeque;
+use std::fmt;
+use std::pin::Pin;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+use std::task::{Context, Poll};
+use std::time::{Duration, Instant};
+
+use tokio::io::{AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt, ReadBuf};
+use tokio::sync::{mpsc, oneshot};
+use tokio_modbus::client::{Reader, Writer};
+use tokio_modbus::prelude::SlaveContext;
+use tokio_modbus::Slave;
+
+/// Anything the bus can talk over: a serial port, a pty end, an in-memory duplex.
+pub trait ByteStream: AsyncRead + AsyncWrite + Send + Unpin + 'static {}
+impl<T: AsyncRead + AsyncWrite + Send + Unpin + 'static> ByteStream for T {}
+
+/// Where the bus's bytes go. A path is reopened after the link breaks; a stream is used once.
+pub enum PortSpec {
+    Path { path: String, baud: u32 },
+    Stream(Box<dyn ByteStream>),
+}
+
+impl PortSpec {
+    pub fn describe(&self) -> String {
+        match self {
+            PortSpec::Path { path, .. } => path.clone(),
+            PortSpec::Stream(_) => "<stream>".into(),
+        }
+    }
+}
+
+/// Open a serial port (or a pty slave path) as a byte stream, 8N1.
+pub fn open_serial(path: &str, baud: u32) -> std::io::Result<Box<dyn ByteStream>> {
+    use tokio_serial::SerialPortBuilderExt;
+    let s = tokio_serial::new(path, baud)
+        .data_bits(tokio_serial::DataBits::Eight)
+        .parity(tokio_serial::Parity::None)
+        .stop_bits(tokio_serial::StopBits::One)
+        .open_native_async()
+        .map_err(|e| std::io::Error::other(format!("{path}: {e}")))?;
+    Ok(Box::new(s))
+}
+
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum ModbusOp {
+    Read { addr: u16, count: u16 },
+    WriteOne { addr: u16, value: u16 },
+    WriteMany { addr: u16, values: Vec<u16> },
+}
+
+impl fmt::Display for ModbusOp {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            ModbusOp::Read { addr, count: 1 } => write!(f, "read 0x{addr:04X}"),
+            ModbusOp::Read { addr, count } => {
+                write!(f, "read 0x{addr:04X}..0x{:04X}", addr + count - 1)
+            }
+            ModbusOp::WriteOne { addr, value } => write!(f, "write 0x{addr:04X}={value}"),
+            ModbusOp::WriteMany { addr, values } => {
+                write!(f, "write 0x{addr:04X}={values:?}")
+            }
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Priority {
+    /// Stops and e-stops: served before anything queued, and preempt retries of normal work.
+    Urgent,
+    Normal,
+}
+
+/// A failed transaction, naming the device, the bus and the register.
+#[derive(Debug, Clone, thiserror::Error)]
+#[error("{device} (rs485 {port}, slave {slave}): {what}")]
+pub struct BusError {
+    pub device: String,
+    pub port: String,
+    pub slave: u8,
+    pub what: String,
+    pub kind: BusErrorKind,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum BusErrorKind {
+    /// No (valid) answer within the timeout on every try.
+    NoAnswer,
+    /// The device answered with a Modbus exception.
+    Exception,
+    /// The port could not be opened or broke.
+    Link,
+    /// A stop took the bus; this normal request gave way.
+    Preempted,
+    /// The scheduler is gone (robot shutting down).
+    Closed,
+}
+
+struct Transaction {
+    device: Arc<str>,
+    slave: u8,
+    op: ModbusOp,
+    reply: oneshot::Sender<Result<Vec<u16>, BusError>>,
+}
+
+/// Counters a measurement or the TUI can read.
+#[derive(Debug, Default)]
+pub struct BusStats {
+    pub transactions: AtomicU64,
+    pub failures: AtomicU64,
+    pub busy_us: AtomicU64,
+}
+
+/// Cheap to clone; every driver on the bus holds one.
+#[derive(Clone)]
+pub struct Rs485Handle {
+    name: Arc<str>,
+    port: Arc<str>,
+    urgent: mpsc::UnboundedSender<Transaction>,
+    normal: mpsc::Sender<Transaction>,
+    pub stats: Arc<BusStats>,
+}
+
+#[derive(Debug, Clone)]
+pub struct Rs485Settings {
+    pub name: String,
+    pub timeout: Duration,
+    pub retries: u32,
+    pub gap: Duration,
+}
+
+impl From<&crate::profile::hardware::Rs485BusConfig> for Rs485Settings {
+    fn from(c: &crate::profile::hardware::Rs485BusConfig) -> Self {
+        Rs485Settings {
+            name: c.name.clone(),
+            timeout: Duration::from_millis(c.timeout_ms),
+            retries: c.retries,
+            gap: Duration::from_millis(c.gap_ms),
+        }
+    }
+}
+
+impl Rs485Handle {
+    /// Start the bus scheduler on the current tokio runtime.
+    pub fn spawn(settings: Rs485Settings, port: PortSpec) -> Rs485Handle {
+        let (utx, urx) = mpsc::unbounded_channel();
+        let (ntx, nrx) = mpsc::channel(64);
+        let stats = Arc::new(BusStats::default());
+        let port_name: Arc<str> = port.describe().into();
+        let sched = Scheduler {
+            settings: settings.clone(),
+            port_name: port_name.clone(),
+            spec: Some(port),
+            link: None,
+            ctx: None,
+            urgent: urx,
+            normal: nrx,
+            stats: stats.clone(),
+            last_open_try: None,
+        };
+        tokio::spawn(sched.run());
+        Rs485Handle {
+            name: settings.name.into(),
+            port: port_name,
+            urgent: utx,
+            normal: ntx,
+            stats,
+        }
+    }
+
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    pub fn port(&self) -> &str {
+        &self.port
+    }
+
+    pub async fn call(
+        &self,
+        priority: Priority,
+        device: &Arc<str>,
+        slave: u8,
+        op: ModbusOp,
+    ) -> Result<Vec<u16>, BusError> {
+        let (tx, rx) = oneshot::channel();
+        let closed = |what: &str| BusError {
+            device: device.to_string(),
+            port: self.port.to_string(),
+            slave,
+            what: what.into(),
+            kind: BusErrorKind::Closed,
+        };
+        let t = Transaction {
+            device: device.clone(),
+            slave,
+            op,
+            reply: tx,
+        };
+        let sent = match priority {
+            Priority::Urgent => self.urgent.send(t).is_ok(),
+            Priority::Normal => self.normal.send(t).await.is_ok(),
+        };
+        if !sent {
+            return Err(closed("bus scheduler stopped"));
+        }
+        rx.await
+            .unwrap_or_else(|_| Err(closed("bus scheduler dropped the request")))
+    }
+}
+
+struct Scheduler {
+    settings: Rs485Settings,
+    port_name: Arc<str>,
+    spec: Option<PortSpec>,
+    link: Option<Link>,
+    ctx: Option<tokio_modbus::client::Context>,
+    urgent: mpsc::UnboundedReceiver<Transaction>,
+    normal: mpsc::Receiver<Transaction>,
+    stats: Arc<BusStats>,
+    last_open_try: Option<Instant>,
+}
+
+enum TryError {
+    Timeout,
+    Bad(String),
+    Exception(String),
+    Link(String),
+}
+
+impl Scheduler {
+    async fn run(mut self) {
+        let mut last_end = Instant::now();
+        loop {
+            let (t, urgent) = tokio::select! {
+                biased;
+                Some(t) = self.urgent.recv() => (t, true),
+                Some(t) = self.normal.recv() => (t, false),
+                else => break,
+            };
+            let gap_end = last_end + self.settings.gap;
+            tokio::time::sleep_until(gap_end.into()).await;
+            let started = Instant::now();
+            let result = self.execute(&t, urgent).await;
+            last_end = Instant::now();
+            self.stats.transactions.fetch_add(1, Ordering::Relaxed);
+            self.stats
+                .busy_us
+                .fetch_add((last_end - started).as_micros() as u64, Ordering::Relaxed);
+            if result.is_err() {
+                self.stats.failures.fetch_add(1, Ordering::Relaxed);
+            }
+            let _ = t.reply.send(result);
+        }
+    }
+
+    fn error(&self, t: &Transaction, kind: BusErrorKind, what: String) -> BusError {
+        BusError {
+            device: t.device.to_string(),
+            port: self.port_name.to_string(),
+            slave: t.slave,
+            what,
+            kind,
+        }
+    }
+
+    fn ensure_link(&mut self) -> Result<(), String> {
+        if self.link.as_ref().is_some_and(|l| l.alive()) && self.ctx.is_some() {
+            return Ok(());
+        }
+        if self.link.as_ref().is_some_and(|l| l.alive()) {
+            // Fresh framing on the same link: drops any half-decoded frame.
+            if let Some(l) = &self.link {
+                self.ctx = Some(tokio_modbus::client::rtu::attach(l.transport()));
+            }
+            return Ok(());
+        }
+        self.ctx = None;
+        self.link = None;
+        let stream = match self.spec.take() {
+            Some(PortSpec::Stream(s)) => s,
+            Some(PortSpec::Path { path, baud }) => {
+                // Reopen at most every 100 ms so a missing adapter does not spin.
+                if self
+                    .last_open_try
+                    .is_some_and(|t| t.elapsed() < Duration::from_millis(100))
+                {
+                    self.spec = Some(PortSpec::Path { path, baud });
+                    return Err("port is closed (reopening)".into());
+                }
+                self.last_open_try = Some(Instant::now());
+                let r = open_serial(&path, baud);
+                self.spec = Some(PortSpec::Path { path, baud });
+                r.map_err(|e| format!("cannot open port: {e}"))?
+            }
+            None => return Err("link broke and a stream cannot be reopened".into()),
+        };
+        let link = Link::start(stream);
+        self.ctx = Some(tokio_modbus::client::rtu::attach(link.transport()));
+        self.link = Some(link);
+        Ok(())
+    }
+
+    async fn execute(&mut self, t: &Transaction, urgent: bool) -> Result<Vec<u16>, BusError> {
+        let tries = self.settings.retries + 1;
+        let mut last = String::new();
+        for attempt in 0..tries {
+            if attempt > 0 {
+                if !urgent && !self.urgent.is_empty() {
+                    return Err(self.error(
+                        t,
+                        BusErrorKind::Preempted,
+                        format!("{} gave way to a stop after {attempt} tries ({last})", t.op),
+                    ));
+                }
+                tokio::time::sleep(self.settings.gap).await;
+            }
+            if let Err(e) = self.ensure_link() {
+                return Err(self.error(t, BusErrorKind::Link, format!("{}: {e}", t.op)));
+            }
+            if let Some(l) = &self.link {
+                l.drain();
+            }
+            match self.try_once(t).await {
+                Ok(v) => return Ok(v),
+                Err(TryError::Exception(e)) => {
+                    return Err(self.error(
+                        t,
+                        BusErrorKind::Exception,
+                        format!("{} refused: {e}", t.op),
+                    ))
+                }
+                Err(TryError::Timeout) => {
+                    last = "no answer".into();
+                    self.ctx = None;
+                }
+                Err(TryError::Bad(e)) => {
+                    last = format!("bad answer: {e}");
+                    self.ctx = None;
+                }
+                Err(TryError::Link(e)) => {
+                    last = format!("link error: {e}");
+                    self.ctx = None;
+                    if let Some(l) = &self.link {
+                        l.kill();
+                    }
+                }
+            }
+        }
+        let what = if last == "no answer" {
+            format!("no answer to {} after {tries} tries", t.op)
+        } else {
+            format!("{} failed after {tries} tries, last: {last}", t.op)
+        };
+        Err(self.error(t, BusErrorKind::NoAnswer, what))
+    }
+
+    async fn try_once(&mut self, t: &Transaction) -> Result<Vec<u16>, TryError> {
+        let timeout = self.settings.timeout;
+        let Some(ctx) = self.ctx.as_mut() else {
+            return Err(TryError::Link("not connected".into()));
+        };
+        ctx.set_slave(Slave(t.slave));
+        let fut = async {
+            match &t.op {
+                ModbusOp::Read { addr, count } => ctx.read_holding_registers(*addr, *count).await,
+                ModbusOp::WriteOne { addr, value } => ctx
+                    .write_single_register(*addr, *value)
+                    .await
+                    .map(|r| r.map(|()| Vec::new())),
+                ModbusOp::WriteMany { addr, values } => ctx
+                    .write_multiple_registers(*addr, values)
+                    .await
+                    .map(|r| r.map(|()| Vec::new())),
+            }
+        };
+        match tokio::time::timeout(timeout, fut).await {
+            Err(_) => Err(TryError::Timeout),
+            Ok(Ok(Ok(v))) => {
+                if let ModbusOp::Read { count, .. } = t.op {
+                    if v.len() != count as usize {
+                        return Err(TryError::Bad(format!(
+                            "{} words instead of {count}",
+                            v.len()
+                        )));
+                    }
+                }
+                Ok(v)
+            }
+            Ok(Ok(Err(exc))) => Err(TryError::Exception(format!("{exc:?}"))),
+            Ok(Err(tokio_modbus::Error::Protocol(p))) => Err(TryError::Bad(p.to_string())),
+            Ok(Err(tokio_modbus::Error::Transport(e))) => {
+                if e.kind() == std::io::ErrorKind::InvalidData {
+                    Err(TryError::Bad(e.to_string()))
+                } else {
+                    Err(TryError::Link(e.to_string()))
+                }
+            }
+        }
+    }
+}
+
+// ------------------------------------------------------------------ link
+
+/// A byte stream split into a reader and a writer task, so the scheduler can throw away
+/// stale bytes between transactions and rebuild the Modbus framing without reopening the port.
+struct Link {
+    shared: Arc<Mutex<LinkRx>>,
+    write_tx: mpsc::UnboundedSender<Vec<u8>>,
+    alive: Arc<AtomicBool>,
+    tasks: Vec<tokio::task::JoinHandle<()>>,
+}
+
+struct LinkRx {
+    rx: mpsc::UnboundedReceiver<Vec<u8>>,
+    leftover: VecDeque<u8>,
+}
+
+impl Link {
+    fn start(stream: Box<dyn ByteStream>) -> Link {
+        let (mut rd, mut wr) = tokio::io::split(stream);
+        let (in_tx, in_rx) = mpsc::unbounded_channel::<Vec<u8>>();
+        let (out_tx, mut out_rx) = mpsc::unbounded_channel::<Vec<u8>>();
+        let alive = Arc::new(AtomicBool::new(true));
+        let a1 = alive.clone();
+        let reader = tokio::spawn(async move {
+            let mut buf = [0u8; 512];
+            loop {
+                match rd.read(&mut buf).await {
+                    Ok(0) | Err(_) => break,
+                    Ok(n) => {
+                        if in_tx.send(buf[..n].to_vec()).is_err() {
+                            break;
+                        }
+                    }
+                }
+            }
+            a1.store(false, Ordering::SeqCst);
+        });
+        let a2 = alive.clone();
+        let writer = tokio::spawn(async move {
+            while let Some(bytes) = out_rx.recv().await {
+                if wr.write_all(&bytes).await.is_err() || wr.flush().await.is_err() {
+                    break;
+                }
+            }
+            a2.store(false, Ordering::SeqCst);
+        });
+        Link {
+            shared: Arc::new(Mutex::new(LinkRx {
+                rx: in_rx,
+                leftover: VecDeque::new(),
+            })),
+            write_tx: out_tx,
+            alive,
+            tasks: vec![reader, writer],
+        }
+    }
+
+    fn alive(&self) -> bool {
+        self.alive.load(Ordering::SeqCst)
+    }
+
+    fn kill(&self) {
+        self.alive.store(false, Ordering::SeqCst);
+    }
+
+    fn drain(&self) {
+        if let Ok(mut s) = self.shared.lock() {
+            s.leftover.clear();
+            while s.rx.try_recv().is_ok() {}
+        }
+    }
+
+    fn transport(&self) -> LinkTransport {
+        LinkTransport {
+            shared: self.shared.clone(),
+            write_tx: self.write_tx.clone(),
+        }
+    }
+}
+
+impl Drop for Link {
+    fn drop(&mut self) {
+        for t in &self.tasks {
+            t.abort();
+        }
+    }
+}
+
+struct LinkTransport {
+    shared: Arc<Mutex<LinkRx>>,
+    write_tx: mpsc::UnboundedSender<Vec<u8>>,
+}
+
+impl fmt::Debug for LinkTransport {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str("LinkTransport")
+    }
+}
+
+impl AsyncRead for LinkTransport {
+    fn poll_read(
+        self: Pin<&mut Self>,
+        cx: &mut Context<'_>,
+        buf: &mut ReadBuf<'_>,
+    ) -> Poll<std::io::Result<()>> {
+        let Ok(mut s) = self.shared.lock() else {
+            return Poll::Ready(Err(std::io::Error::other("link poisoned")));
+        };
+        if s.leftover.is_empty() {
+            match s.rx.poll_recv(cx) {
+                Poll::Ready(Some(v)) => s.leftover.extend(v),
+                Poll::Ready(None) => return Poll::Ready(Ok(())),
+                Poll::Pending => return Poll::Pending,
+            }
+        }
+        let n = buf.remaining().min(s.leftover.len());
+        let bytes: Vec<u8> = s.leftover.drain(..n).collect();
+        buf.put_slice(&bytes);
+        Poll::Ready(Ok(()))
+    }
+}
+
+impl AsyncWrite for LinkTransport {
+    fn poll_write(
+        self: Pin<&mut Self>,
+        _cx: &mut Context<'_>,
+        buf: &[u8],
+    ) -> Poll<std::io::Result<usize>> {
+        match self.write_tx.send(buf.to_vec()) {
+            Ok(()) => Poll::Ready(Ok(buf.len())),
+            Err(_) => Poll::Ready(Err(std::io::ErrorKind::BrokenPipe.into())),
+        }
+    }
+    fn poll_flush(self: Pin<&mut Self>, _cx: &mut Context<'_>) -> Poll<std::io::Result<()>> {
+        Poll::Ready(Ok(()))
+    }
+    fn poll_shutdown(self: Pin<&mut Self>, _cx: &mut Context<'_>) -> Poll<std::io::Result<()>> {
+        Poll::Ready(Ok(()))
+    }
+}

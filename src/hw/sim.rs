@@ -1,0 +1,827 @@
+//! The simulated SCR robot: Modbus RTU slaves and an SLCAN adapter with an RMD-X motor that
+//! speak the same bytes as the real devices, over pty pairs (or any byte stream). Motion takes
+//! time (wheel acceleration, actuator and gimbal speed, roll speed limit), encoders count, and
+//! faults can be injected per device: no answer, garbage, CRC errors, fault bits,
+//! over-current, a slipping wheel. The register maps come from the same profile the drivers
+//! read. Randomness (garbage bytes) is a seeded generator; the physics step is fixed (5 ms).
+
+use std::collections::{BTreeMap, HashMap};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use tokio::io::{AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt};
+
+use super::can::{slcan_decode, slcan_encode, CanFrame};
+use super::devices::{RMD_ABS_POSITION, RMD_MOTOR_OFF, RMD_STATUS1, RMD_STATUS2, RMD_STOP};
+use crate::profile::hardware::HardwareConfig;
+
+/// Physics step of the simulated devices.
+pub const SIM_STEP: Duration = Duration::from_millis(5);
+
+/// A fault to inject into one simulated device.
+#[derive(Debug, Clone, PartialEq)]
+pub enum SimFault {
+    /// The device stops answering.
+    Silent,
+    /// It answers with random bytes.
+    Garbage,
+    /// Its answers carry a wrong CRC.
+    BadCrc,
+    /// Fault bits set in its status word (left channel for hub drivers).
+    FaultBits(u16),
+    /// Current far above normal, with the over-current bit where the map has one.
+    OverCurrent,
+    /// Hub drivers: the left wheel's encoder counts `factor` times its true travel.
+    SlipLeft(f64),
+}
+
+pub fn modbus_crc(data: &[u8]) -> u16 {
+    crc::Crc::<u16>::new(&crc::CRC_16_MODBUS).checksum(data)
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Kind {
+    Hub,
+    Actuator,
+    Gimbal,
+    Cutter,
+}
+
+/// One simulated Modbus slave: a register file plus the behaviour behind it.
+struct SimSlave {
+    name: String,
+    kind: Kind,
+    regs: BTreeMap<u16, u16>,
+    faults: Vec<SimFault>,
+    /// Hub: per channel (actual rpm ×1.0, true counts, enabled, estopped).
+    hub: [HubChannel; 2],
+    hub_enabled: bool,
+    /// Actuator / gimbal / cutter physical value (mm, deg, rpm) and moving flag.
+    value: f64,
+    moving: bool,
+    since_traffic_s: f64,
+}
+
+#[derive(Debug, Clone, Copy, Default)]
+struct HubChannel {
+    rpm: f64,
+    counts: f64,
+}
+
+/// The whole simulated robot's state, shared by the bus tasks and the physics task.
+pub struct SimWorld {
+    hw: HardwareConfig,
+    /// (bus name, slave id) → slave.
+    slaves: HashMap<(String, u8), SimSlave>,
+    roll: SimRoll,
+    rng: ChaCha8Rng,
+    /// Emulate the wire time of each frame at this baud rate (None: as fast as the pty).
+    pub emulate_baud: Option<u32>,
+    pub transactions: u64,
+}
+
+#[derive(Debug, Clone, Default)]
+struct SimRoll {
+    angle_deg: f64,
+    target_deg: f64,
+    speed_limit_dps: f64,
+    speed_dps: f64,
+    running: bool,
+    temperature_c: f64,
+    current_a: f64,
+    faults: Vec<SimFault>,
+}
+
+impl SimWorld {
+    pub fn new(hw: &HardwareConfig, seed: u64) -> SimWorld {
+        let mut slaves = HashMap::new();
+        for h in &hw.hubs {
+            let r = &h.registers;
+            let mut regs = BTreeMap::new();
+            for a in [
+                r.mode,
+                r.control,
+                r.accel_time_left,
+                r.accel_time_right,
+                r.decel_time_left,
+                r.decel_time_right,
+                r.target_speed_left,
+                r.target_speed_right,
+                r.actual_speed_left,
+                r.actual_speed_right,
+                r.fault_left,
+                r.fault_right,
+                r.encoder_left_hi,
+                r.encoder_left_hi + 1,
+                r.encoder_right_hi,
+                r.encoder_right_hi + 1,
+            ] {
+                regs.insert(a, 0);
+            }
+            for a in r.accel_time_left..=r.decel_time_right {
+                regs.insert(a, 500);
+            }
+            if let Some(a) = r.comm_timeout {
+                regs.insert(a, 0);
+            }
+            slaves.insert(
+                (h.bus.clone(), h.slave),
+                SimSlave::new(&h.name, Kind::Hub, regs),
+            );
+        }
+        let mut actuators = vec![&hw.press];
+        actuators.extend(hw.arm_pitch.iter().map(|j| &j.actuator));
+        for a in actuators {
+            let r = &a.registers;
+            let mut regs = BTreeMap::new();
+            for x in [
+                r.control,
+                r.target_position_hi,
+                r.target_position_hi + 1,
+                r.speed,
+                r.actual_position_hi,
+                r.actual_position_hi + 1,
+                r.fault,
+                r.current,
+            ] {
+                regs.insert(x, 0);
+            }
+            if let Some(x) = r.comm_timeout {
+                regs.insert(x, 0);
+            }
+            slaves.insert(
+                (a.bus.clone(), a.slave),
+                SimSlave::new(&a.name, Kind::Actuator, regs),
+            );
+        }
+        let g = &hw.gimbal;
+        let regs = [g.reg_target, g.reg_actual, g.reg_fault]
+            .into_iter()
+            .map(|a| (a, 0))
+            .collect();
+        slaves.insert(
+            (g.bus.clone(), g.slave),
+            SimSlave::new(&g.name, Kind::Gimbal, regs),
+        );
+        let c = &hw.cutter;
+        let mut regs: BTreeMap<u16, u16> = [
+            c.reg_enable,
+            c.reg_speed,
+            c.reg_actual_speed,
+            c.reg_fault,
+            c.reg_current,
+        ]
+        .into_iter()
+        .map(|a| (a, 0))
+        .collect();
+        if let Some(a) = c.comm_timeout {
+            regs.insert(a, 0);
+        }
+        slaves.insert(
+            (c.bus.clone(), c.slave),
+            SimSlave::new(&c.name, Kind::Cutter, regs),
+        );
+        SimWorld {
+            hw: hw.clone(),
+            slaves,
+            roll: SimRoll {
+                temperature_c: 30.0,
+                ..SimRoll::default()
+            },
+            rng: ChaCha8Rng::seed_from_u64(seed),
+            emulate_baud: None,
+            transactions: 0,
+        }
+    }
+
+    fn slave_by_name(&mut self, name: &str) -> Option<&mut SimSlave> {
+        self.slaves.values_mut().find(|s| s.name == name)
+    }
+
+    pub fn inject(&mut self, device: &str, fault: SimFault) -> bool {
+        if device == self.hw.roll.name {
+            self.roll.faults.push(fault);
+            return true;
+        }
+        match self.slave_by_name(device) {
+            Some(s) => {
+                s.faults.push(fault);
+                true
+            }
+            None => false,
+        }
+    }
+
+    pub fn clear_faults(&mut self, device: &str) {
+        if device == self.hw.roll.name {
+            self.roll.faults.clear();
+        } else if let Some(s) = self.slave_by_name(device) {
+            s.faults.clear();
+        }
+    }
+
+    /// True wheel speed (rpm, channel as wired) of a hub driver, for tests.
+    pub fn hub_rpm(&self, device: &str) -> Option<[f64; 2]> {
+        self.slaves
+            .values()
+            .find(|s| s.name == device)
+            .map(|s| [s.hub[0].rpm, s.hub[1].rpm])
+    }
+
+    /// Physical value of an actuator (mm), gimbal (deg) or cutter (rpm), for tests.
+    pub fn value(&self, device: &str) -> Option<f64> {
+        if device == self.hw.roll.name {
+            return Some(self.roll.angle_deg);
+        }
+        self.slaves
+            .values()
+            .find(|s| s.name == device)
+            .map(|s| s.value)
+    }
+
+    /// Advance the physics by `dt_s`.
+    pub fn step(&mut self, dt_s: f64) {
+        let hw = self.hw.clone();
+        for ((bus, slave), s) in self.slaves.iter_mut() {
+            s.since_traffic_s += dt_s;
+            match s.kind {
+                Kind::Hub => {
+                    let Some(h) = hw.hubs.iter().find(|h| &h.bus == bus && h.slave == *slave)
+                    else {
+                        continue;
+                    };
+                    let r = &h.registers;
+                    let timeout_ms = r.comm_timeout.map_or(0, |a| s.reg(a));
+                    if timeout_ms > 0 && s.since_traffic_s * 1000.0 > f64::from(timeout_ms) {
+                        s.hub_enabled = false;
+                    }
+                    let targets = [r.target_speed_left, r.target_speed_right];
+                    let accel = [r.accel_time_left, r.accel_time_right];
+                    let slip = s.faults.iter().find_map(|f| match f {
+                        SimFault::SlipLeft(k) => Some(*k),
+                        _ => None,
+                    });
+                    for ch in 0..2 {
+                        let target = if s.hub_enabled {
+                            f64::from(s.reg(targets[ch]) as i16) * r.target_speed_unit_rpm
+                        } else {
+                            0.0
+                        };
+                        // Accel time register: ms from 0 to 3000 rpm (ZLAC convention).
+                        let t_ms = f64::from(s.reg(accel[ch]).max(1));
+                        let rate = 3000.0 / (t_ms / 1000.0);
+                        let c = &mut s.hub[ch];
+                        let step = rate * dt_s;
+                        c.rpm += (target - c.rpm).clamp(-step, step);
+                        let k = if ch == 0 { slip.unwrap_or(1.0) } else { 1.0 };
+                        c.counts += c.rpm / 60.0 * h.counts_per_rev * dt_s * k;
+                        let v = (c.rpm / r.actual_speed_unit_rpm).round() as i16 as u16;
+                        let cnt = c.counts.round() as i64 as i32 as u32;
+                        let (sp, hi) = if ch == 0 {
+                            (r.actual_speed_left, r.encoder_left_hi)
+                        } else {
+                            (r.actual_speed_right, r.encoder_right_hi)
+                        };
+                        s.regs.insert(sp, v);
+                        s.regs.insert(hi, (cnt >> 16) as u16);
+                        s.regs.insert(hi + 1, (cnt & 0xFFFF) as u16);
+                    }
+                    let mut fl = 0u16;
+                    for f in &s.faults {
+                        match f {
+                            SimFault::FaultBits(b) => fl |= b,
+                            SimFault::OverCurrent => fl |= 0x0004,
+                            _ => {}
+                        }
+                    }
+                    s.regs.insert(r.fault_left, fl);
+                }
+                Kind::Actuator => {
+                    let mut all = vec![&hw.press];
+                    all.extend(hw.arm_pitch.iter().map(|j| &j.actuator));
+                    let Some(a) = all.into_iter().find(|a| &a.bus == bus && a.slave == *slave)
+                    else {
+                        continue;
+                    };
+                    let r = &a.registers;
+                    let timeout_ms = r.comm_timeout.map_or(0, |x| s.reg(x));
+                    if timeout_ms > 0 && s.since_traffic_s * 1000.0 > f64::from(timeout_ms) {
+                        s.moving = false;
+                    }
+                    let target = f64::from(
+                        (u32::from(s.reg(r.target_position_hi)) << 16)
+                            | u32::from(s.reg(r.target_position_hi + 1)),
+                    ) * r.position_unit_mm;
+                    let speed = f64::from(s.reg(r.speed)) * r.speed_unit_mm_s;
+                    if s.moving {
+                        let step = speed * dt_s;
+                        s.value += (target - s.value).clamp(-step, step);
+                        if (target - s.value).abs() < 1e-9 {
+                            s.moving = false;
+                        }
+                    }
+                    let counts = (s.value / r.position_unit_mm).round().max(0.0) as u32;
+                    s.regs.insert(r.actual_position_hi, (counts >> 16) as u16);
+                    s.regs.insert(r.actual_position_hi + 1, (counts & 0xFFFF) as u16);
+                    let mut fl = 0u16;
+                    let mut amps = if s.moving { 1.5 } else { 0.1 };
+                    for f in &s.faults {
+                        match f {
+                            SimFault::FaultBits(b) => fl |= b,
+                            SimFault::OverCurrent => {
+                                fl |= 0x0001;
+                                amps = 25.0;
+                            }
+                            _ => {}
+                        }
+                    }
+                    s.regs.insert(r.fault, fl);
+                    s.regs
+                        .insert(r.current, (amps / r.current_unit_a).round() as u16);
+                }
+                Kind::Gimbal => {
+                    let g = &hw.gimbal;
+                    let target = f64::from(s.reg(g.reg_target) as i16) * g.angle_unit_deg;
+                    let step = 30.0 * dt_s;
+                    s.value += (target - s.value).clamp(-step, step);
+                    s.regs.insert(
+                        g.reg_actual,
+                        (s.value / g.angle_unit_deg).round() as i16 as u16,
+                    );
+                    let fl = s.faults.iter().fold(0u16, |a, f| match f {
+                        SimFault::FaultBits(b) => a | b,
+                        _ => a,
+                    });
+                    s.regs.insert(g.reg_fault, fl);
+                }
+                Kind::Cutter => {
+                    let c = &hw.cutter;
+                    let timeout_ms = c.comm_timeout.map_or(0, |x| s.reg(x));
+                    if timeout_ms > 0 && s.since_traffic_s * 1000.0 > f64::from(timeout_ms) {
+                        s.regs.insert(c.reg_enable, 0);
+                    }
+                    let target = if s.reg(c.reg_enable) != 0 {
+                        f64::from(s.reg(c.reg_speed))
+                    } else {
+                        0.0
+                    };
+                    let step = 6000.0 * dt_s;
+                    s.value += (target - s.value).clamp(-step, step);
+                    s.regs
+                        .insert(c.reg_actual_speed, s.value.round().max(0.0) as u16);
+                    let mut fl = 0u16;
+                    let mut amps = s.value / 3000.0 * 20.0;
+                    for f in &s.faults {
+                        match f {
+                            SimFault::FaultBits(b) => fl |= b,
+                            SimFault::OverCurrent => {
+                                fl |= 0x0001;
+                                amps = 40.0;
+                            }
+                            _ => {}
+                        }
+                    }
+                    s.regs.insert(c.reg_fault, fl);
+                    s.regs
+                        .insert(c.reg_current, (amps / c.current_unit_a).round() as u16);
+                }
+            }
+        }
+        let r = &mut self.roll;
+        if r.running {
+            let step = r.speed_limit_dps * dt_s;
+            let before = r.angle_deg;
+            r.angle_deg += (r.target_deg - r.angle_deg).clamp(-step, step);
+            r.speed_dps = (r.angle_deg - before) / dt_s.max(1e-9);
+        } else {
+            r.speed_dps = 0.0;
+        }
+        r.current_a = if r.faults.contains(&SimFault::OverCurrent) {
+            30.0
+        } else if r.speed_dps.abs() > 0.0 {
+            1.2
+        } else {
+            0.2
+        };
+    }
+
+    /// Answer one complete Modbus RTU request frame (CRC checked by the caller).
+    fn modbus_answer(&mut self, bus: &str, frame: &[u8]) -> Option<Vec<u8>> {
+        let slave_id = frame[0];
+        let fc = frame[1];
+        let hw = self.hw.clone();
+        let s = self.slaves.get_mut(&(bus.to_string(), slave_id))?;
+        s.since_traffic_s = 0.0;
+        if s.faults.contains(&SimFault::Silent) {
+            return None;
+        }
+        let be = |i: usize| u16::from_be_bytes([frame[i], frame[i + 1]]);
+        let mut pdu = vec![slave_id];
+        match fc {
+            0x03 => {
+                let (addr, count) = (be(2), be(4));
+                let mut words = Vec::new();
+                for a in addr..addr.saturating_add(count) {
+                    match s.regs.get(&a) {
+                        Some(w) => words.push(*w),
+                        None => {
+                            pdu.extend([0x83, 0x02]);
+                            return Some(pdu);
+                        }
+                    }
+                }
+                pdu.extend([0x03, (2 * count) as u8]);
+                for w in words {
+                    pdu.extend(w.to_be_bytes());
+                }
+            }
+            0x06 | 0x10 => {
+                let addr = be(2);
+                let values: Vec<u16> = if fc == 0x06 {
+                    vec![be(4)]
+                } else {
+                    let n = be(4) as usize;
+                    (0..n).map(|i| be(7 + 2 * i)).collect()
+                };
+                for (i, _) in values.iter().enumerate() {
+                    if !s.regs.contains_key(&(addr + i as u16)) {
+                        pdu.extend([fc | 0x80, 0x02]);
+                        return Some(pdu);
+                    }
+                }
+                for (i, v) in values.iter().enumerate() {
+                    s.write(&hw, addr + i as u16, *v);
+                }
+                pdu.extend(&frame[1..6]);
+                if fc == 0x06 {
+                    pdu.truncate(6);
+                }
+            }
+            _ => {
+                pdu.extend([fc | 0x80, 0x01]);
+            }
+        }
+        Some(pdu)
+    }
+
+    fn corrupt(&mut self, bus: &str, slave_id: u8, mut reply: Vec<u8>) -> Vec<u8> {
+        let faults = self
+            .slaves
+            .get(&(bus.to_string(), slave_id))
+            .map(|s| s.faults.clone())
+            .unwrap_or_default();
+        if faults.contains(&SimFault::Garbage) {
+            let n = self.rng.gen_range(3..12);
+            return (0..n).map(|_| self.rng.gen()).collect();
+        }
+        let crc = modbus_crc(&reply);
+        let crc = if faults.contains(&SimFault::BadCrc) {
+            crc ^ 0x5A5A
+        } else {
+            crc
+        };
+        reply.extend(crc.to_le_bytes());
+        reply
+    }
+
+    /// Handle one CAN frame to the roll motor; returns its reply.
+    fn can_answer(&mut self, f: &CanFrame) -> Option<CanFrame> {
+        let cfg = &self.hw.roll;
+        let cmd_id = u32::from(cfg.command_base_id) + u32::from(cfg.motor_id);
+        let reply_id = u32::from(cfg.reply_base_id) + u32::from(cfg.motor_id);
+        if f.id != cmd_id || f.len < 1 {
+            return None;
+        }
+        let r = &mut self.roll;
+        if r.faults.contains(&SimFault::Silent) {
+            return None;
+        }
+        let d = f.data;
+        match d[0] {
+            RMD_ABS_POSITION => {
+                r.speed_limit_dps = f64::from(u16::from_le_bytes([d[2], d[3]]));
+                r.target_deg = f64::from(i32::from_le_bytes([d[4], d[5], d[6], d[7]])) / 100.0;
+                r.running = true;
+            }
+            RMD_STOP | RMD_MOTOR_OFF => {
+                r.running = false;
+                r.target_deg = r.angle_deg;
+            }
+            RMD_STATUS2 | RMD_STATUS1 => {}
+            _ => return None,
+        }
+        let mut out = [0u8; 8];
+        out[0] = d[0];
+        if matches!(d[0], RMD_STATUS2 | RMD_ABS_POSITION) {
+            out[1] = r.temperature_c.round() as i8 as u8;
+            let cur = (r.current_a / cfg.current_unit_a).round() as i16;
+            out[2..4].copy_from_slice(&cur.to_le_bytes());
+            out[4..6].copy_from_slice(&(r.speed_dps.round() as i16).to_le_bytes());
+            out[6..8].copy_from_slice(&(r.angle_deg.round() as i16).to_le_bytes());
+        }
+        if r.faults.contains(&SimFault::Garbage) {
+            out = self.rng.gen();
+        }
+        Some(CanFrame::new(reply_id, &out))
+    }
+}
+
+impl SimSlave {
+    fn new(name: &str, kind: Kind, regs: BTreeMap<u16, u16>) -> SimSlave {
+        SimSlave {
+            name: name.to_string(),
+            kind,
+            regs,
+            faults: Vec::new(),
+            hub: [HubChannel::default(); 2],
+            hub_enabled: false,
+            value: 0.0,
+            moving: false,
+            since_traffic_s: 0.0,
+        }
+    }
+
+    fn reg(&self, a: u16) -> u16 {
+        self.regs.get(&a).copied().unwrap_or(0)
+    }
+
+    fn write(&mut self, hw: &HardwareConfig, addr: u16, v: u16) {
+        self.regs.insert(addr, v);
+        match self.kind {
+            Kind::Hub => {
+                let Some(h) = hw.hubs.iter().find(|h| h.name == self.name) else {
+                    return;
+                };
+                let r = &h.registers;
+                if addr == r.control {
+                    if v == r.cmd_enable {
+                        self.hub_enabled = true;
+                    } else if v == r.cmd_disable {
+                        self.hub_enabled = false;
+                    } else if v == r.cmd_estop {
+                        self.hub_enabled = false;
+                        for c in &mut self.hub {
+                            c.rpm = 0.0;
+                        }
+                    }
+                }
+            }
+            Kind::Actuator => {
+                let mut all = vec![&hw.press];
+                all.extend(hw.arm_pitch.iter().map(|j| &j.actuator));
+                let Some(a) = all.into_iter().find(|a| a.name == self.name) else {
+                    return;
+                };
+                if addr == a.registers.control {
+                    self.moving = v == a.registers.cmd_move;
+                }
+            }
+            Kind::Gimbal | Kind::Cutter => {}
+        }
+    }
+}
+
+/// Shared handle on the simulated world, for tests and `sim-hw`.
+#[derive(Clone)]
+pub struct SimHandle {
+    pub world: Arc<Mutex<SimWorld>>,
+}
+
+impl SimHandle {
+    pub fn new(hw: &HardwareConfig, seed: u64) -> SimHandle {
+        SimHandle {
+            world: Arc::new(Mutex::new(SimWorld::new(hw, seed))),
+        }
+    }
+
+    fn with<T>(&self, f: impl FnOnce(&mut SimWorld) -> T) -> T {
+        // A panic while holding the lock would already have failed a test; recover the data.
+        let mut g = self.world.lock().unwrap_or_else(|p| p.into_inner());
+        f(&mut g)
+    }
+
+    pub fn inject(&self, device: &str, fault: SimFault) -> bool {
+        self.with(|w| w.inject(device, fault))
+    }
+
+    pub fn clear_faults(&self, device: &str) {
+        self.with(|w| w.clear_faults(device))
+    }
+
+    pub fn hub_rpm(&self, device: &str) -> Option<[f64; 2]> {
+        self.with(|w| w.hub_rpm(device))
+    }
+
+    pub fn value(&self, device: &str) -> Option<f64> {
+        self.with(|w| w.value(device))
+    }
+
+    pub fn set_emulate_baud(&self, baud: Option<u32>) {
+        self.with(|w| w.emulate_baud = baud)
+    }
+
+    /// Step the physics every [`SIM_STEP`] until the handle's world is dropped elsewhere.
+    pub fn spawn_physics(&self) -> tokio::task::JoinHandle<()> {
+        let h = self.clone();
+        tokio::spawn(async move {
+            let mut iv = tokio::time::interval(SIM_STEP);
+            iv.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+            let mut last = tokio::time::Instant::now();
+            loop {
+                iv.tick().await;
+                let now = tokio::time::Instant::now();
+                let dt = (now - last).as_secs_f64().min(0.05);
+                last = now;
+                h.with(|w| w.step(dt));
+            }
+        })
+    }
+
+    /// Serve the Modbus slaves of `bus` on a byte stream (the master end of a pty pair).
+    pub async fn serve_modbus<T: AsyncRead + AsyncWrite + Unpin>(&self, bus: &str, mut io: T) {
+        let mut buf: Vec<u8> = Vec::new();
+        let mut tmp = [0u8; 512];
+        loop {
+            let n = match tokio::time::timeout(Duration::from_millis(20), io.read(&mut tmp)).await
+            {
+                Ok(Ok(0)) | Ok(Err(_)) => {
+                    // The other side closed (or a pty slave is not open): wait and retry.
+                    tokio::time::sleep(Duration::from_millis(20)).await;
+                    continue;
+                }
+                Ok(Ok(n)) => n,
+                Err(_) => {
+                    // A silent interval ends any partial frame (Modbus RTU framing).
+                    buf.clear();
+                    continue;
+                }
+            };
+            buf.extend_from_slice(&tmp[..n]);
+            while let Some(len) = request_len(&buf) {
+                if buf.len() < len {
+                    break;
+                }
+                let frame: Vec<u8> = buf.drain(..len).collect();
+                let crc = u16::from_le_bytes([frame[len - 2], frame[len - 1]]);
+                if modbus_crc(&frame[..len - 2]) != crc {
+                    // A real slave ignores a bad frame; resynchronise on the next silence.
+                    buf.clear();
+                    break;
+                }
+                let (reply, baud) = self.with(|w| {
+                    w.transactions += 1;
+                    let r = w
+                        .modbus_answer(bus, &frame[..len - 2])
+                        .map(|r| w.corrupt(bus, frame[0], r));
+                    (r, w.emulate_baud)
+                });
+                if let Some(reply) = reply {
+                    if let Some(b) = baud {
+                        let bits = (frame.len() + reply.len()) as f64 * 10.0;
+                        tokio::time::sleep(Duration::from_secs_f64(bits / f64::from(b))).await;
+                    }
+                    if io.write_all(&reply).await.is_err() {
+                        break;
+                    }
+                    let _ = io.flush().await;
+                }
+            }
+            if buf.len() > 512 {
+                buf.clear();
+            }
+        }
+    }
+
+    /// Serve an SLCAN adapter with the roll motor behind it on a byte stream.
+    pub async fn serve_slcan<T: AsyncRead + AsyncWrite + Unpin>(&self, mut io: T) {
+        let mut buf: Vec<u8> = Vec::new();
+        let mut tmp = [0u8; 512];
+        let mut open = false;
+        loop {
+            let n = match io.read(&mut tmp).await {
+                Ok(0) | Err(_) => {
+                    tokio::time::sleep(Duration::from_millis(20)).await;
+                    continue;
+                }
+                Ok(n) => n,
+            };
+            buf.extend_from_slice(&tmp[..n]);
+            while let Some(end) = buf.iter().position(|b| *b == b'\r') {
+                let line: Vec<u8> = buf.drain(..=end).collect();
+                let body = &line[..line.len() - 1];
+                let mut out: Vec<u8> = Vec::new();
+                match body.first() {
+                    Some(b'S') | Some(b'C') => {
+                        open = body[0] != b'C' && open;
+                        out.push(b'\r');
+                    }
+                    Some(b'O') => {
+                        open = true;
+                        out.push(b'\r');
+                    }
+                    Some(b't') | Some(b'T') if open => match slcan_decode(body) {
+                        Some(f) => {
+                            out.push(b'\r');
+                            if let Some(r) = self.with(|w| w.can_answer(&f)) {
+                                out.extend(slcan_encode(&r).into_bytes());
+                            }
+                        }
+                        None => out.push(0x07),
+                    },
+                    _ => out.push(0x07),
+                }
+                if io.write_all(&out).await.is_err() {
+                    break;
+                }
+                let _ = io.flush().await;
+            }
+            if buf.len() > 1024 {
+                buf.clear();
+            }
+        }
+    }
+}
+
+/// Length of the RTU request at the front of `buf`, once enough of it is there to tell.
+fn request_len(buf: &[u8]) -> Option<usize> {
+    let fc = *buf.get(1)?;
+    match fc {
+        0x03 | 0x04 | 0x06 | 0x01 | 0x02 | 0x05 => Some(8),
+        0x10 | 0x0F => buf.get(6).map(|n| 9 + *n as usize),
+        // Unknown function: take what is there (answered with an exception when CRC fits).
+        _ => Some(buf.len().max(4)),
+    }
+}
+
+/// A simulated robot running on pty pairs: one per RS485 bus and one for the SLCAN adapter.
+pub struct SimRobot {
+    pub handle: SimHandle,
+    /// (bus name, pty path the driver side opens).
+    pub rs485_ports: Vec<(String, String)>,
+    pub slcan_port: String,
+    tasks: Vec<tokio::task::JoinHandle<()>>,
+    /// The pty slave ends, held open so the master ends never read EIO between users.
+    _held: Vec<tokio_serial::SerialStream>,
+}
+
+impl SimRobot {
+    /// Start on the current tokio runtime.
+    pub fn start(hw: &HardwareConfig, seed: u64) -> std::io::Result<SimRobot> {
+        use tokio_serial::SerialPort;
+        let handle = SimHandle::new(hw, seed);
+        let mut tasks = vec![handle.spawn_physics()];
+        let mut held = Vec::new();
+        let mut rs485_ports = Vec::new();
+        let pair = || {
+            tokio_serial::SerialStream::pair().map_err(|e| std::io::Error::other(e.to_string()))
+        };
+        for b in &hw.rs485 {
+            let (master, slave) = pair()?;
+            let name = slave
+                .name()
+                .ok_or_else(|| std::io::Error::other("pty without a name"))?;
+            rs485_ports.push((b.name.clone(), name));
+            held.push(slave);
+            let h = handle.clone();
+            let bus = b.name.clone();
+            tasks.push(tokio::spawn(async move { h.serve_modbus(&bus, master).await }));
+        }
+        let (master, slave) = pair()?;
+        let slcan_port = slave
+            .name()
+            .ok_or_else(|| std::io::Error::other("pty without a name"))?;
+        held.push(slave);
+        let h = handle.clone();
+        tasks.push(tokio::spawn(async move { h.serve_slcan(master).await }));
+        Ok(SimRobot {
+            handle,
+            rs485_ports,
+            slcan_port,
+            tasks,
+            _held: held,
+        })
+    }
+
+    /// The profile's hardware section pointed at this simulator's ports.
+    pub fn hardware_config(&self, hw: &HardwareConfig) -> HardwareConfig {
+        let mut hw = hw.clone();
+        for b in &mut hw.rs485 {
+            if let Some((_, p)) = self.rs485_ports.iter().find(|(n, _)| *n == b.name) {
+                b.port = p.clone();
+            }
+        }
+        hw.can.kind = crate::profile::hardware::CanKind::Slcan;
+        hw.can.port = self.slcan_port.clone();
+        hw
+    }
+}
+
+impl Drop for SimRobot {
+    fn drop(&mut self) {
+        for t in &self.tasks {
+            t.abort();
+        }
+    }
+}
