@@ -83,6 +83,7 @@ impl Default for HardwareConfig {
                     m_mm: 420.0,
                     n_mm: 260.0,
                     phi_deg: 58.0,
+                    retracted_length_mm: 280.0,
                     min_angle_deg: -10.0,
                     max_angle_deg: 60.0,
                     ..ArmJointConfig::default()

@@ -1,0 +1,310 @@
+//! End-to-end tests of the hardware stack on the simulated robot: real drivers, real Modbus
+//! RTU and SLCAN bytes over pty pairs, simulated devices with injected faults.
+
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use pipescout::hw::{OperatorCommand, Robot, RobotState, SimFault, Verdict};
+use pipescout::profile::Profile;
+use pipescout::surveylog::{MemorySink, SurveyLogWriter};
+
+struct Rig {
+    robot: Robot,
+    lines: Arc<Mutex<Vec<String>>>,
+}
+
+async fn rig() -> Rig {
+    let lines = Arc::new(Mutex::new(Vec::new()));
+    let log = SurveyLogWriter::with_sink(Box::new(MemorySink(lines.clone())));
+    let robot = Robot::start_simulated(&Profile::demo(), Some(Arc::new(Mutex::new(log))))
+        .await
+        .expect("simulated robot starts");
+    Rig { robot, lines }
+}
+
+impl Rig {
+    fn log_has(&self, pred: impl Fn(&serde_json::Value) -> bool) -> bool {
+        self.lines
+            .lock()
+            .unwrap()
+            .iter()
+            .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
+            .any(|v| pred(&v))
+    }
+
+    /// Wait (feeding the operator heartbeat) until the state satisfies `pred`.
+    async fn wait_for(&self, what: &str, timeout: Duration, pred: impl Fn(&RobotState) -> bool) {
+        let t = Instant::now();
+        loop {
+            self.robot.send(OperatorCommand::Heartbeat);
+            if pred(&self.robot.state().borrow()) {
+                return;
+            }
+            if t.elapsed() > timeout {
+                panic!(
+                    "timed out waiting for {what}; state: {:#?}",
+                    self.robot.state().borrow()
+                );
+            }
+            tokio::time::sleep(Duration::from_millis(10)).await;
+        }
+    }
+
+    async fn ready(&self) {
+        self.wait_for("all devices answering", Duration::from_secs(5), |s| {
+            s.ticks > 2 && s.faults.is_empty() && s.hubs.iter().all(|h| h.state.is_some())
+        })
+        .await;
+    }
+}
+
+fn fault_for(v: &serde_json::Value, device: &str, needle: &str) -> bool {
+    v["type"] == "fault"
+        && v["device"] == device
+        && v["fault"].as_str().is_some_and(|f| f.contains(needle))
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn drives_the_simulated_robot_and_counts_odometry() {
+    let r = rig().await;
+    r.ready().await;
+    let v = r.robot.send(OperatorCommand::Drive {
+        left_rpm: 60.0,
+        right_rpm: 60.0,
+    });
+    assert_eq!(v, Verdict::Accepted);
+    r.wait_for("wheels at 60 rpm", Duration::from_secs(5), |s| {
+        s.hubs.iter().all(|h| {
+            h.state
+                .as_ref()
+                .is_some_and(|w| (w.left.speed_rpm - 60.0).abs() < 1.0 && (w.right.speed_rpm - 60.0).abs() < 1.0)
+        })
+    })
+    .await;
+    // The simulated right motors run backwards (mirrored mounting, inverted in the driver).
+    let raw = r.robot.sim().unwrap().hub_rpm("hub-front").unwrap();
+    assert!(raw[0] > 59.0 && raw[1] < -59.0, "{raw:?}");
+    r.wait_for("odometry past 0.3 m", Duration::from_secs(5), |s| s.odometry_m > 0.3)
+        .await;
+    // Too fast for the profile: refused and logged, never sent.
+    let v = r.robot.send(OperatorCommand::Drive {
+        left_rpm: 1000.0,
+        right_rpm: 0.0,
+    });
+    assert!(matches!(v, Verdict::Refused(_)));
+    assert!(r.log_has(|v| v["type"] == "refused" && v["device"] == "hubs"));
+    assert!(r.log_has(|v| v["type"] == "command" && v["device"] == "hubs"));
+    assert!(r.log_has(|v| v["type"] == "actuators"));
+    r.robot.shutdown().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn estop_reaches_every_bus_within_500ms_and_latches() {
+    let r = rig().await;
+    r.ready().await;
+    r.robot.send(OperatorCommand::Drive {
+        left_rpm: 50.0,
+        right_rpm: 50.0,
+    });
+    r.wait_for("moving", Duration::from_secs(5), |s| {
+        s.hubs[0].state.as_ref().is_some_and(|w| w.left.speed_rpm > 20.0)
+    })
+    .await;
+    let report = r.robot.estop("test key").await;
+    println!("e-stop: {:.2} ms to the last stop frame", report.elapsed_ms);
+    assert!(report.failures.is_empty(), "{:?}", report.failures);
+    assert!(report.elapsed_ms < 500.0);
+    let sim = r.robot.sim().unwrap();
+    assert_eq!(sim.hub_rpm("hub-front").unwrap(), [0.0, 0.0]);
+    assert_eq!(sim.hub_rpm("hub-rear").unwrap(), [0.0, 0.0]);
+    let v = r.robot.send(OperatorCommand::Drive {
+        left_rpm: 10.0,
+        right_rpm: 10.0,
+    });
+    assert!(matches!(v, Verdict::Refused(ref why) if why.contains("e-stop")), "{v:?}");
+    assert_eq!(r.robot.send(OperatorCommand::ClearEStop), Verdict::Accepted);
+    r.robot.send(OperatorCommand::Drive {
+        left_rpm: 10.0,
+        right_rpm: 10.0,
+    });
+    r.wait_for("moving again after clear", Duration::from_secs(5), |s| {
+        s.hubs[0].state.as_ref().is_some_and(|w| w.left.speed_rpm > 5.0)
+    })
+    .await;
+    r.robot.shutdown().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn silent_hub_driver_stops_motion_is_named_and_reconnects() {
+    let r = rig().await;
+    r.ready().await;
+    r.robot.send(OperatorCommand::Drive {
+        left_rpm: 40.0,
+        right_rpm: 40.0,
+    });
+    r.wait_for("moving", Duration::from_secs(5), |s| {
+        s.hubs[0].state.as_ref().is_some_and(|w| w.left.speed_rpm > 20.0)
+    })
+    .await;
+    let sim = r.robot.sim().unwrap().clone();
+    let t = Instant::now();
+    sim.inject("hub-rear", SimFault::Silent);
+    // The other drive is stopped by the robot; the silent one relies on its own comm timeout.
+    while sim.hub_rpm("hub-front").unwrap() != [0.0, 0.0] {
+        assert!(t.elapsed() < Duration::from_secs(2), "hub-front never stopped");
+        tokio::time::sleep(Duration::from_millis(1)).await;
+    }
+    println!("device silent -> motion stopped: {:.1} ms", t.elapsed().as_secs_f64() * 1e3);
+    assert!(t.elapsed() < Duration::from_millis(500));
+    r.wait_for("e-stop latched", Duration::from_secs(2), |s| s.estop.is_some())
+        .await;
+    assert!(r.log_has(|v| fault_for(v, "hub-rear", "no answer to read 0x20A5")));
+    assert!(r.log_has(|v| fault_for(v, "hub-rear", "slave 2")));
+    // Still running; the device comes back and the link is restored.
+    sim.clear_faults("hub-rear");
+    r.wait_for("hub-rear back", Duration::from_secs(5), |s| s.faults.is_empty())
+        .await;
+    assert!(r.log_has(|v| fault_for(v, "hub-rear", "link restored")));
+    assert_eq!(r.robot.send(OperatorCommand::ClearEStop), Verdict::Accepted);
+    r.robot.shutdown().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn garbage_and_crc_errors_are_reported_with_the_device_name_and_recovered() {
+    for fault in [SimFault::Garbage, SimFault::BadCrc] {
+        let r = rig().await;
+        r.ready().await;
+        let sim = r.robot.sim().unwrap().clone();
+        sim.inject("press", fault.clone());
+        r.wait_for("press lost", Duration::from_secs(3), |s| {
+            s.faults.iter().any(|f| f.starts_with("press"))
+        })
+        .await;
+        r.wait_for("e-stop", Duration::from_secs(2), |s| s.estop.is_some())
+            .await;
+        assert!(
+            r.log_has(|v| fault_for(v, "press", "slave 3")),
+            "{fault:?}: {:?}",
+            r.lines.lock().unwrap()
+        );
+        sim.clear_faults("press");
+        r.wait_for("press back", Duration::from_secs(5), |s| s.faults.is_empty())
+            .await;
+        r.robot.shutdown().await;
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn fault_bits_and_over_current_are_named_and_stop_motion() {
+    let r = rig().await;
+    r.ready().await;
+    let sim = r.robot.sim().unwrap().clone();
+    sim.inject("hub-front", SimFault::FaultBits(0x0400));
+    r.wait_for("e-stop on over-temperature", Duration::from_secs(2), |s| {
+        s.estop.as_deref().is_some_and(|e| e.contains("over-temperature"))
+    })
+    .await;
+    assert!(r.log_has(|v| fault_for(v, "hub-front", "over-temperature")));
+    // A fault still present keeps the latch.
+    assert!(matches!(
+        r.robot.send(OperatorCommand::ClearEStop),
+        Verdict::Refused(_)
+    ));
+    sim.clear_faults("hub-front");
+    sim.inject("cutter", SimFault::OverCurrent);
+    r.wait_for("cutter over-current named", Duration::from_secs(2), |s| {
+        s.faults.iter().any(|f| f == "cutter: over-current")
+    })
+    .await;
+    assert!(r.log_has(|v| fault_for(v, "cutter", "over-current")));
+    r.robot.shutdown().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_slipping_wheel_does_not_carry_the_odometry_away() {
+    let r = rig().await;
+    r.ready().await;
+    let sim = r.robot.sim().unwrap().clone();
+    sim.inject("hub-front", SimFault::SlipLeft(3.0));
+    r.robot.send(OperatorCommand::Drive {
+        left_rpm: 80.0,
+        right_rpm: 80.0,
+    });
+    r.wait_for("0.5 m", Duration::from_secs(10), |s| s.odometry_m > 0.5)
+        .await;
+    r.robot.send(OperatorCommand::Stop);
+    r.wait_for("stopped", Duration::from_secs(5), |s| {
+        s.hubs.iter().all(|h| h.state.as_ref().is_some_and(|w| w.left.speed_rpm == 0.0 && w.right.speed_rpm == 0.0))
+    })
+    .await;
+    let s = r.robot.state().borrow().clone();
+    let front = s.hubs[0].state.as_ref().unwrap();
+    let rear = s.hubs[1].state.as_ref().unwrap();
+    // The slipping wheel counted about three times as far as the others.
+    assert!(front.left.encoder_counts > 2 * rear.left.encoder_counts);
+    let m_per_count = std::f64::consts::PI * 0.165 / 4096.0;
+    let true_m = rear.left.encoder_counts as f64 * m_per_count;
+    assert!((s.odometry_m - true_m).abs() < 0.05 * true_m, "{} vs {}", s.odometry_m, true_m);
+    r.robot.shutdown().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn quiet_operator_link_stops_the_wheels() {
+    let r = rig().await;
+    r.ready().await;
+    r.robot.send(OperatorCommand::Drive {
+        left_rpm: 40.0,
+        right_rpm: 40.0,
+    });
+    r.wait_for("moving", Duration::from_secs(5), |s| {
+        s.hubs[0].state.as_ref().is_some_and(|w| w.left.speed_rpm > 20.0)
+    })
+    .await;
+    // No heartbeats from here on (the demo profile's operator_timeout_ms is 500).
+    let t = Instant::now();
+    let mut rx = r.robot.state();
+    loop {
+        rx.changed().await.unwrap();
+        if rx.borrow().wheel_setpoint_rpm == (0.0, 0.0) {
+            break;
+        }
+        assert!(t.elapsed() < Duration::from_secs(3));
+    }
+    assert!(t.elapsed() >= Duration::from_millis(400));
+    assert!(r.log_has(|v| fault_for(v, "operator", "quiet")));
+    r.robot.shutdown().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn cutter_runs_only_armed_at_rest_with_the_press_engaged() {
+    let r = rig().await;
+    r.ready().await;
+    let cut = OperatorCommand::Cutter { speed_rpm: 1500.0 };
+    assert!(matches!(r.robot.send(cut.clone()), Verdict::Refused(ref w) if w.contains("not armed")));
+    r.robot.send(OperatorCommand::ArmCutter);
+    assert!(matches!(r.robot.send(cut.clone()), Verdict::Refused(ref w) if w.contains("pressing")));
+    assert_eq!(r.robot.send(OperatorCommand::Press { stroke_mm: 200.0 }), Verdict::Accepted);
+    r.wait_for("press engaged", Duration::from_secs(15), |s| {
+        s.press.state.as_ref().is_some_and(|p| p.stroke_mm >= 199.9)
+    })
+    .await;
+    assert_eq!(r.robot.send(cut.clone()), Verdict::Accepted);
+    r.wait_for("cutter spinning", Duration::from_secs(3), |s| {
+        s.cutter.state.as_ref().is_some_and(|c| c.speed_rpm > 1400.0)
+    })
+    .await;
+    // Driving while cutting is refused.
+    assert!(!r
+        .robot
+        .send(OperatorCommand::Drive {
+            left_rpm: 5.0,
+            right_rpm: 5.0
+        })
+        .is_accepted());
+    r.robot.send(OperatorCommand::EStop);
+    r.wait_for("cutter stopped", Duration::from_secs(3), |s| {
+        s.cutter.state.as_ref().is_some_and(|c| !c.enabled && c.speed_rpm == 0.0)
+    })
+    .await;
+    r.robot.shutdown().await;
+}
