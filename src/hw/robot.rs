@@ -652,7 +652,14 @@ async fn control_loop(inner: Arc<Inner>, mut shutdown: watch::Receiver<bool>) {
                 });
             }
             for (dev, e) in inner.apply(c).await {
-                inner.fault(&dev, e);
+                // A command that gets no answer counts like a failed poll: it can mark the
+                // device lost and stop motion now rather than after the next poll.
+                let (lost, _, _) = track(&inner, &mut health, &dev, &Err::<(), _>(e.clone()), &[]);
+                if !lost {
+                    inner.fault(&dev, e);
+                } else if lock(&inner.gate).estopped().is_none() {
+                    inner.estop(&format!("{dev} stopped answering")).await;
+                }
             }
         }
         // Poll every device; lost ones only every 10th tick so they do not hog the bus.
