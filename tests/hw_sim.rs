@@ -158,7 +158,8 @@ async fn silent_hub_driver_stops_motion_is_named_and_reconnects() {
     assert!(t.elapsed() < Duration::from_millis(500));
     r.wait_for("e-stop latched", Duration::from_secs(2), |s| s.estop.is_some())
         .await;
-    assert!(r.log_has(|v| fault_for(v, "hub-rear", "no answer to read 0x20A5")));
+    // Whichever transaction met the silence first (the poll or the wheel set-point) names it.
+    assert!(r.log_has(|v| fault_for(v, "hub-rear", "no answer to ")));
     assert!(r.log_has(|v| fault_for(v, "hub-rear", "slave 2")));
     // Still running; the device comes back and the link is restored.
     sim.clear_faults("hub-rear");

@@ -215,11 +215,10 @@ impl HubDriver {
         write_words(&self.bus, prio, &self.name, self.cfg.slave, &words).await
     }
 
-    /// E-stop: speed 0 on both channels and the driver's emergency-stop control word.
+    /// E-stop: the driver's emergency-stop control word, one frame. The targets are zeroed
+    /// by [`HubDriver::init`] before the drive is enabled again.
     pub async fn estop(&self) -> Result<(), BusError> {
-        let r = self.set_speed(0.0, 0.0, Priority::Urgent).await;
-        let c = self.control(self.cfg.registers.cmd_estop, Priority::Urgent).await;
-        r.and(c)
+        self.control(self.cfg.registers.cmd_estop, Priority::Urgent).await
     }
 
     pub async fn poll(&self) -> Result<HubState, BusError> {

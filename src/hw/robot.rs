@@ -423,8 +423,9 @@ impl Inner {
                 .chain(self.arm.iter())
                 .map(|a| a.stop()),
         );
-        let (hubs, acts, cutter, roll) =
-            tokio::join!(hubs, acts, self.cutter.stop(), self.roll.stop());
+        // Futures are polled in this order, so the urgent queue gets hubs, cutter, actuators.
+        let (hubs, cutter, acts, roll) =
+            tokio::join!(hubs, self.cutter.stop(), acts, self.roll.stop());
         for r in hubs.into_iter().chain(acts).chain(std::iter::once(cutter)) {
             if let Err(e) = r {
                 failures.push(e.to_string());
@@ -508,9 +509,10 @@ impl Inner {
         errs
     }
 
-    /// What the drivers' own comm-loss timeouts are set to: a few control periods, ≥ 100 ms.
+    /// What the drivers' own comm-loss timeouts are set to: 20 control periods (the slow
+    /// devices are polled every 5th tick or so), 200 ms at least, 2 s at most.
     fn device_comm_timeout_ms(&self) -> u16 {
-        (self.hw.control_period_ms * 5).clamp(100, 1000) as u16
+        (self.hw.control_period_ms * 20).clamp(200, 2000) as u16
     }
 }
 
@@ -530,8 +532,11 @@ fn track<S>(
     result: &Result<S, String>,
     faults: &[NamedFault],
 ) -> (bool, Option<String>, bool) {
-    let h = health.entry(name.to_string()).or_default();
     let mut out = (false, None, false);
+    if matches!(result, Err(e) if e == SKIPPED) {
+        return out;
+    }
+    let h = health.entry(name.to_string()).or_default();
     match result {
         Ok(_) => {
             if h.lost {
@@ -565,8 +570,29 @@ fn track<S>(
     out
 }
 
-fn reading<S: Clone>(name: &str, health: &HashMap<String, Health>, r: &Result<S, String>, prev: Option<&S>) -> DeviceReading<S> {
+/// Marks a device not polled this tick (its turn comes later): no news, not a failure.
+const SKIPPED: &str = "not polled this tick";
+
+fn reading<S: Clone>(
+    name: &str,
+    health: &HashMap<String, Health>,
+    r: &Result<S, String>,
+    prev: Option<&S>,
+) -> DeviceReading<S> {
     let h = health.get(name);
+    if matches!(r, Err(e) if e == SKIPPED) {
+        let lost = h.is_some_and(|h| h.lost);
+        return DeviceReading {
+            name: name.to_string(),
+            link: match (lost, prev.is_some()) {
+                (true, _) => LinkHealth::Lost,
+                (false, true) => LinkHealth::Ok,
+                (false, false) => LinkHealth::Unknown,
+            },
+            state: prev.cloned(),
+            last_error: h.and_then(|h| h.last_error.clone()),
+        };
+    }
     DeviceReading {
         name: name.to_string(),
         link: match (r, h.is_some_and(|h| h.lost)) {
@@ -608,6 +634,7 @@ async fn control_loop(inner: Arc<Inner>, mut shutdown: watch::Receiver<bool>) {
     let mut rate_t = Instant::now();
     let mut rate_ticks = 0u64;
     let mut loop_hz = 0.0;
+    let mut last_wheels_sent: Option<(f64, f64)> = None;
     loop {
         tokio::select! {
             _ = iv.tick() => {}
@@ -641,6 +668,14 @@ async fn control_loop(inner: Arc<Inner>, mut shutdown: watch::Receiver<bool>) {
             inner.fault("safety-gate", n);
         }
         for c in &cmds {
+            // An unchanged wheel set-point is re-sent only every 5th tick (a keep-alive for
+            // drivers with a comm-loss timeout), leaving the bus to the polls.
+            if let DeviceCommand::Wheels { left_rpm, right_rpm } = c {
+                if Some((*left_rpm, *right_rpm)) == last_wheels_sent && ticks % 5 != 0 {
+                    continue;
+                }
+                last_wheels_sent = Some((*left_rpm, *right_rpm));
+            }
             let final_wheels = matches!(c, DeviceCommand::Wheels { .. })
                 && lock(&inner.gate).wheel_output() == (0.0, 0.0);
             if !matches!(c, DeviceCommand::Wheels { .. }) || final_wheels {
@@ -662,9 +697,28 @@ async fn control_loop(inner: Arc<Inner>, mut shutdown: watch::Receiver<bool>) {
                 }
             }
         }
-        // Poll every device; lost ones only every 10th tick so they do not hog the bus.
-        let skip = |name: &str| health.get(name).is_some_and(|h| h.lost) && ticks % 10 != 0;
-        let not_polled = || Err::<(), String>("not polled (lost)".into());
+        // Poll: hub drivers and the roll motor (own bus) every tick, the cutter every tick
+        // while it runs; the rest take turns, one per tick. A lost device is tried every 10th
+        // tick so its timeouts do not hog the bus.
+        let cutter_running = lock(&inner.gate).cutter_running();
+        let mut slow: Vec<&str> = std::iter::once(&inner.press)
+            .chain(inner.arm.iter())
+            .map(|a| &*a.name)
+            .collect();
+        slow.push(&inner.gimbal.name);
+        if !cutter_running {
+            slow.push(&inner.cutter.name);
+        }
+        let skip = |name: &str| {
+            if health.get(name).is_some_and(|h| h.lost) {
+                return ticks % 10 != 0;
+            }
+            match slow.iter().position(|n| *n == name) {
+                Some(i) => ticks % slow.len() as u64 != i as u64,
+                None => false,
+            }
+        };
+        let not_polled = || Err::<(), String>(SKIPPED.into());
         let hub_polls = join_all(inner.hubs.iter().map(|h| {
             let s = skip(&h.name);
             async move {
@@ -767,15 +821,6 @@ async fn control_loop(inner: Arc<Inner>, mut shutdown: watch::Receiver<bool>) {
             .filter_map(|r| r.as_ref().ok())
             .flat_map(|s| [s.left.speed_rpm.abs(), s.right.speed_rpm.abs()])
             .fold(0.0, f64::max);
-        let press_state = acts.first().and_then(|r| r.as_ref().ok());
-        {
-            let mut g = lock(&inner.gate);
-            g.observe(GateInputs {
-                max_wheel_rpm,
-                press_stroke_mm: press_state.map(|s| s.stroke_mm),
-                all_devices_ok: all_ok,
-            });
-        }
         rate_ticks += 1;
         if rate_t.elapsed() >= Duration::from_secs(1) {
             loop_hz = rate_ticks as f64 / rate_t.elapsed().as_secs_f64();
@@ -833,6 +878,11 @@ async fn control_loop(inner: Arc<Inner>, mut shutdown: watch::Receiver<bool>) {
             loop_hz,
             ticks,
         };
+        lock(&inner.gate).observe(GateInputs {
+            max_wheel_rpm,
+            press_stroke_mm: state.press.state.as_ref().map(|s| s.stroke_mm),
+            all_devices_ok: all_ok,
+        });
         if ticks % 10 == 0 {
             inner.log(Record::Actuators {
                 t_s: now_s,
