@@ -309,3 +309,33 @@ async fn cutter_runs_only_armed_at_rest_with_the_press_engaged() {
     .await;
     r.robot.shutdown().await;
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn roll_motor_error_flags_and_silence_on_can_are_named() {
+    let r = rig().await;
+    r.ready().await;
+    assert_eq!(
+        r.robot.send(OperatorCommand::Roll { angle_deg: 30.0, speed_dps: Some(60.0) }),
+        Verdict::Accepted
+    );
+    r.wait_for("roll at 30°", Duration::from_secs(5), |s| {
+        s.roll.state.as_ref().is_some_and(|x| (x.angle_deg - 30.0).abs() < 1.0)
+    })
+    .await;
+    let sim = r.robot.sim().unwrap().clone();
+    sim.inject("roll", SimFault::FaultBits(0x1000));
+    r.wait_for("roll over-temperature", Duration::from_secs(3), |s| {
+        s.estop.as_deref().is_some_and(|e| e.contains("roll: over-temperature"))
+    })
+    .await;
+    sim.clear_faults("roll");
+    sim.inject("roll", SimFault::Silent);
+    r.wait_for("roll lost", Duration::from_secs(3), |s| {
+        s.faults.iter().any(|f| f == "roll: not answering")
+    })
+    .await;
+    assert!(r.log_has(|v| fault_for(v, "roll", "slcan") && fault_for(v, "roll", "0x141")));
+    sim.clear_faults("roll");
+    r.wait_for("roll back", Duration::from_secs(5), |s| s.faults.is_empty()).await;
+    r.robot.shutdown().await;
+}

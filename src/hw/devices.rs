@@ -697,6 +697,22 @@ impl RollDriver {
             .map(|_| ())
     }
 
+    /// Error flags from status 1 (0x9A): bytes 6–7, u16 little-endian.
+    pub async fn read_error_flags(&self) -> Result<Vec<NamedFault>, CanDeviceError> {
+        let f = rmd_simple_frame(self.cmd_id(), RMD_STATUS1);
+        let reply = self
+            .bus
+            .call(
+                Priority::Normal,
+                &self.name,
+                f,
+                Some((self.reply_id(), RMD_STATUS1)),
+            )
+            .await?;
+        let flags = reply.map_or(0, |r| u16::from_le_bytes([r.data[6], r.data[7]]));
+        Ok(decode_faults(flags, &self.cfg.fault_bits))
+    }
+
     pub async fn poll(&self) -> Result<RollState, CanDeviceError> {
         let f = rmd_simple_frame(self.cmd_id(), RMD_STATUS2);
         let reply = self

@@ -635,6 +635,7 @@ async fn control_loop(inner: Arc<Inner>, mut shutdown: watch::Receiver<bool>) {
     let mut rate_ticks = 0u64;
     let mut loop_hz = 0.0;
     let mut last_wheels_sent: Option<(f64, f64)> = None;
+    let roll_flags: Mutex<Vec<NamedFault>> = Mutex::new(Vec::new());
     loop {
         tokio::select! {
             _ = iv.tick() => {}
@@ -749,7 +750,19 @@ async fn control_loop(inner: Arc<Inner>, mut shutdown: watch::Receiver<bool>) {
                 if roll_skip {
                     not_polled().map(|_| RollState::default())
                 } else {
-                    inner.roll.poll().await.map_err(|e| e.to_string())
+                    let mut r = inner.roll.poll().await.map_err(|e| e.to_string());
+                    // Error flags (status 1) are read every 10th tick and held in between.
+                    if let (Ok(_), 0) = (&r, ticks % 10) {
+                        match inner.roll.read_error_flags().await {
+                            Ok(f) => *roll_flags.lock().unwrap_or_else(|p| p.into_inner()) = f,
+                            Err(e) => r = Err(e.to_string()),
+                        }
+                    }
+                    if let Ok(s) = &mut r {
+                        s.faults
+                            .extend(roll_flags.lock().unwrap_or_else(|p| p.into_inner()).clone());
+                    }
+                    r
                 }
             },
             async {

@@ -514,6 +514,16 @@ impl SimWorld {
         }
         let mut out = [0u8; 8];
         out[0] = d[0];
+        if d[0] == RMD_STATUS1 {
+            out[1] = r.temperature_c.round() as i8 as u8;
+            out[4..6].copy_from_slice(&480u16.to_le_bytes());
+            let flags = r.faults.iter().fold(0u16, |a, f| match f {
+                SimFault::FaultBits(b) => a | b,
+                SimFault::OverCurrent => a | 0x0010,
+                _ => a,
+            });
+            out[6..8].copy_from_slice(&flags.to_le_bytes());
+        }
         if matches!(d[0], RMD_STATUS2 | RMD_ABS_POSITION) {
             out[1] = r.temperature_c.round() as i8 as u8;
             let cur = (r.current_a / cfg.current_unit_a).round() as i16;

@@ -425,6 +425,8 @@ pub struct RollConfig {
     pub max_temperature_c: f64,
     pub max_current_a: f64,
     pub current_unit_a: f64,
+    /// Error flags of the status-1 reply (0x9A, bytes 6–7).
+    pub fault_bits: Vec<FaultBit>,
 }
 
 impl Default for RollConfig {
@@ -442,6 +444,16 @@ impl Default for RollConfig {
             max_temperature_c: 70.0,
             max_current_a: 10.0,
             current_unit_a: 0.01,
+            fault_bits: bits(&[
+                (0x0002, "motor stall", true),
+                (0x0004, "low voltage", true),
+                (0x0008, "over-voltage", true),
+                (0x0010, "over-current", true),
+                (0x0040, "power overrun", true),
+                (0x0100, "speeding", true),
+                (0x1000, "over-temperature", true),
+                (0x2000, "encoder calibration error", true),
+            ]),
         }
     }
 }
