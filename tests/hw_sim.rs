@@ -243,7 +243,8 @@ async fn a_slipping_wheel_does_not_carry_the_odometry_away() {
     let rear = s.hubs[1].state.as_ref().unwrap();
     // The slipping wheel counted about three times as far as the others.
     assert!(front.left.encoder_counts > 2 * rear.left.encoder_counts);
-    let m_per_count = std::f64::consts::PI * 0.165 / 4096.0;
+    let h = &Profile::demo().hardware.hubs[1];
+    let m_per_count = std::f64::consts::PI * h.wheel_diameter_mm / 1000.0 / h.counts_per_rev;
     let true_m = rear.left.encoder_counts as f64 * m_per_count;
     assert!((s.odometry_m - true_m).abs() < 0.05 * true_m, "{} vs {}", s.odometry_m, true_m);
     r.robot.shutdown().await;
@@ -338,4 +339,30 @@ async fn roll_motor_error_flags_and_silence_on_can_are_named() {
     sim.clear_faults("roll");
     r.wait_for("roll back", Duration::from_secs(5), |s| s.faults.is_empty()).await;
     r.robot.shutdown().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_actuator_stops_on_its_own_comm_timeout_when_the_program_dies() {
+    use pipescout::hw::devices::ActuatorDriver;
+    use pipescout::hw::rs485::{PortSpec, Rs485Handle, Rs485Settings};
+    let hw = Profile::demo().hardware;
+    let sim = pipescout::hw::SimRobot::start(&hw, 7).unwrap();
+    let bus = Rs485Handle::spawn(
+        Rs485Settings::from(&hw.rs485[0]),
+        PortSpec::Path { path: sim.rs485_ports[0].1.clone(), baud: 115_200 },
+    );
+    let press = ActuatorDriver { name: "press".into(), cfg: hw.press.clone(), bus };
+    press.init(200).await.unwrap();
+    press.move_to(300.0, 20.0).await.unwrap();
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    // "Killed": no frame ever again.
+    drop(press);
+    let at_kill = sim.handle.value("press").unwrap();
+    assert!(at_kill > 1.0, "{at_kill}");
+    tokio::time::sleep(Duration::from_millis(600)).await;
+    let later = sim.handle.value("press").unwrap();
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    assert_eq!(sim.handle.value("press").unwrap(), later, "still moving after the timeout");
+    // 200 ms timeout at 20 mm/s: at most ~4 mm (+ a poll period) past the last frame.
+    assert!(later - at_kill < 6.0, "{at_kill} -> {later}");
 }

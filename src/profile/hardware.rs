@@ -287,7 +287,8 @@ impl Default for HubConfig {
             bus: "rs485-a".into(),
             slave: 1,
             wheel_diameter_mm: 165.0,
-            counts_per_rev: 4096.0,
+            // 16384 per rev: the public ZLAC8015D driver uses 16385 (docs/hardware.md).
+            counts_per_rev: 16384.0,
             invert_right: true,
             invert_left: false,
             max_speed_rpm: 100.0,
