@@ -39,13 +39,16 @@ fn any_command() -> impl Strategy<Value = OperatorCommand> {
 }
 
 fn any_inputs() -> impl Strategy<Value = GateInputs> {
-    (0.0..50.0f64, proptest::option::of(0.0..400.0f64), any::<bool>()).prop_map(
-        |(w, p, ok)| GateInputs {
+    (
+        0.0..50.0f64,
+        proptest::option::of(0.0..400.0f64),
+        any::<bool>(),
+    )
+        .prop_map(|(w, p, ok)| GateInputs {
             max_wheel_rpm: if w < 25.0 { 0.0 } else { w },
             press_stroke_mm: p,
             all_devices_ok: ok,
-        },
-    )
+        })
 }
 
 #[derive(Debug, Clone)]

@@ -21,7 +21,11 @@ fn stats(name: &str, mut v: Vec<f64>) {
     );
 }
 
-async fn heartbeat_until(robot: &Robot, what: &str, pred: impl Fn(&pipescout::hw::RobotState) -> bool) {
+async fn heartbeat_until(
+    robot: &Robot,
+    what: &str,
+    pred: impl Fn(&pipescout::hw::RobotState) -> bool,
+) {
     let t = Instant::now();
     while !pred(&robot.state().borrow()) {
         robot.send(OperatorCommand::Heartbeat);
@@ -45,32 +49,58 @@ async fn measure_modbus_transaction_time_over_a_pty() {
                 retries: 0,
                 gap: Duration::from_millis(0),
             },
-            PortSpec::Path { path: port, baud: 115_200 },
+            PortSpec::Path {
+                path: port,
+                baud: 115_200,
+            },
         );
         let dev: Arc<str> = "hub-front".into();
         let mut t_read = Vec::new();
         let mut t_write = Vec::new();
         for _ in 0..20 {
-            let _ = bus.call(Priority::Normal, &dev, 1, ModbusOp::Read { addr: 0x20A5, count: 8 }).await;
+            let _ = bus
+                .call(
+                    Priority::Normal,
+                    &dev,
+                    1,
+                    ModbusOp::Read {
+                        addr: 0x20A5,
+                        count: 8,
+                    },
+                )
+                .await;
         }
         for i in 0..500 {
             let t = Instant::now();
-            bus.call(Priority::Normal, &dev, 1, ModbusOp::Read { addr: 0x20A5, count: 8 })
-                .await
-                .unwrap();
+            bus.call(
+                Priority::Normal,
+                &dev,
+                1,
+                ModbusOp::Read {
+                    addr: 0x20A5,
+                    count: 8,
+                },
+            )
+            .await
+            .unwrap();
             t_read.push(t.elapsed().as_secs_f64() * 1e3);
             let t = Instant::now();
             bus.call(
                 Priority::Normal,
                 &dev,
                 1,
-                ModbusOp::WriteMany { addr: 0x2088, values: vec![i % 50, 0] },
+                ModbusOp::WriteMany {
+                    addr: 0x2088,
+                    values: vec![i % 50, 0],
+                },
             )
             .await
             .unwrap();
             t_write.push(t.elapsed().as_secs_f64() * 1e3);
         }
-        let label = baud.map_or("pty, no wire-time emulation".to_string(), |b| format!("pty + {b} baud wire time emulated"));
+        let label = baud.map_or("pty, no wire-time emulation".to_string(), |b| {
+            format!("pty + {b} baud wire time emulated")
+        });
         stats(&format!("modbus FC03 read 8 regs ({label})"), t_read);
         stats(&format!("modbus FC16 write 2 regs ({label})"), t_write);
     }
@@ -95,7 +125,10 @@ async fn measure_control_loop_rate_estop_latency_and_silent_device_stop() {
         }
         let ticks = robot.state().borrow().ticks - ticks0;
         let stats1 = robot.bus_stats();
-        let (tx, busy) = stats1.iter().zip(&stats0).fold((0, 0), |a, (s1, s0)| (a.0 + s1.1 - s0.1, a.1 + s1.3 - s0.3));
+        let (tx, busy) = stats1
+            .iter()
+            .zip(&stats0)
+            .fold((0, 0), |a, (s1, s0)| (a.0 + s1.1 - s0.1, a.1 + s1.3 - s0.3));
         println!(
             "control loop (period {period_ms} ms, wire {}): {:.1} Hz with all 8 devices polled; {} RS485 transactions/s, bus busy {:.0}%",
             baud.map_or("pty speed".into(), |b| format!("{b} baud")),
@@ -115,9 +148,15 @@ async fn measure_control_loop_rate_estop_latency_and_silent_device_stop() {
     let mut key_ms = Vec::new();
     for i in 0..20 {
         assert_eq!(robot.send(OperatorCommand::ClearEStop), Verdict::Accepted);
-        robot.send(OperatorCommand::Drive { left_rpm: 40.0, right_rpm: 40.0 });
+        robot.send(OperatorCommand::Drive {
+            left_rpm: 40.0,
+            right_rpm: 40.0,
+        });
         heartbeat_until(&robot, "moving", |s| {
-            s.hubs[0].state.as_ref().is_some_and(|w| w.left.speed_rpm > 10.0)
+            s.hubs[0]
+                .state
+                .as_ref()
+                .is_some_and(|w| w.left.speed_rpm > 10.0)
         })
         .await;
         if i % 2 == 0 {
@@ -129,22 +168,36 @@ async fn measure_control_loop_rate_estop_latency_and_silent_device_stop() {
             // measured until both simulated hub drivers stand still.
             let t = Instant::now();
             robot.send(OperatorCommand::EStop);
-            while sim.hub_rpm("hub-front").unwrap() != [0.0, 0.0] || sim.hub_rpm("hub-rear").unwrap() != [0.0, 0.0] {
+            while sim.hub_rpm("hub-front").unwrap() != [0.0, 0.0]
+                || sim.hub_rpm("hub-rear").unwrap() != [0.0, 0.0]
+            {
                 tokio::time::sleep(Duration::from_micros(200)).await;
             }
             key_ms.push(t.elapsed().as_secs_f64() * 1e3);
         }
         tokio::time::sleep(Duration::from_millis(50)).await;
     }
-    stats("e-stop, call to last stop frame answered on every bus (8 RS485 + 1 CAN transactions)", estop_ms);
-    stats("e-stop command (key path) to both hub drivers at 0 rpm", key_ms);
+    stats(
+        "e-stop, call to last stop frame answered on every bus (8 RS485 + 1 CAN transactions)",
+        estop_ms,
+    );
+    stats(
+        "e-stop command (key path) to both hub drivers at 0 rpm",
+        key_ms,
+    );
     let mut silent_ms = Vec::new();
     for _ in 0..10 {
         heartbeat_until(&robot, "all answering", |s| s.faults.is_empty()).await;
         assert_eq!(robot.send(OperatorCommand::ClearEStop), Verdict::Accepted);
-        robot.send(OperatorCommand::Drive { left_rpm: 40.0, right_rpm: 40.0 });
+        robot.send(OperatorCommand::Drive {
+            left_rpm: 40.0,
+            right_rpm: 40.0,
+        });
         heartbeat_until(&robot, "moving", |s| {
-            s.hubs[0].state.as_ref().is_some_and(|w| w.left.speed_rpm > 10.0)
+            s.hubs[0]
+                .state
+                .as_ref()
+                .is_some_and(|w| w.left.speed_rpm > 10.0)
         })
         .await;
         let t = Instant::now();
@@ -156,5 +209,8 @@ async fn measure_control_loop_rate_estop_latency_and_silent_device_stop() {
         sim.clear_faults("hub-rear");
         tokio::time::sleep(Duration::from_millis(300)).await;
     }
-    stats("device silent (hub-rear) to motion stopped (hub-front at 0 rpm)", silent_ms);
+    stats(
+        "device silent (hub-rear) to motion stopped (hub-front at 0 rpm)",
+        silent_ms,
+    );
 }

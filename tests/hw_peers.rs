@@ -21,7 +21,9 @@ fn python_has(module: &str) -> bool {
         .status()
         .is_ok_and(|s| s.success());
     if !ok {
-        println!("SKIP: python3 with module `{module}` is not available (pip install pymodbus pyserial)");
+        println!(
+            "SKIP: python3 with module `{module}` is not available (pip install pymodbus pyserial)"
+        );
     }
     ok
 }
@@ -34,7 +36,10 @@ struct Peer {
 impl Peer {
     fn start(script: &str, args: &[&str]) -> Peer {
         let mut child = Command::new("python3")
-            .arg(format!("{}/tests/peers/{script}", env!("CARGO_MANIFEST_DIR")))
+            .arg(format!(
+                "{}/tests/peers/{script}",
+                env!("CARGO_MANIFEST_DIR")
+            ))
             .args(args)
             .stdin(Stdio::piped())
             .stdout(Stdio::piped())
@@ -137,7 +142,10 @@ async fn zlac_driver_talks_to_pymodbus_serving_the_zlac_map() {
     let e = ghost.poll().await.expect_err("no slave 9");
     println!("unknown slave: {e}");
     // pymodbus answers an id it does not serve with an exception (a real bus stays silent).
-    assert!(matches!(e.kind, BusErrorKind::Exception | BusErrorKind::NoAnswer));
+    assert!(matches!(
+        e.kind,
+        BusErrorKind::Exception | BusErrorKind::NoAnswer
+    ));
     assert!(
         e.to_string()
             .starts_with("hub-ghost (rs485 <stream>, slave 9): "),
@@ -152,14 +160,24 @@ async fn zlac_driver_talks_to_pymodbus_serving_the_zlac_map() {
         .filter_map(|l| l.strip_prefix("WRITE "))
         .collect();
     // Exact bytes: velocity mode, FC16 target speeds (+60, -60), e-stop control word.
-    assert!(rx.contains(&crc_frame(&[1, 0x06, 0x20, 0x0D, 0, 3]).as_str()), "{rx:?}");
+    assert!(
+        rx.contains(&crc_frame(&[1, 0x06, 0x20, 0x0D, 0, 3]).as_str()),
+        "{rx:?}"
+    );
     assert!(
         rx.contains(&crc_frame(&[1, 0x10, 0x20, 0x88, 0, 2, 4, 0, 60, 0xFF, 0xC4]).as_str()),
         "{rx:?}"
     );
-    assert!(rx.contains(&crc_frame(&[1, 0x06, 0x20, 0x0E, 0, 5]).as_str()), "{rx:?}");
+    assert!(
+        rx.contains(&crc_frame(&[1, 0x06, 0x20, 0x0E, 0, 5]).as_str()),
+        "{rx:?}"
+    );
     // As pymodbus decoded them, in order: mode before enable, enable before the speed.
-    let pos = |needle: &str| writes.iter().position(|w| w.ends_with(needle) || w.contains(needle));
+    let pos = |needle: &str| {
+        writes
+            .iter()
+            .position(|w| w.ends_with(needle) || w.contains(needle))
+    };
     let mode = pos("0x200D [3]").expect("mode write");
     let enable = pos("0x200E [8]").expect("enable write");
     let speed = pos("0x2088 [60, 65476]").expect("speed write");

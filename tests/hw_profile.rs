@@ -42,7 +42,10 @@ actual_speed_unit_rpm = 1.0
     let p = Profile::from_toml_str(&text, "pipe.toml").expect("valid");
     let h = &p.hardware.hubs[0];
     assert_eq!(h.registers.actual_speed_left, 0x3000);
-    assert_eq!(h.registers.target_speed_left, 0x2088, "unset keys keep the preset");
+    assert_eq!(
+        h.registers.target_speed_left, 0x2088,
+        "unset keys keep the preset"
+    );
     assert_eq!(p.hardware.hubs.len(), 1);
     assert_eq!(p.hardware.rs485[0].port, "/dev/ttyUSB3");
     assert_eq!(p.hardware.rs485[0].baud, 115_200);

@@ -75,17 +75,19 @@ async fn drives_the_simulated_robot_and_counts_odometry() {
     assert_eq!(v, Verdict::Accepted);
     r.wait_for("wheels at 60 rpm", Duration::from_secs(5), |s| {
         s.hubs.iter().all(|h| {
-            h.state
-                .as_ref()
-                .is_some_and(|w| (w.left.speed_rpm - 60.0).abs() < 1.0 && (w.right.speed_rpm - 60.0).abs() < 1.0)
+            h.state.as_ref().is_some_and(|w| {
+                (w.left.speed_rpm - 60.0).abs() < 1.0 && (w.right.speed_rpm - 60.0).abs() < 1.0
+            })
         })
     })
     .await;
     // The simulated right motors run backwards (mirrored mounting, inverted in the driver).
     let raw = r.robot.sim().unwrap().hub_rpm("hub-front").unwrap();
     assert!(raw[0] > 59.0 && raw[1] < -59.0, "{raw:?}");
-    r.wait_for("odometry past 0.3 m", Duration::from_secs(5), |s| s.odometry_m > 0.3)
-        .await;
+    r.wait_for("odometry past 0.3 m", Duration::from_secs(5), |s| {
+        s.odometry_m > 0.3
+    })
+    .await;
     // Too fast for the profile: refused and logged, never sent.
     let v = r.robot.send(OperatorCommand::Drive {
         left_rpm: 1000.0,
@@ -107,7 +109,10 @@ async fn estop_reaches_every_bus_within_500ms_and_latches() {
         right_rpm: 50.0,
     });
     r.wait_for("moving", Duration::from_secs(5), |s| {
-        s.hubs[0].state.as_ref().is_some_and(|w| w.left.speed_rpm > 20.0)
+        s.hubs[0]
+            .state
+            .as_ref()
+            .is_some_and(|w| w.left.speed_rpm > 20.0)
     })
     .await;
     let report = r.robot.estop("test key").await;
@@ -121,14 +126,20 @@ async fn estop_reaches_every_bus_within_500ms_and_latches() {
         left_rpm: 10.0,
         right_rpm: 10.0,
     });
-    assert!(matches!(v, Verdict::Refused(ref why) if why.contains("e-stop")), "{v:?}");
+    assert!(
+        matches!(v, Verdict::Refused(ref why) if why.contains("e-stop")),
+        "{v:?}"
+    );
     assert_eq!(r.robot.send(OperatorCommand::ClearEStop), Verdict::Accepted);
     r.robot.send(OperatorCommand::Drive {
         left_rpm: 10.0,
         right_rpm: 10.0,
     });
     r.wait_for("moving again after clear", Duration::from_secs(5), |s| {
-        s.hubs[0].state.as_ref().is_some_and(|w| w.left.speed_rpm > 5.0)
+        s.hubs[0]
+            .state
+            .as_ref()
+            .is_some_and(|w| w.left.speed_rpm > 5.0)
     })
     .await;
     r.robot.shutdown().await;
@@ -143,7 +154,10 @@ async fn silent_hub_driver_stops_motion_is_named_and_reconnects() {
         right_rpm: 40.0,
     });
     r.wait_for("moving", Duration::from_secs(5), |s| {
-        s.hubs[0].state.as_ref().is_some_and(|w| w.left.speed_rpm > 20.0)
+        s.hubs[0]
+            .state
+            .as_ref()
+            .is_some_and(|w| w.left.speed_rpm > 20.0)
     })
     .await;
     let sim = r.robot.sim().unwrap().clone();
@@ -151,20 +165,30 @@ async fn silent_hub_driver_stops_motion_is_named_and_reconnects() {
     sim.inject("hub-rear", SimFault::Silent);
     // The other drive is stopped by the robot; the silent one relies on its own comm timeout.
     while sim.hub_rpm("hub-front").unwrap() != [0.0, 0.0] {
-        assert!(t.elapsed() < Duration::from_secs(2), "hub-front never stopped");
+        assert!(
+            t.elapsed() < Duration::from_secs(2),
+            "hub-front never stopped"
+        );
         tokio::time::sleep(Duration::from_millis(1)).await;
     }
-    println!("device silent -> motion stopped: {:.1} ms", t.elapsed().as_secs_f64() * 1e3);
+    println!(
+        "device silent -> motion stopped: {:.1} ms",
+        t.elapsed().as_secs_f64() * 1e3
+    );
     assert!(t.elapsed() < Duration::from_millis(500));
-    r.wait_for("e-stop latched", Duration::from_secs(2), |s| s.estop.is_some())
-        .await;
+    r.wait_for("e-stop latched", Duration::from_secs(2), |s| {
+        s.estop.is_some()
+    })
+    .await;
     // Whichever transaction met the silence first (the poll or the wheel set-point) names it.
     assert!(r.log_has(|v| fault_for(v, "hub-rear", "no answer to ")));
     assert!(r.log_has(|v| fault_for(v, "hub-rear", "slave 2")));
     // Still running; the device comes back and the link is restored.
     sim.clear_faults("hub-rear");
-    r.wait_for("hub-rear back", Duration::from_secs(5), |s| s.faults.is_empty())
-        .await;
+    r.wait_for("hub-rear back", Duration::from_secs(5), |s| {
+        s.faults.is_empty()
+    })
+    .await;
     assert!(r.log_has(|v| fault_for(v, "hub-rear", "link restored")));
     assert_eq!(r.robot.send(OperatorCommand::ClearEStop), Verdict::Accepted);
     r.robot.shutdown().await;
@@ -189,8 +213,10 @@ async fn garbage_and_crc_errors_are_reported_with_the_device_name_and_recovered(
             r.lines.lock().unwrap()
         );
         sim.clear_faults("press");
-        r.wait_for("press back", Duration::from_secs(5), |s| s.faults.is_empty())
-            .await;
+        r.wait_for("press back", Duration::from_secs(5), |s| {
+            s.faults.is_empty()
+        })
+        .await;
         r.robot.shutdown().await;
     }
 }
@@ -202,7 +228,9 @@ async fn fault_bits_and_over_current_are_named_and_stop_motion() {
     let sim = r.robot.sim().unwrap().clone();
     sim.inject("hub-front", SimFault::FaultBits(0x0400));
     r.wait_for("e-stop on over-temperature", Duration::from_secs(2), |s| {
-        s.estop.as_deref().is_some_and(|e| e.contains("over-temperature"))
+        s.estop
+            .as_deref()
+            .is_some_and(|e| e.contains("over-temperature"))
     })
     .await;
     assert!(r.log_has(|v| fault_for(v, "hub-front", "over-temperature")));
@@ -235,7 +263,11 @@ async fn a_slipping_wheel_does_not_carry_the_odometry_away() {
         .await;
     r.robot.send(OperatorCommand::Stop);
     r.wait_for("stopped", Duration::from_secs(5), |s| {
-        s.hubs.iter().all(|h| h.state.as_ref().is_some_and(|w| w.left.speed_rpm == 0.0 && w.right.speed_rpm == 0.0))
+        s.hubs.iter().all(|h| {
+            h.state
+                .as_ref()
+                .is_some_and(|w| w.left.speed_rpm == 0.0 && w.right.speed_rpm == 0.0)
+        })
     })
     .await;
     let s = r.robot.state().borrow().clone();
@@ -246,7 +278,12 @@ async fn a_slipping_wheel_does_not_carry_the_odometry_away() {
     let h = &Profile::demo().hardware.hubs[1];
     let m_per_count = std::f64::consts::PI * h.wheel_diameter_mm / 1000.0 / h.counts_per_rev;
     let true_m = rear.left.encoder_counts as f64 * m_per_count;
-    assert!((s.odometry_m - true_m).abs() < 0.05 * true_m, "{} vs {}", s.odometry_m, true_m);
+    assert!(
+        (s.odometry_m - true_m).abs() < 0.05 * true_m,
+        "{} vs {}",
+        s.odometry_m,
+        true_m
+    );
     r.robot.shutdown().await;
 }
 
@@ -259,7 +296,10 @@ async fn quiet_operator_link_stops_the_wheels() {
         right_rpm: 40.0,
     });
     r.wait_for("moving", Duration::from_secs(5), |s| {
-        s.hubs[0].state.as_ref().is_some_and(|w| w.left.speed_rpm > 20.0)
+        s.hubs[0]
+            .state
+            .as_ref()
+            .is_some_and(|w| w.left.speed_rpm > 20.0)
     })
     .await;
     // No heartbeats from here on (the demo profile's operator_timeout_ms is 500).
@@ -282,17 +322,25 @@ async fn cutter_runs_only_armed_at_rest_with_the_press_engaged() {
     let r = rig().await;
     r.ready().await;
     let cut = OperatorCommand::Cutter { speed_rpm: 1500.0 };
-    assert!(matches!(r.robot.send(cut.clone()), Verdict::Refused(ref w) if w.contains("not armed")));
+    assert!(
+        matches!(r.robot.send(cut.clone()), Verdict::Refused(ref w) if w.contains("not armed"))
+    );
     r.robot.send(OperatorCommand::ArmCutter);
     assert!(matches!(r.robot.send(cut.clone()), Verdict::Refused(ref w) if w.contains("pressing")));
-    assert_eq!(r.robot.send(OperatorCommand::Press { stroke_mm: 200.0 }), Verdict::Accepted);
+    assert_eq!(
+        r.robot.send(OperatorCommand::Press { stroke_mm: 200.0 }),
+        Verdict::Accepted
+    );
     r.wait_for("press engaged", Duration::from_secs(15), |s| {
         s.press.state.as_ref().is_some_and(|p| p.stroke_mm >= 199.9)
     })
     .await;
     assert_eq!(r.robot.send(cut.clone()), Verdict::Accepted);
     r.wait_for("cutter spinning", Duration::from_secs(3), |s| {
-        s.cutter.state.as_ref().is_some_and(|c| c.speed_rpm > 1400.0)
+        s.cutter
+            .state
+            .as_ref()
+            .is_some_and(|c| c.speed_rpm > 1400.0)
     })
     .await;
     // Driving while cutting is refused.
@@ -305,7 +353,10 @@ async fn cutter_runs_only_armed_at_rest_with_the_press_engaged() {
         .is_accepted());
     r.robot.send(OperatorCommand::EStop);
     r.wait_for("cutter stopped", Duration::from_secs(3), |s| {
-        s.cutter.state.as_ref().is_some_and(|c| !c.enabled && c.speed_rpm == 0.0)
+        s.cutter
+            .state
+            .as_ref()
+            .is_some_and(|c| !c.enabled && c.speed_rpm == 0.0)
     })
     .await;
     r.robot.shutdown().await;
@@ -316,17 +367,25 @@ async fn roll_motor_error_flags_and_silence_on_can_are_named() {
     let r = rig().await;
     r.ready().await;
     assert_eq!(
-        r.robot.send(OperatorCommand::Roll { angle_deg: 30.0, speed_dps: Some(60.0) }),
+        r.robot.send(OperatorCommand::Roll {
+            angle_deg: 30.0,
+            speed_dps: Some(60.0)
+        }),
         Verdict::Accepted
     );
     r.wait_for("roll at 30°", Duration::from_secs(5), |s| {
-        s.roll.state.as_ref().is_some_and(|x| (x.angle_deg - 30.0).abs() < 1.0)
+        s.roll
+            .state
+            .as_ref()
+            .is_some_and(|x| (x.angle_deg - 30.0).abs() < 1.0)
     })
     .await;
     let sim = r.robot.sim().unwrap().clone();
     sim.inject("roll", SimFault::FaultBits(0x1000));
     r.wait_for("roll over-temperature", Duration::from_secs(3), |s| {
-        s.estop.as_deref().is_some_and(|e| e.contains("roll: over-temperature"))
+        s.estop
+            .as_deref()
+            .is_some_and(|e| e.contains("roll: over-temperature"))
     })
     .await;
     sim.clear_faults("roll");
@@ -337,7 +396,8 @@ async fn roll_motor_error_flags_and_silence_on_can_are_named() {
     .await;
     assert!(r.log_has(|v| fault_for(v, "roll", "slcan") && fault_for(v, "roll", "0x141")));
     sim.clear_faults("roll");
-    r.wait_for("roll back", Duration::from_secs(5), |s| s.faults.is_empty()).await;
+    r.wait_for("roll back", Duration::from_secs(5), |s| s.faults.is_empty())
+        .await;
     r.robot.shutdown().await;
 }
 
@@ -349,9 +409,16 @@ async fn an_actuator_stops_on_its_own_comm_timeout_when_the_program_dies() {
     let sim = pipescout::hw::SimRobot::start(&hw, 7).unwrap();
     let bus = Rs485Handle::spawn(
         Rs485Settings::from(&hw.rs485[0]),
-        PortSpec::Path { path: sim.rs485_ports[0].1.clone(), baud: 115_200 },
+        PortSpec::Path {
+            path: sim.rs485_ports[0].1.clone(),
+            baud: 115_200,
+        },
     );
-    let press = ActuatorDriver { name: "press".into(), cfg: hw.press.clone(), bus };
+    let press = ActuatorDriver {
+        name: "press".into(),
+        cfg: hw.press.clone(),
+        bus,
+    };
     press.init(200).await.unwrap();
     press.move_to(300.0, 20.0).await.unwrap();
     tokio::time::sleep(Duration::from_millis(300)).await;
@@ -362,7 +429,11 @@ async fn an_actuator_stops_on_its_own_comm_timeout_when_the_program_dies() {
     tokio::time::sleep(Duration::from_millis(600)).await;
     let later = sim.handle.value("press").unwrap();
     tokio::time::sleep(Duration::from_millis(300)).await;
-    assert_eq!(sim.handle.value("press").unwrap(), later, "still moving after the timeout");
+    assert_eq!(
+        sim.handle.value("press").unwrap(),
+        later,
+        "still moving after the timeout"
+    );
     // 200 ms timeout at 20 mm/s: at most ~4 mm (+ a poll period) past the last frame.
     assert!(later - at_kill < 6.0, "{at_kill} -> {later}");
 }

@@ -210,7 +210,10 @@ pub struct MemoryCan {
 pub fn memory_pair() -> (MemoryCan, MemoryCan) {
     let (atx, arx) = mpsc::unbounded_channel();
     let (btx, brx) = mpsc::unbounded_channel();
-    (MemoryCan { tx: atx, rx: brx }, MemoryCan { tx: btx, rx: arx })
+    (
+        MemoryCan { tx: atx, rx: brx },
+        MemoryCan { tx: btx, rx: arx },
+    )
 }
 
 #[async_trait]
@@ -339,8 +342,21 @@ mod tests {
 
     #[test]
     fn slcan_decode_rejects_garbage() {
-        for bad in [&b""[..], b"t", b"t14", b"t1419", b"t1412A", b"x1410", b"tZZZ0"] {
-            assert_eq!(slcan_decode(bad), None, "{:?}", String::from_utf8_lossy(bad));
+        for bad in [
+            &b""[..],
+            b"t",
+            b"t14",
+            b"t1419",
+            b"t1412A",
+            b"x1410",
+            b"tZZZ0",
+        ] {
+            assert_eq!(
+                slcan_decode(bad),
+                None,
+                "{:?}",
+                String::from_utf8_lossy(bad)
+            );
         }
     }
 }

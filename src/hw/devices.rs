@@ -45,7 +45,9 @@ pub fn decode_faults(word: u16, bits: &[FaultBit]) -> Vec<NamedFault> {
 }
 
 fn to_i16_counts(value: f64, unit: f64) -> u16 {
-    let c = (value / unit).round().clamp(i16::MIN as f64, i16::MAX as f64) as i16;
+    let c = (value / unit)
+        .round()
+        .clamp(i16::MIN as f64, i16::MAX as f64) as i16;
     c as u16
 }
 
@@ -71,7 +73,12 @@ async fn read_set(
     if hi - lo < 16 {
         let count = hi - lo + 1;
         let words = bus
-            .call(Priority::Normal, device, slave, ModbusOp::Read { addr: lo, count })
+            .call(
+                Priority::Normal,
+                device,
+                slave,
+                ModbusOp::Read { addr: lo, count },
+            )
             .await?;
         Ok((lo..=hi).zip(words).collect())
     } else {
@@ -177,7 +184,14 @@ impl HubDriver {
         let s = self.cfg.slave;
         let n = &self.name;
         let t = self.cfg.drive_accel_time_ms;
-        write_words(&self.bus, Priority::Normal, n, s, &[(r.mode, r.mode_velocity)]).await?;
+        write_words(
+            &self.bus,
+            Priority::Normal,
+            n,
+            s,
+            &[(r.mode, r.mode_velocity)],
+        )
+        .await?;
         for reg in [
             r.accel_time_left,
             r.accel_time_right,
@@ -196,7 +210,14 @@ impl HubDriver {
 
     pub async fn control(&self, word: u16, prio: Priority) -> Result<(), BusError> {
         let r = &self.cfg.registers;
-        write_words(&self.bus, prio, &self.name, self.cfg.slave, &[(r.control, word)]).await
+        write_words(
+            &self.bus,
+            prio,
+            &self.name,
+            self.cfg.slave,
+            &[(r.control, word)],
+        )
+        .await
     }
 
     /// Wheel speeds, forward positive, in rpm.
@@ -209,8 +230,14 @@ impl HubDriver {
         let r = &self.cfg.registers;
         let u = r.target_speed_unit_rpm;
         let words = [
-            (r.target_speed_left, to_i16_counts(left_rpm * self.sign_l(), u)),
-            (r.target_speed_right, to_i16_counts(right_rpm * self.sign_r(), u)),
+            (
+                r.target_speed_left,
+                to_i16_counts(left_rpm * self.sign_l(), u),
+            ),
+            (
+                r.target_speed_right,
+                to_i16_counts(right_rpm * self.sign_r(), u),
+            ),
         ];
         write_words(&self.bus, prio, &self.name, self.cfg.slave, &words).await
     }
@@ -218,7 +245,8 @@ impl HubDriver {
     /// E-stop: the driver's emergency-stop control word, one frame. The targets are zeroed
     /// by [`HubDriver::init`] before the drive is enabled again.
     pub async fn estop(&self) -> Result<(), BusError> {
-        self.control(self.cfg.registers.cmd_estop, Priority::Urgent).await
+        self.control(self.cfg.registers.cmd_estop, Priority::Urgent)
+            .await
     }
 
     pub async fn poll(&self) -> Result<HubState, BusError> {
@@ -241,7 +269,12 @@ impl HubDriver {
             faults: decode_faults(word(&set, fault), &r.fault_bits),
         };
         Ok(HubState {
-            left: wheel(r.actual_speed_left, r.fault_left, r.encoder_left_hi, self.sign_l()),
+            left: wheel(
+                r.actual_speed_left,
+                r.fault_left,
+                r.encoder_left_hi,
+                self.sign_l(),
+            ),
             right: wheel(
                 r.actual_speed_right,
                 r.fault_right,
@@ -679,7 +712,12 @@ impl RollDriver {
     pub async fn stop(&self) -> Result<(), CanDeviceError> {
         let f = rmd_simple_frame(self.cmd_id(), RMD_STOP);
         self.bus
-            .call(Priority::Urgent, &self.name, f, Some((self.reply_id(), RMD_STOP)))
+            .call(
+                Priority::Urgent,
+                &self.name,
+                f,
+                Some((self.reply_id(), RMD_STOP)),
+            )
             .await
             .map(|_| ())
     }

@@ -13,17 +13,32 @@ use crate::profile::hardware::{stroke_for_angle_mm, HardwareConfig};
 #[serde(tag = "cmd", rename_all = "snake_case")]
 pub enum OperatorCommand {
     /// Skid steer: wheel speeds of the left and right side, forward positive.
-    Drive { left_rpm: f64, right_rpm: f64 },
+    Drive {
+        left_rpm: f64,
+        right_rpm: f64,
+    },
     /// Bring the wheels to rest (ramped) and stop the cutter.
     Stop,
-    Press { stroke_mm: f64 },
+    Press {
+        stroke_mm: f64,
+    },
     /// Pitch joint `joint` (0 = DoF 2, 1 = DoF 3) to an angle.
-    Joint { joint: usize, angle_deg: f64 },
-    Roll { angle_deg: f64, speed_dps: Option<f64> },
-    Gimbal { tilt_deg: f64 },
+    Joint {
+        joint: usize,
+        angle_deg: f64,
+    },
+    Roll {
+        angle_deg: f64,
+        speed_dps: Option<f64>,
+    },
+    Gimbal {
+        tilt_deg: f64,
+    },
     ArmCutter,
     DisarmCutter,
-    Cutter { speed_rpm: f64 },
+    Cutter {
+        speed_rpm: f64,
+    },
     EStop,
     /// Release the e-stop latch (refused while a device is lost or reports a fatal fault).
     ClearEStop,
@@ -47,15 +62,26 @@ impl Verdict {
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub enum DeviceCommand {
     /// All hub drivers: left and right side speeds, forward positive.
-    Wheels { left_rpm: f64, right_rpm: f64 },
+    Wheels {
+        left_rpm: f64,
+        right_rpm: f64,
+    },
     Actuator {
         device: String,
         stroke_mm: f64,
         speed_mm_s: f64,
     },
-    Roll { angle_deg: f64, speed_dps: f64 },
-    Gimbal { tilt_deg: f64 },
-    Cutter { enabled: bool, speed_rpm: f64 },
+    Roll {
+        angle_deg: f64,
+        speed_dps: f64,
+    },
+    Gimbal {
+        tilt_deg: f64,
+    },
+    Cutter {
+        enabled: bool,
+        speed_rpm: f64,
+    },
     /// After an e-stop is cleared: clear alarms and enable the drives again.
     EnableDrives,
 }
@@ -229,7 +255,13 @@ impl SafetyGate {
             }
             C::Press { stroke_mm } => {
                 let p = &self.hw.press;
-                within("press stroke", *stroke_mm, p.min_stroke_mm, p.max_stroke_mm, " mm")?;
+                within(
+                    "press stroke",
+                    *stroke_mm,
+                    p.min_stroke_mm,
+                    p.max_stroke_mm,
+                    " mm",
+                )?;
                 if self.cutter_running()
                     && self.hw.cutter.require_press_engaged
                     && *stroke_mm < p.engaged_stroke_mm
@@ -277,7 +309,13 @@ impl SafetyGate {
                 speed_dps,
             } => {
                 let r = &self.hw.roll;
-                within("roll angle", *angle_deg, r.min_angle_deg, r.max_angle_deg, "°")?;
+                within(
+                    "roll angle",
+                    *angle_deg,
+                    r.min_angle_deg,
+                    r.max_angle_deg,
+                    "°",
+                )?;
                 let speed = speed_dps.unwrap_or(r.max_speed_dps);
                 within("roll speed", speed, 0.1, r.max_speed_dps, " °/s")?;
                 self.pending.push(DeviceCommand::Roll {
@@ -288,7 +326,13 @@ impl SafetyGate {
             }
             C::Gimbal { tilt_deg } => {
                 let g = &self.hw.gimbal;
-                within("gimbal tilt", *tilt_deg, g.min_tilt_deg, g.max_tilt_deg, "°")?;
+                within(
+                    "gimbal tilt",
+                    *tilt_deg,
+                    g.min_tilt_deg,
+                    g.max_tilt_deg,
+                    "°",
+                )?;
                 self.pending.push(DeviceCommand::Gimbal {
                     tilt_deg: *tilt_deg,
                 });

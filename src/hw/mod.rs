@@ -45,7 +45,10 @@ pub fn run_sim_hw(profile: &crate::profile::Profile) -> anyhow::Result<()> {
     rt.block_on(async {
         let sim = SimRobot::start(&profile.hardware, 1)?;
         let mut out = std::io::stdout().lock();
-        writeln!(out, "simulated robot running; point the profile's [hardware] at:")?;
+        writeln!(
+            out,
+            "simulated robot running; point the profile's [hardware] at:"
+        )?;
         for (bus, port) in &sim.rs485_ports {
             writeln!(out, "  rs485 bus {bus:?}: port = {port:?}")?;
         }

@@ -157,7 +157,10 @@ impl Robot {
     }
 
     /// Start the simulated robot on pty pairs and a robot driving it through those ports.
-    pub async fn start_simulated(profile: &Profile, log: Option<SharedLog>) -> Result<Robot, HwError> {
+    pub async fn start_simulated(
+        profile: &Profile,
+        log: Option<SharedLog>,
+    ) -> Result<Robot, HwError> {
         let sim = SimRobot::start(&profile.hardware, 1).map_err(|e| HwError::Sim(e.to_string()))?;
         let hw = sim.hardware_config(&profile.hardware);
         let mut robot = Robot::start(&hw, log).await?;
@@ -671,8 +674,12 @@ async fn control_loop(inner: Arc<Inner>, mut shutdown: watch::Receiver<bool>) {
         for c in &cmds {
             // An unchanged wheel set-point is re-sent only every 5th tick (a keep-alive for
             // drivers with a comm-loss timeout), leaving the bus to the polls.
-            if let DeviceCommand::Wheels { left_rpm, right_rpm } = c {
-                if Some((*left_rpm, *right_rpm)) == last_wheels_sent && ticks % 5 != 0 {
+            if let DeviceCommand::Wheels {
+                left_rpm,
+                right_rpm,
+            } = c
+            {
+                if Some((*left_rpm, *right_rpm)) == last_wheels_sent && !ticks.is_multiple_of(5) {
                     continue;
                 }
                 last_wheels_sent = Some((*left_rpm, *right_rpm));
@@ -712,7 +719,7 @@ async fn control_loop(inner: Arc<Inner>, mut shutdown: watch::Receiver<bool>) {
         }
         let skip = |name: &str| {
             if health.get(name).is_some_and(|h| h.lost) {
-                return ticks % 10 != 0;
+                return !ticks.is_multiple_of(10);
             }
             match slow.iter().position(|n| *n == name) {
                 Some(i) => ticks % slow.len() as u64 != i as u64,
@@ -730,16 +737,20 @@ async fn control_loop(inner: Arc<Inner>, mut shutdown: watch::Receiver<bool>) {
                 }
             }
         }));
-        let act_polls = join_all(std::iter::once(&inner.press).chain(inner.arm.iter()).map(|a| {
-            let s = skip(&a.name);
-            async move {
-                if s {
-                    not_polled().map(|_| ActuatorState::default())
-                } else {
-                    a.poll().await.map_err(|e| e.to_string())
-                }
-            }
-        }));
+        let act_polls = join_all(
+            std::iter::once(&inner.press)
+                .chain(inner.arm.iter())
+                .map(|a| {
+                    let s = skip(&a.name);
+                    async move {
+                        if s {
+                            not_polled().map(|_| ActuatorState::default())
+                        } else {
+                            a.poll().await.map_err(|e| e.to_string())
+                        }
+                    }
+                }),
+        );
         let roll_skip = skip(&inner.roll.name);
         let cut_skip = skip(&inner.cutter.name);
         let gim_skip = skip(&inner.gimbal.name);
@@ -793,19 +804,41 @@ async fn control_loop(inner: Arc<Inner>, mut shutdown: watch::Receiver<bool>) {
         for (h, r) in inner.hubs.iter().zip(&hubs) {
             let f: Vec<NamedFault> = r
                 .as_ref()
-                .map(|s| s.left.faults.iter().chain(&s.right.faults).cloned().collect())
+                .map(|s| {
+                    s.left
+                        .faults
+                        .iter()
+                        .chain(&s.right.faults)
+                        .cloned()
+                        .collect()
+                })
                 .unwrap_or_default();
             note(track(&inner, &mut health, &h.name, r, &f), &h.name);
         }
-        for (a, r) in std::iter::once(&inner.press).chain(inner.arm.iter()).zip(&acts) {
+        for (a, r) in std::iter::once(&inner.press)
+            .chain(inner.arm.iter())
+            .zip(&acts)
+        {
             let f = r.as_ref().map(|s| s.faults.clone()).unwrap_or_default();
             note(track(&inner, &mut health, &a.name, r, &f), &a.name);
         }
         let f = roll.as_ref().map(|s| s.faults.clone()).unwrap_or_default();
-        note(track(&inner, &mut health, &inner.roll.name, &roll, &f), &inner.roll.name);
-        let f = cutter.as_ref().map(|s| s.faults.clone()).unwrap_or_default();
-        note(track(&inner, &mut health, &inner.cutter.name, &cutter, &f), &inner.cutter.name);
-        let f = gimbal.as_ref().map(|s| s.faults.clone()).unwrap_or_default();
+        note(
+            track(&inner, &mut health, &inner.roll.name, &roll, &f),
+            &inner.roll.name,
+        );
+        let f = cutter
+            .as_ref()
+            .map(|s| s.faults.clone())
+            .unwrap_or_default();
+        note(
+            track(&inner, &mut health, &inner.cutter.name, &cutter, &f),
+            &inner.cutter.name,
+        );
+        let f = gimbal
+            .as_ref()
+            .map(|s| s.faults.clone())
+            .unwrap_or_default();
         // A gimbal fault is reported but does not stop motion.
         let _ = track(&inner, &mut health, &inner.gimbal.name, &gimbal, &f);
         if let Some(reason) = stop_reason {
@@ -845,16 +878,31 @@ async fn control_loop(inner: Arc<Inner>, mut shutdown: watch::Receiver<bool>) {
             .iter()
             .zip(acts.iter().skip(1))
             .enumerate()
-            .map(|(i, (a, r))| reading(&a.name, &health, r, prev.arm.get(i).and_then(|d| d.state.as_ref())))
+            .map(|(i, (a, r))| {
+                reading(
+                    &a.name,
+                    &health,
+                    r,
+                    prev.arm.get(i).and_then(|d| d.state.as_ref()),
+                )
+            })
             .collect();
         let joint_angles_deg = arm
             .iter()
             .zip(&hw.arm_pitch)
-            .map(|(d, j)| d.state.as_ref().map(|s| angle_for_stroke_deg(j, s.stroke_mm)))
+            .map(|(d, j)| {
+                d.state
+                    .as_ref()
+                    .map(|s| angle_for_stroke_deg(j, s.stroke_mm))
+            })
             .collect();
         let (estop, cutter_armed, wheel_setpoint_rpm) = {
             let g = lock(&inner.gate);
-            (g.estopped().map(String::from), g.cutter_armed(), g.wheel_output())
+            (
+                g.estopped().map(String::from),
+                g.cutter_armed(),
+                g.wheel_output(),
+            )
         };
         let mut faults = Vec::new();
         let mut names: Vec<&String> = health.keys().collect();
@@ -875,16 +923,38 @@ async fn control_loop(inner: Arc<Inner>, mut shutdown: watch::Receiver<bool>) {
                 .iter()
                 .zip(&hubs)
                 .enumerate()
-                .map(|(i, (h, r))| reading(&h.name, &health, r, prev.hubs.get(i).and_then(|d| d.state.as_ref())))
+                .map(|(i, (h, r))| {
+                    reading(
+                        &h.name,
+                        &health,
+                        r,
+                        prev.hubs.get(i).and_then(|d| d.state.as_ref()),
+                    )
+                })
                 .collect(),
             odometry_m: odo.odometry_m(),
-            press: reading(&inner.press.name, &health, &acts[0], prev.press.state.as_ref()),
+            press: reading(
+                &inner.press.name,
+                &health,
+                &acts[0],
+                prev.press.state.as_ref(),
+            ),
             arm,
             joint_angles_deg,
             roll: reading(&inner.roll.name, &health, &roll, prev.roll.state.as_ref()),
-            cutter: reading(&inner.cutter.name, &health, &cutter, prev.cutter.state.as_ref()),
+            cutter: reading(
+                &inner.cutter.name,
+                &health,
+                &cutter,
+                prev.cutter.state.as_ref(),
+            ),
             cutter_armed,
-            gimbal: reading(&inner.gimbal.name, &health, &gimbal, prev.gimbal.state.as_ref()),
+            gimbal: reading(
+                &inner.gimbal.name,
+                &health,
+                &gimbal,
+                prev.gimbal.state.as_ref(),
+            ),
             wheel_setpoint_rpm,
             estop,
             faults,
@@ -896,7 +966,7 @@ async fn control_loop(inner: Arc<Inner>, mut shutdown: watch::Receiver<bool>) {
             press_stroke_mm: state.press.state.as_ref().map(|s| s.stroke_mm),
             all_devices_ok: all_ok,
         });
-        if ticks % 10 == 0 {
+        if ticks.is_multiple_of(10) {
             inner.log(Record::Actuators {
                 t_s: now_s,
                 state: serde_json::to_value(&state).unwrap_or_default(),

@@ -324,7 +324,8 @@ impl SimWorld {
                     }
                     let counts = (s.value / r.position_unit_mm).round().max(0.0) as u32;
                     s.regs.insert(r.actual_position_hi, (counts >> 16) as u16);
-                    s.regs.insert(r.actual_position_hi + 1, (counts & 0xFFFF) as u16);
+                    s.regs
+                        .insert(r.actual_position_hi + 1, (counts & 0xFFFF) as u16);
                     let mut fl = 0u16;
                     let mut amps = if s.moving { 1.5 } else { 0.1 };
                     for f in &s.faults {
@@ -654,8 +655,7 @@ impl SimHandle {
         let mut buf: Vec<u8> = Vec::new();
         let mut tmp = [0u8; 512];
         loop {
-            let n = match tokio::time::timeout(Duration::from_millis(20), io.read(&mut tmp)).await
-            {
+            let n = match tokio::time::timeout(Duration::from_millis(20), io.read(&mut tmp)).await {
                 Ok(Ok(0)) | Ok(Err(_)) => {
                     // The other side closed (or a pty slave is not open): wait and retry.
                     tokio::time::sleep(Duration::from_millis(20)).await;
@@ -758,7 +758,7 @@ impl SimHandle {
 fn request_len(buf: &[u8]) -> Option<usize> {
     let fc = *buf.get(1)?;
     match fc {
-        0x03 | 0x04 | 0x06 | 0x01 | 0x02 | 0x05 => Some(8),
+        0x01..=0x06 => Some(8),
         0x10 | 0x0F => buf.get(6).map(|n| 9 + *n as usize),
         // Unknown function: take what is there (answered with an exception when CRC fits).
         _ => Some(buf.len().max(4)),
@@ -784,9 +784,8 @@ impl SimRobot {
         let mut tasks = vec![handle.spawn_physics()];
         let mut held = Vec::new();
         let mut rs485_ports = Vec::new();
-        let pair = || {
-            tokio_serial::SerialStream::pair().map_err(|e| std::io::Error::other(e.to_string()))
-        };
+        let pair =
+            || tokio_serial::SerialStream::pair().map_err(|e| std::io::Error::other(e.to_string()));
         for b in &hw.rs485 {
             let (master, slave) = pair()?;
             let name = slave
@@ -796,7 +795,9 @@ impl SimRobot {
             held.push(slave);
             let h = handle.clone();
             let bus = b.name.clone();
-            tasks.push(tokio::spawn(async move { h.serve_modbus(&bus, master).await }));
+            tasks.push(tokio::spawn(
+                async move { h.serve_modbus(&bus, master).await },
+            ));
         }
         let (master, slave) = pair()?;
         let slcan_port = slave

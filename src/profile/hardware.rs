@@ -86,7 +86,6 @@ impl Default for HardwareConfig {
                     retracted_length_mm: 280.0,
                     min_angle_deg: -10.0,
                     max_angle_deg: 60.0,
-                    ..ArmJointConfig::default()
                 },
             ],
             roll: RollConfig::default(),
@@ -604,12 +603,18 @@ impl HardwareConfig {
             &mut e,
         );
         if self.rs485.is_empty() {
-            e.push(invalid("hardware.rs485", "hardware.rs485 needs at least one bus"));
+            e.push(invalid(
+                "hardware.rs485",
+                "hardware.rs485 needs at least one bus",
+            ));
         }
         for (i, b) in self.rs485.iter().enumerate() {
             let k = format!("hardware.rs485[{i}]");
             if b.name.trim().is_empty() {
-                e.push(invalid(format!("{k}.name"), format!("{k}.name must not be empty")));
+                e.push(invalid(
+                    format!("{k}.name"),
+                    format!("{k}.name must not be empty"),
+                ));
             }
             if self.rs485[..i].iter().any(|o| o.name == b.name) {
                 e.push(invalid(
@@ -617,8 +622,20 @@ impl HardwareConfig {
                     format!("{k}.name {:?} is used by another bus", b.name),
                 ));
             }
-            range(&format!("{k}.baud"), b.baud as f64, 1200.0, 4_000_000.0, &mut e);
-            range(&format!("{k}.timeout_ms"), b.timeout_ms as f64, 2.0, 5000.0, &mut e);
+            range(
+                &format!("{k}.baud"),
+                b.baud as f64,
+                1200.0,
+                4_000_000.0,
+                &mut e,
+            );
+            range(
+                &format!("{k}.timeout_ms"),
+                b.timeout_ms as f64,
+                2.0,
+                5000.0,
+                &mut e,
+            );
             range(&format!("{k}.retries"), b.retries as f64, 0.0, 10.0, &mut e);
         }
         let devs = self.rs485_devices();
@@ -656,7 +673,10 @@ impl HardwareConfig {
             }
         }
         if self.hubs.is_empty() {
-            e.push(invalid("hardware.hubs", "hardware.hubs needs at least one driver"));
+            e.push(invalid(
+                "hardware.hubs",
+                "hardware.hubs needs at least one driver",
+            ));
         }
         for (i, h) in self.hubs.iter().enumerate() {
             let k = format!("hardware.hubs[{i}]");
@@ -670,10 +690,34 @@ impl HardwareConfig {
                     ),
                 ));
             }
-            range(&format!("{k}.wheel_diameter_mm"), h.wheel_diameter_mm, 10.0, 2000.0, &mut e);
-            range(&format!("{k}.counts_per_rev"), h.counts_per_rev, 1.0, 1e7, &mut e);
-            range(&format!("{k}.max_speed_rpm"), h.max_speed_rpm, 0.1, 3000.0, &mut e);
-            range(&format!("{k}.max_accel_rpm_s"), h.max_accel_rpm_s, 0.1, 100_000.0, &mut e);
+            range(
+                &format!("{k}.wheel_diameter_mm"),
+                h.wheel_diameter_mm,
+                10.0,
+                2000.0,
+                &mut e,
+            );
+            range(
+                &format!("{k}.counts_per_rev"),
+                h.counts_per_rev,
+                1.0,
+                1e7,
+                &mut e,
+            );
+            range(
+                &format!("{k}.max_speed_rpm"),
+                h.max_speed_rpm,
+                0.1,
+                3000.0,
+                &mut e,
+            );
+            range(
+                &format!("{k}.max_accel_rpm_s"),
+                h.max_accel_rpm_s,
+                0.1,
+                100_000.0,
+                &mut e,
+            );
             let r = &h.registers;
             range(
                 &format!("{k}.registers.target_speed_unit_rpm"),
@@ -691,8 +735,20 @@ impl HardwareConfig {
             );
         }
         let actuator = |k: &str, a: &ActuatorConfig, e: &mut Vec<Invalid>| {
-            range(&format!("{k}.min_stroke_mm"), a.min_stroke_mm, 0.0, 5000.0, e);
-            range(&format!("{k}.max_stroke_mm"), a.max_stroke_mm, 0.0, 5000.0, e);
+            range(
+                &format!("{k}.min_stroke_mm"),
+                a.min_stroke_mm,
+                0.0,
+                5000.0,
+                e,
+            );
+            range(
+                &format!("{k}.max_stroke_mm"),
+                a.max_stroke_mm,
+                0.0,
+                5000.0,
+                e,
+            );
             ordered(
                 &format!("{k}.min_stroke_mm"),
                 a.min_stroke_mm,
@@ -700,7 +756,13 @@ impl HardwareConfig {
                 a.max_stroke_mm,
                 e,
             );
-            range(&format!("{k}.max_speed_mm_s"), a.max_speed_mm_s, 0.01, 1000.0, e);
+            range(
+                &format!("{k}.max_speed_mm_s"),
+                a.max_speed_mm_s,
+                0.01,
+                1000.0,
+                e,
+            );
             range(
                 &format!("{k}.registers.position_unit_mm"),
                 a.registers.position_unit_mm,
@@ -729,8 +791,20 @@ impl HardwareConfig {
             actuator(&format!("{k}.actuator"), &j.actuator, &mut e);
             range(&format!("{k}.m_mm"), j.m_mm, 1.0, 5000.0, &mut e);
             range(&format!("{k}.n_mm"), j.n_mm, 1.0, 5000.0, &mut e);
-            range(&format!("{k}.min_angle_deg"), j.min_angle_deg, -180.0, 180.0, &mut e);
-            range(&format!("{k}.max_angle_deg"), j.max_angle_deg, -180.0, 180.0, &mut e);
+            range(
+                &format!("{k}.min_angle_deg"),
+                j.min_angle_deg,
+                -180.0,
+                180.0,
+                &mut e,
+            );
+            range(
+                &format!("{k}.max_angle_deg"),
+                j.max_angle_deg,
+                -180.0,
+                180.0,
+                &mut e,
+            );
             ordered(
                 &format!("{k}.min_angle_deg"),
                 j.min_angle_deg,
@@ -749,7 +823,10 @@ impl HardwareConfig {
                     ),
                 ));
             } else {
-                for (name, angle) in [("min_angle_deg", j.min_angle_deg), ("max_angle_deg", j.max_angle_deg)] {
+                for (name, angle) in [
+                    ("min_angle_deg", j.min_angle_deg),
+                    ("max_angle_deg", j.max_angle_deg),
+                ] {
                     let s = stroke_for_angle_mm(j, angle);
                     if s < j.actuator.min_stroke_mm - 1e-6 || s > j.actuator.max_stroke_mm + 1e-6 {
                         e.push(invalid(
@@ -765,8 +842,20 @@ impl HardwareConfig {
             }
         }
         let r = &self.roll;
-        range("hardware.roll.min_angle_deg", r.min_angle_deg, -36_000.0, 36_000.0, &mut e);
-        range("hardware.roll.max_angle_deg", r.max_angle_deg, -36_000.0, 36_000.0, &mut e);
+        range(
+            "hardware.roll.min_angle_deg",
+            r.min_angle_deg,
+            -36_000.0,
+            36_000.0,
+            &mut e,
+        );
+        range(
+            "hardware.roll.max_angle_deg",
+            r.max_angle_deg,
+            -36_000.0,
+            36_000.0,
+            &mut e,
+        );
         ordered(
             "hardware.roll.min_angle_deg",
             r.min_angle_deg,
@@ -774,8 +863,20 @@ impl HardwareConfig {
             r.max_angle_deg,
             &mut e,
         );
-        range("hardware.roll.max_speed_dps", r.max_speed_dps, 0.1, 65_535.0, &mut e);
-        range("hardware.roll.motor_id", r.motor_id as f64, 1.0, 32.0, &mut e);
+        range(
+            "hardware.roll.max_speed_dps",
+            r.max_speed_dps,
+            0.1,
+            65_535.0,
+            &mut e,
+        );
+        range(
+            "hardware.roll.motor_id",
+            r.motor_id as f64,
+            1.0,
+            32.0,
+            &mut e,
+        );
         if r.bus != self.can.name {
             e.push(invalid(
                 "hardware.roll.bus",
@@ -785,10 +886,28 @@ impl HardwareConfig {
                 ),
             ));
         }
-        range("hardware.cutter.max_speed_rpm", self.cutter.max_speed_rpm, 1.0, 65_535.0, &mut e);
+        range(
+            "hardware.cutter.max_speed_rpm",
+            self.cutter.max_speed_rpm,
+            1.0,
+            65_535.0,
+            &mut e,
+        );
         let g = &self.gimbal;
-        range("hardware.gimbal.min_tilt_deg", g.min_tilt_deg, -180.0, 180.0, &mut e);
-        range("hardware.gimbal.max_tilt_deg", g.max_tilt_deg, -180.0, 180.0, &mut e);
+        range(
+            "hardware.gimbal.min_tilt_deg",
+            g.min_tilt_deg,
+            -180.0,
+            180.0,
+            &mut e,
+        );
+        range(
+            "hardware.gimbal.max_tilt_deg",
+            g.max_tilt_deg,
+            -180.0,
+            180.0,
+            &mut e,
+        );
         ordered(
             "hardware.gimbal.min_tilt_deg",
             g.min_tilt_deg,
