@@ -178,7 +178,7 @@ async fn measure_control_loop_rate_estop_latency_and_silent_device_stop() {
         tokio::time::sleep(Duration::from_millis(50)).await;
     }
     stats(
-        "e-stop, call to last stop frame answered on every bus (8 RS485 + 1 CAN transactions)",
+        "e-stop, call to last stop frame answered on every bus (6 RS485 + 1 CAN transactions)",
         estop_ms,
     );
     stats(
