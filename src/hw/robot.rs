@@ -299,6 +299,10 @@ impl Robot {
 
     /// E-stop (key or program): latch, stop every drive and the cutter now, report timing.
     pub async fn estop(&self, reason: &str) -> EstopReport {
+        self.inner.log(Record::Operator {
+            t_s: self.inner.now_s(),
+            action: format!("e-stop: {reason}"),
+        });
         self.inner.estop(reason).await
     }
 
@@ -309,6 +313,14 @@ impl Robot {
 
     pub fn odometry_m(&self) -> f64 {
         self.state_rx.borrow().odometry_m
+    }
+
+    /// Give a live camera frame the robot's wheel odometry (when the source has none), so the
+    /// run recorded from a live survey carries `odometry_m` and replays like any run.
+    pub fn stamp_frame(&self, frame: &mut crate::source::Frame) {
+        if frame.odometry_m.is_none() {
+            frame.odometry_m = Some(self.odometry_m());
+        }
     }
 
     /// The simulated robot's handle (fault injection), when started with `start_simulated`.
