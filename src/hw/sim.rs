@@ -444,6 +444,11 @@ impl SimWorld {
                     vec![be(4)]
                 } else {
                     let n = be(4) as usize;
+                    // Register count and byte count must agree (never index past the frame).
+                    if usize::from(frame[6]) != 2 * n || frame.len() < 7 + 2 * n {
+                        pdu.extend([fc | 0x80, 0x03]);
+                        return Some(pdu);
+                    }
                     (0..n).map(|i| be(7 + 2 * i)).collect()
                 };
                 for (i, _) in values.iter().enumerate() {
@@ -834,5 +839,35 @@ impl Drop for SimRobot {
         for t in &self.tasks {
             t.abort();
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        #[test]
+        fn simulated_slaves_never_panic_on_any_request_bytes(
+            slave in 1u8..8, fc in any::<u8>(), rest in proptest::collection::vec(any::<u8>(), 2..40)
+        ) {
+            let hw = HardwareConfig::default();
+            let mut w = SimWorld::new(&hw, 3);
+            let mut frame = vec![slave, fc];
+            frame.extend(rest);
+            if let Some(len) = request_len(&frame) {
+                if frame.len() >= len && len >= 4 {
+                    let _ = w.modbus_answer("rs485-a", &frame[..len - 2]);
+                }
+            }
+            let _ = slcan_decode(&frame);
+        }
+    }
+
+    #[test]
+    fn modbus_crc_matches_the_reference_vector() {
+        // 01 03 00 00 00 01 -> CRC 0x0A84 (sent 84 0A).
+        assert_eq!(modbus_crc(&[1, 3, 0, 0, 0, 1]), 0x0A84);
     }
 }
