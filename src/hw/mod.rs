@@ -35,7 +35,7 @@ pub use gate::{DeviceCommand, GateInputs, OperatorCommand, SafetyGate, Verdict};
 pub use robot::{
     DeviceReading, EstopReport, HwError, LinkHealth, Robot, RobotState, SharedLog, Transports,
 };
-pub use sim::{SimFault, SimHandle, SimRobot};
+pub use sim::{BusEvent, SimFault, SimHandle, SimRobot};
 
 /// `pipescout sim-hw --profile P`: start the simulated robot on pty pairs, print the port
 /// names a live survey's profile should point at, and run until Ctrl-C.

@@ -80,6 +80,21 @@ pub struct SimWorld {
     /// Emulate the wire time of each frame at this baud rate (None: as fast as the pty).
     pub emulate_baud: Option<u32>,
     pub transactions: u64,
+    /// Every register write that reached a simulated slave, and every CAN frame to the
+    /// motor, while `record_bus` is on (off by default: `sim-hw` runs for hours).
+    pub bus_log: Vec<BusEvent>,
+    pub record_bus: bool,
+}
+
+/// What reached a simulated device, decoded from the bytes on its bus.
+#[derive(Debug, Clone, PartialEq)]
+pub enum BusEvent {
+    Write {
+        device: String,
+        addr: u16,
+        value: u16,
+    },
+    Can(CanFrame),
 }
 
 #[derive(Debug, Clone, Default)]
@@ -193,6 +208,8 @@ impl SimWorld {
             rng: ChaCha8Rng::seed_from_u64(seed),
             emulate_baud: None,
             transactions: 0,
+            bus_log: Vec::new(),
+            record_bus: false,
         }
     }
 
@@ -460,6 +477,14 @@ impl SimWorld {
                 for (i, v) in values.iter().enumerate() {
                     s.write(&hw, addr + i as u16, *v);
                 }
+                let device = s.name.clone();
+                for (i, v) in values.iter().enumerate().filter(|_| self.record_bus) {
+                    self.bus_log.push(BusEvent::Write {
+                        device: device.clone(),
+                        addr: addr + i as u16,
+                        value: *v,
+                    });
+                }
                 pdu.extend(&frame[1..6]);
                 if fc == 0x06 {
                     pdu.truncate(6);
@@ -499,6 +524,9 @@ impl SimWorld {
         let reply_id = u32::from(cfg.reply_base_id) + u32::from(cfg.motor_id);
         if f.id != cmd_id || f.len < 1 {
             return None;
+        }
+        if self.record_bus {
+            self.bus_log.push(BusEvent::Can(*f));
         }
         let r = &mut self.roll;
         if r.faults.contains(&SimFault::Silent) {
@@ -632,6 +660,15 @@ impl SimHandle {
 
     pub fn value(&self, device: &str) -> Option<f64> {
         self.with(|w| w.value(device))
+    }
+
+    /// Take the log of writes and CAN frames that reached the simulated devices.
+    pub fn record_bus(&self, on: bool) {
+        self.with(|w| w.record_bus = on)
+    }
+
+    pub fn take_bus_log(&self) -> Vec<BusEvent> {
+        self.with(|w| std::mem::take(&mut w.bus_log))
     }
 
     pub fn set_emulate_baud(&self, baud: Option<u32>) {
