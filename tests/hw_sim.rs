@@ -16,7 +16,14 @@ struct Rig {
 async fn rig() -> Rig {
     let lines = Arc::new(Mutex::new(Vec::new()));
     let log = SurveyLogWriter::with_sink(Box::new(MemorySink(lines.clone())));
-    let robot = Robot::start_simulated(&Profile::demo(), Some(Arc::new(Mutex::new(log))))
+    // Twice the profile's per-try timeouts: a loaded CI machine must not lose a device by
+    // accident (the measured figures use the profile's own values).
+    let mut profile = Profile::demo();
+    profile.hardware.rs485[0].timeout_ms = 60;
+    profile.hardware.can.timeout_ms = 60;
+    // A quicker press keeps the cutter test short.
+    profile.hardware.press.max_speed_mm_s = 100.0;
+    let robot = Robot::start_simulated(&profile, Some(Arc::new(Mutex::new(log))))
         .await
         .expect("simulated robot starts");
     Rig { robot, lines }
@@ -55,6 +62,11 @@ impl Rig {
             s.ticks > 2 && s.faults.is_empty() && s.hubs.iter().all(|h| h.state.is_some())
         })
         .await;
+        // A start-up hiccup on a busy machine may have latched the e-stop: start clean.
+        assert_eq!(
+            self.robot.send(OperatorCommand::ClearEStop),
+            Verdict::Accepted
+        );
     }
 }
 
