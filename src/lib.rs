@@ -8,6 +8,7 @@ pub mod bench;
 pub mod commands;
 pub mod estimate;
 pub mod eval;
+pub mod hw;
 pub mod perception;
 pub mod profile;
 pub mod source;
