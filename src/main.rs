@@ -117,6 +117,12 @@ enum Command {
         #[arg(long, value_enum)]
         detector: Option<DetectorArg>,
     },
+    /// Start the simulated robot alone on pty pairs and print its port names (Ctrl-C ends).
+    SimHw {
+        /// Profile whose [hardware] section the simulator serves (default: the demo's).
+        #[arg(long)]
+        profile: Option<PathBuf>,
+    },
     /// Score a survey log against a run's ground truth (MAE, % within L, joint F1, manholes).
     Eval {
         #[arg(long)]
@@ -351,6 +357,11 @@ fn run(cli: Cli) -> Result<ExitCode> {
                     f(r.f1)
                 );
             }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::SimHw { profile } => {
+            let profile = cmd::load_profile(profile.as_deref())?;
+            pipescout::hw::run_sim_hw(&profile)?;
             Ok(ExitCode::SUCCESS)
         }
         Command::Eval {
