@@ -206,7 +206,7 @@ pub fn train(profile: &Profile, runs: &[PathBuf], seed: u64) -> Result<TrainRepo
             let is_mh = labels.manhole.get(i).copied().unwrap_or(false);
             let take_mh = is_mh || rand::Rng::gen_bool(&mut rng, neg_rate);
             // Joint frames are many and alike: every other one is plenty.
-            let take_joint = is_joint && !is_mh && i % 2 == 0;
+            let take_joint = is_joint && !is_mh && i.is_multiple_of(2);
             if !take_mh && !take_joint {
                 continue;
             }

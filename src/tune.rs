@@ -42,7 +42,7 @@ pub struct TuneReport {
     pub training: Vec<(String, EvalReport)>,
 }
 
-fn cache_run(profile: &Profile, model: Option<&Model>, run: &PathBuf) -> Result<CachedRun> {
+fn cache_run(profile: &Profile, model: Option<&Model>, run: &std::path::Path) -> Result<CachedRun> {
     let mut permissive = profile.clone();
     permissive.detection.ring.min_coherence = 0.0;
     let mut perceiver = Perceiver::new(&permissive, model, DetectorKind::Ring)?;

@@ -164,8 +164,9 @@ impl SearchCentres {
         // Binary descriptors were unpacked to {0, s} with s = 1/sqrt(bits/2); float ones
         // are unit vectors and have components well above s for 256 and more dimensions.
         let s = 1.0 / ((dim.max(1) as f32) / 2.0).sqrt();
-        let binary =
-            dim >= 256 && dim % 64 == 0 && data.iter().all(|v| *v >= -1e-6 && *v <= s + 1e-6);
+        let binary = dim >= 256
+            && dim.is_multiple_of(64)
+            && data.iter().all(|v| *v >= -1e-6 && *v <= s + 1e-6);
         if binary {
             c.words = dim / 64;
             c.bit_d2 = s * s;

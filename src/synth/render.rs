@@ -166,19 +166,15 @@ impl Scene {
                     }
                 }
             }
-            "roots" => {
-                if arc < 0.35 * d.size_m && dz.abs() < 0.5 * d.size_m {
-                    let strands = value_noise(x * 60.0, y * 60.0, z * 15.0, 21);
-                    if strands > 0.45 {
-                        *alb = [0.10, 0.18, 0.28];
-                    }
+            "roots" if arc < 0.35 * d.size_m && dz.abs() < 0.5 * d.size_m => {
+                let strands = value_noise(x * 60.0, y * 60.0, z * 15.0, 21);
+                if strands > 0.45 {
+                    *alb = [0.10, 0.18, 0.28];
                 }
             }
-            "attached_deposit" => {
-                if arc < 0.3 * d.size_m && dz.abs() < 0.5 * d.size_m {
-                    let n = value_noise(x * 40.0, y * 40.0, z * 40.0, 31);
-                    *alb = [0.45 + 0.3 * n, 0.60 + 0.3 * n, 0.66 + 0.3 * n];
-                }
+            "attached_deposit" if arc < 0.3 * d.size_m && dz.abs() < 0.5 * d.size_m => {
+                let n = value_noise(x * 40.0, y * 40.0, z * 40.0, 31);
+                *alb = [0.45 + 0.3 * n, 0.60 + 0.3 * n, 0.66 + 0.3 * n];
             }
             "intruding_connection" => {
                 let hole = 0.35 * d.size_m * r.max(0.1);
