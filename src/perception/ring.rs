@@ -8,7 +8,7 @@
 //! measured against each sector's own noise.
 
 use crate::profile::RingParams;
-use opencv::core::{Mat, Point2f, Size};
+use opencv::core::{Mat, Size};
 use opencv::prelude::*;
 
 /// A fitted circle in image pixels.
@@ -34,9 +34,12 @@ pub struct RingObservation {
 pub struct RingDetector {
     params: RingParams,
     angle_rows: i32,
-    polar: Mat,
     small: Mat,
     vp: (f64, f64),
+    /// Unit ray directions, one per angular row.
+    rays: Vec<(f64, f64)>,
+    /// ln(1 + v/8) for v in 0..=2040: mean intensities are kept in eighths.
+    log_lut: Vec<f32>,
 }
 
 const ROWS_PER_SECTOR: i32 = 8;
@@ -46,8 +49,9 @@ impl RingDetector {
         RingDetector {
             params: params.clone(),
             angle_rows: params.sectors as i32 * ROWS_PER_SECTOR,
-            polar: Mat::default(),
             small: Mat::default(),
+            rays: Vec::new(),
+            log_lut: (0..=2040).map(|v| (1.0 + v as f32 / 8.0).ln()).collect(),
             vp: (0.0, 0.0),
         }
     }
@@ -86,7 +90,6 @@ impl RingDetector {
         Ok((sx / sw * w as f64 / 40.0, sy / sw * h as f64 / 30.0))
     }
 
-    /// Find the best ring whose radius lies in `[r_lo, r_hi]` pixels.
     /// The best ring in the counting band `[r_lo, r_hi]` and, separately, the best ring
     /// further away (radius in `[r_far, r_lo)`), which is the next joint coming.
     pub fn detect_pair(
@@ -96,29 +99,93 @@ impl RingDetector {
         r_lo: f64,
         r_hi: f64,
     ) -> opencv::Result<(Option<RingObservation>, Option<RingObservation>)> {
-        let near = self.detect(grey, r_lo, r_hi)?;
-        let (cx, cy) = self.vp;
-        let far = self.detect_about(grey, cx, cy, r_far, r_lo, 0.12)?;
+        let (cx, cy) = self.vanishing_point(grey)?;
+        self.vp = (cx, cy);
+        let first = self.detect_about(grey, cx, cy, &[(r_lo, r_hi), (r_far, r_lo)], 0.12)?;
+        let (near, far) = (first[0], first[1]);
+        // The camera is rarely on the pipe's axis, so a near ring is not centred on the
+        // vanishing point: look again about the fitted centre, with a tighter tolerance.
+        let near = match near {
+            Some(f) => {
+                let second =
+                    self.detect_about(grey, f.circle.cx, f.circle.cy, &[(r_lo, r_hi)], 0.06)?;
+                match second[0] {
+                    Some(s) if s.coherence >= f.coherence => Some(s),
+                    _ => Some(f),
+                }
+            }
+            None => None,
+        };
         Ok((near, far))
     }
 
+    /// The best ring whose radius lies in `[r_lo, r_hi]` pixels.
     pub fn detect(
         &mut self,
         grey: &Mat,
         r_lo: f64,
         r_hi: f64,
     ) -> opencv::Result<Option<RingObservation>> {
-        let (cx, cy) = self.vanishing_point(grey)?;
-        self.vp = (cx, cy);
-        let first = self.detect_about(grey, cx, cy, r_lo, r_hi, 0.12)?;
-        // The camera is rarely on the pipe's axis, so a near ring is not centred on the
-        // vanishing point: look again about the fitted centre, with a tighter tolerance.
-        let Some(f) = first else { return Ok(None) };
-        let second = self.detect_about(grey, f.circle.cx, f.circle.cy, r_lo, r_hi, 0.06)?;
-        Ok(match second {
-            Some(s) if s.coherence >= f.coherence => Some(s),
-            _ => Some(f),
-        })
+        Ok(self.detect_pair(grey, r_lo, r_lo, r_hi)?.0)
+    }
+
+    /// Sector profiles of mean log intensity about (cx, cy), radius 0..nr, sampled straight
+    /// from the image (nearest pixel; eight rays a sector average the texture out).
+    fn sector_profiles(
+        &mut self,
+        grey: &Mat,
+        cx: f64,
+        cy: f64,
+        nr: usize,
+    ) -> opencv::Result<Vec<f32>> {
+        let s = self.params.sectors as usize;
+        let rows = self.angle_rows as usize;
+        if self.rays.len() != rows {
+            self.rays = (0..rows)
+                .map(|i| {
+                    let a = (i as f64 + 0.5) / rows as f64 * std::f64::consts::TAU;
+                    (a.cos(), a.sin())
+                })
+                .collect();
+        }
+        let owned;
+        let img = if grey.is_continuous() {
+            grey
+        } else {
+            owned = grey.try_clone()?;
+            &owned
+        };
+        let (w, h) = (img.cols() as isize, img.rows() as isize);
+        let data = img.data_bytes()?;
+        let mut sum = vec![0u32; s * nr];
+        let mut cnt = vec![0u16; s * nr];
+        for (i, (c, sn)) in self.rays.iter().enumerate() {
+            let sec = i / ROWS_PER_SECTOR as usize;
+            let base = sec * nr;
+            for r in 0..nr {
+                let x = (cx + r as f64 * c) as isize;
+                let y = (cy + r as f64 * sn) as isize;
+                if x < 0 || y < 0 || x >= w || y >= h {
+                    break;
+                }
+                sum[base + r] += data[(y * w + x) as usize] as u32;
+                cnt[base + r] += 1;
+            }
+        }
+        let mut prof = vec![0f32; s * nr];
+        for sec in 0..s {
+            let mut last = 0f32;
+            for r in 0..nr {
+                let k = sec * nr + r;
+                // Past the image edge a sector keeps its last value: no false edge there.
+                if cnt[k] > 0 {
+                    last = self.log_lut
+                        [((sum[k] * 8 / cnt[k] as u32) as usize).min(self.log_lut.len() - 1)];
+                }
+                prof[k] = last;
+            }
+        }
+        Ok(prof)
     }
 
     fn detect_about(
@@ -126,47 +193,18 @@ impl RingDetector {
         grey: &Mat,
         cx: f64,
         cy: f64,
-        r_lo: f64,
-        r_hi: f64,
+        ranges: &[(f64, f64)],
         tol: f64,
-    ) -> opencv::Result<Option<RingObservation>> {
-        let r_max = r_hi * 1.25;
-        let nr = r_max.ceil() as i32;
-        opencv::imgproc::warp_polar(
-            grey,
-            &mut self.polar,
-            Size::new(nr, self.angle_rows),
-            Point2f::new(cx as f32, cy as f32),
-            r_max,
-            opencv::imgproc::INTER_LINEAR | opencv::imgproc::WARP_POLAR_LINEAR,
-        )?;
+    ) -> opencv::Result<Vec<Option<RingObservation>>> {
+        let r_hi_all = ranges.iter().map(|r| r.1).fold(0.0, f64::max);
+        let r_lo_all = ranges.iter().map(|r| r.0).fold(f64::INFINITY, f64::min);
+        let nr = (r_hi_all * 1.25).ceil() as usize + 4;
         let s = self.params.sectors as usize;
-        let nr = nr as usize;
-        let data = self.polar.data_bytes()?;
-        // Sector profiles of log intensity (brightness-invariant contrast under lamp falloff).
-        let mut prof = vec![0f32; s * nr];
-        for row in 0..self.angle_rows as usize {
-            let sec = row / ROWS_PER_SECTOR as usize;
-            let line = &data[row * nr..(row + 1) * nr];
-            for (r, &v) in line.iter().enumerate() {
-                prof[sec * nr + r] += v as f32;
-            }
-        }
-        let lut: Vec<f32> = (0..=(255 * ROWS_PER_SECTOR) as usize)
-            .map(|v| (1.0 + v as f32 / ROWS_PER_SECTOR as f32).ln())
-            .collect();
-        for v in prof.iter_mut() {
-            *v = lut[*v as usize];
-        }
-        // Band-pass: value minus the mean of its neighbours at ±3 px (a dip is negative).
-        let lo = (r_lo.floor() as usize).max(4);
-        let hi = (r_hi.ceil() as usize).min(nr.saturating_sub(4));
-        if hi <= lo + 2 {
-            return Ok(None);
-        }
+        let prof = self.sector_profiles(grey, cx, cy, nr)?;
+        // Band-pass: value minus the mean of its neighbours at ±2..3 px (a dip is negative).
         let mut z = vec![0f32; s * nr];
         // Noise is measured where rings are looked for, not in the dark far pipe.
-        let noise_lo = ((lo as f64) * 0.8) as usize;
+        let noise_lo = (r_lo_all * 0.8) as usize;
         let mut scratch = Vec::with_capacity(nr);
         for sec in 0..s {
             let p = &prof[sec * nr..(sec + 1) * nr];
@@ -190,15 +228,23 @@ impl RingDetector {
                 z[sec * nr + r] /= sigma;
             }
         }
-        let mut best: Option<RingObservation> = None;
-        for polarity in [-1.0f32, 1.0] {
-            if let Some(obs) = self.best_ring(&z, s, nr, lo, hi, polarity, cx, cy, tol) {
-                if best.is_none_or(|b| obs.coherence > b.coherence) {
-                    best = Some(obs);
+        let mut out = Vec::with_capacity(ranges.len());
+        for &(r_lo, r_hi) in ranges {
+            let lo = (r_lo.floor() as usize).max(4);
+            let hi = (r_hi.ceil() as usize).min(nr.saturating_sub(4));
+            let mut best: Option<RingObservation> = None;
+            if hi > lo + 2 {
+                for polarity in [-1.0f32, 1.0] {
+                    if let Some(obs) = self.best_ring(&z, s, nr, lo, hi, polarity, cx, cy, tol) {
+                        if best.is_none_or(|b| obs.coherence > b.coherence) {
+                            best = Some(obs);
+                        }
+                    }
                 }
             }
+            out.push(best);
         }
-        Ok(best)
+        Ok(out)
     }
 
     #[allow(clippy::too_many_arguments)]
