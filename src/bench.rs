@@ -74,6 +74,8 @@ pub fn run(profile: &Profile, model: Option<&Model>, frames_per_size: usize) -> 
             .map(|b| decode_image(b).map_err(anyhow::Error::msg))
             .collect::<Result<_>>()?;
         let size = format!("{w}×{h}");
+        let g = crate::perception::Geometry::for_profile(&p);
+        let (gw, gh) = (g.width, g.height);
         row(
             &mut report,
             &size,
@@ -88,23 +90,17 @@ pub fn run(profile: &Profile, model: Option<&Model>, frames_per_size: usize) -> 
             &size,
             "grey + resize",
             per_frame_ms(&decoded, |m| {
-                Ok(to_working_grey(
-                    m,
-                    w as i32,
-                    h as i32,
-                    &mut scratch,
-                    &mut grey,
-                )?)
+                Ok(to_working_grey(m, gw, gh, &mut scratch, &mut grey)?)
             })?,
         );
         let greys: Vec<Mat> = decoded
             .iter()
             .map(|m| {
                 let (mut s, mut g) = (Mat::default(), Mat::default());
-                to_working_grey(m, w as i32, h as i32, &mut s, &mut g).map(|_| g)
+                to_working_grey(m, gw, gh, &mut s, &mut g).map(|_| g)
             })
             .collect::<opencv::Result<_>>()?;
-        let half_h = h as f64 / 2.0;
+        let half_h = gh as f64 / 2.0;
         let band = p.detection.ring.band_frac;
         let mut ring = RingDetector::new(&p.detection.ring);
         row(

@@ -299,8 +299,8 @@ pub fn frame_detection_table(
         ours.push(perceiver.perceive(img)?.joint);
         to_working_grey(
             img,
-            profile.camera.width as i32,
-            profile.camera.height as i32,
+            crate::perception::Geometry::for_profile(profile).width,
+            crate::perception::Geometry::for_profile(profile).height,
             &mut scratch,
             &mut grey,
         )?;

@@ -212,8 +212,8 @@ pub fn train(profile: &Profile, runs: &[PathBuf], seed: u64) -> Result<TrainRepo
             }
             to_working_grey(
                 img,
-                profile.camera.width as i32,
-                profile.camera.height as i32,
+                crate::perception::Geometry::for_profile(profile).width,
+                crate::perception::Geometry::for_profile(profile).height,
                 &mut scratch,
                 &mut grey,
             )?;

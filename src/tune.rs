@@ -77,13 +77,8 @@ fn apply(profile: &Profile, c: &Candidate) -> Profile {
 fn replay(profile: &Profile, run: &CachedRun) -> Result<EvalReport> {
     // Perception is cached; only windowing and estimation run, so no model is needed here.
     let mut pipeline = Pipeline::new(profile, None, DetectorKind::Hough)?;
-    let perceiver_geometry = crate::perception::Geometry {
-        width: profile.camera.width as i32,
-        height: profile.camera.height as i32,
-        fy: profile.camera.fy,
-        radius_m: profile.pipe.diameter_mm / 2000.0,
-    };
-    let half_h = profile.camera.height as f64 / 2.0;
+    let perceiver_geometry = crate::perception::Geometry::for_profile(profile);
+    let half_h = perceiver_geometry.height as f64 / 2.0;
     let band = profile.detection.ring.band_frac;
     let band_px = (band[0] * half_h, band[1] * half_h);
     let mut records = vec![header(profile, &run.name, DetectorKind::Ring, None)];

@@ -61,6 +61,26 @@ pub struct Geometry {
     pub radius_m: f64,
 }
 
+impl Geometry {
+    /// The profile camera scaled down to `detection.working_width` (frames from a PAL
+    /// camera are analysed at 320 wide: joints are large rings, and it is 5× less work).
+    pub fn for_profile(profile: &Profile) -> Geometry {
+        let cam = &profile.camera;
+        let ww = profile.detection.working_width;
+        let s = if ww > 0 && ww < cam.width {
+            ww as f64 / cam.width as f64
+        } else {
+            1.0
+        };
+        Geometry {
+            width: (cam.width as f64 * s).round() as i32,
+            height: (cam.height as f64 * s).round() as i32,
+            fy: cam.fy * s,
+            radius_m: profile.pipe.diameter_mm / 2000.0,
+        }
+    }
+}
+
 /// Grey at the working size `width × height` (the profile camera's), via `scratch`.
 pub fn to_working_grey(
     image: &Mat,
@@ -142,20 +162,26 @@ impl Perceiver {
         let manhole = model
             .and_then(|m| m.manhole.as_ref())
             .map(manhole::ManholeClassifier::new);
-        let half_h = cam.height as f64 / 2.0;
+        let geometry = Geometry::for_profile(profile);
+        let half_h = geometry.height as f64 / 2.0;
         let undistort = if d.features.undistort && cam.dist.iter().any(|v| *v != 0.0) {
-            Some(features::undistort_maps(cam)?)
+            let s = geometry.width as f64 / cam.width as f64;
+            let scaled = crate::profile::Camera {
+                fx: cam.fx * s,
+                fy: cam.fy * s,
+                cx: cam.cx * s,
+                cy: cam.cy * s,
+                width: geometry.width as u32,
+                height: geometry.height as u32,
+                ..cam.clone()
+            };
+            Some(features::undistort_maps(&scaled)?)
         } else {
             None
         };
         Ok(Perceiver {
             detector,
-            geometry: Geometry {
-                width: cam.width as i32,
-                height: cam.height as i32,
-                fy: cam.fy,
-                radius_m: profile.pipe.diameter_mm / 2000.0,
-            },
+            geometry,
             band_px: (d.ring.band_frac[0] * half_h, d.ring.band_frac[1] * half_h),
             ring: ring::RingDetector::new(&d.ring),
             extractor,
@@ -178,26 +204,15 @@ impl Perceiver {
         self.band_px
     }
 
-    /// Grey image at the profile camera's size (so intrinsics and thresholds apply).
+    /// Grey image at the working size (so intrinsics and thresholds apply).
     pub fn prepare(&mut self, image: &Mat) -> opencv::Result<&Mat> {
-        if image.channels() == 3 {
-            opencv::imgproc::cvt_color_def(image, &mut self.work, opencv::imgproc::COLOR_BGR2GRAY)?;
-        } else {
-            image.copy_to(&mut self.work)?;
-        }
-        let want = Size::new(self.geometry.width, self.geometry.height);
-        if self.work.size()? != want {
-            opencv::imgproc::resize(
-                &self.work,
-                &mut self.grey,
-                want,
-                0.0,
-                0.0,
-                opencv::imgproc::INTER_AREA,
-            )?;
-        } else {
-            std::mem::swap(&mut self.grey, &mut self.work);
-        }
+        to_working_grey(
+            image,
+            self.geometry.width,
+            self.geometry.height,
+            &mut self.work,
+            &mut self.grey,
+        )?;
         if let Some((m1, m2)) = &self.undistort {
             opencv::imgproc::remap(
                 &self.grey,

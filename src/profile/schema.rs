@@ -148,16 +148,33 @@ impl Extractor {
     }
 }
 
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Detection {
     pub detector: DetectorKind,
+    /// Frames wider than this are analysed scaled down to it (0: at the camera's size).
+    pub working_width: u32,
     pub features: FeatureParams,
     pub keypoints: KeypointParams,
     pub window: WindowParams,
     pub ring: RingParams,
     pub manhole: ManholeParams,
     pub hough: HoughParams,
+}
+
+impl Default for Detection {
+    fn default() -> Self {
+        Detection {
+            detector: DetectorKind::default(),
+            working_width: 320,
+            features: FeatureParams::default(),
+            keypoints: KeypointParams::default(),
+            window: WindowParams::default(),
+            ring: RingParams::default(),
+            manhole: ManholeParams::default(),
+            hough: HoughParams::default(),
+        }
+    }
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
