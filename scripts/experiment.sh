@@ -3,7 +3,7 @@
 # three looks (concrete, clay, brick: never a test pipe, never plastic), test on the three
 # pipes modelled on Evans et al. (600/300/150 mm), with odometry and vision only, with the
 # ring detector (ours), the paper's keypoint detector (KAZE) and Hough circles.
-#   scripts/experiment.sh OUT_DIR      (takes about 30 min on 2 cores)
+#   scripts/experiment.sh OUT_DIR      (about 40 min on 2 cores, most of it rendering and KAZE)
 set -euo pipefail
 out=${1:-/tmp/pipescout-experiment}
 bin=${PIPESCOUT:-target/release/pipescout}
@@ -39,6 +39,11 @@ for p in pipe1:profiles/pipe1-600mm-90m.toml pipe2:profiles/pipe2-300mm-50m.toml
   run "$n-ring" "$f" "$out/$n" ring "$out/model-orb.json"
   [ -d "$out/$n-vo" ] && run "$n-vo-ring" "$f" "$out/$n-vo" ring "$out/model-orb.json"
   run "$n-hough" "$f" "$out/$n" hough "$out/model-orb.json"
+done
+# The paper's detector with KAZE runs at about 5 frames/s: on pipes 2 and 3 only (the paper's
+# Table 1 used pipe 2).
+for p in pipe2:profiles/pipe2-300mm-50m.toml pipe3:profiles/pipe3-150mm-30m.toml; do
+  n=${p%%:*}; f=${p#*:}
   kaze "$f" "$out/$n-kaze.toml"
   run "$n-keypoints" "$out/$n-kaze.toml" "$out/$n" keypoints "$out/model-kaze.json"
 done
