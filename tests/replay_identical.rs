@@ -1,0 +1,189 @@
+//! A survey is a pure function of its inputs: the same recorded run surveys to the same log,
+//! byte for byte apart from the header's `started_at`, and a survey's `--record` copy of what
+//! it received surveys to that log again. The logs also pass the shared contract checker.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+const BIN: &str = env!("CARGO_BIN_EXE_pipescout");
+
+fn demo_profile() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("profiles/demo.toml")
+}
+
+/// 8 m of the demo pipe at 5 frames a second: joints, the start chamber and a defect.
+fn synth(out: &Path) {
+    let res = Command::new(BIN)
+        .args([
+            "synth",
+            "--max-length",
+            "8",
+            "--seed",
+            "11",
+            "--fps",
+            "5",
+            "--out",
+        ])
+        .arg(out)
+        .output()
+        .unwrap();
+    assert!(
+        res.status.success(),
+        "synth: {}",
+        String::from_utf8_lossy(&res.stderr)
+    );
+}
+
+fn survey(source: &Path, log: &Path, extra: &[&std::ffi::OsStr]) {
+    let res = Command::new(BIN)
+        .args(["survey", "--headless", "--profile"])
+        .arg(demo_profile())
+        .arg("--source")
+        .arg(source)
+        .arg("--log")
+        .arg(log)
+        .args(extra)
+        .output()
+        .unwrap();
+    assert!(
+        res.status.success(),
+        "survey of {}: {}\n{}",
+        source.display(),
+        res.status,
+        String::from_utf8_lossy(&res.stderr)
+    );
+}
+
+/// The log's header (as JSON, without the given fields) and the rest of its bytes.
+fn split_log(log: &Path, drop: &[&str]) -> (serde_json::Value, String) {
+    let text = std::fs::read_to_string(log).unwrap();
+    let (head, rest) = text.split_once('\n').expect("a header line");
+    let mut header: serde_json::Value = serde_json::from_str(head).unwrap();
+    assert_eq!(
+        header["type"],
+        "header",
+        "{}: first line {head}",
+        log.display()
+    );
+    let started = header["started_at"]
+        .as_str()
+        .expect("started_at")
+        .to_string();
+    chrono::DateTime::parse_from_rfc3339(&started)
+        .unwrap_or_else(|e| panic!("started_at {started:?} is not RFC 3339: {e}"));
+    for k in drop {
+        header.as_object_mut().unwrap().remove(*k);
+    }
+    (header, rest.to_string())
+}
+
+fn assert_same_log(a: &Path, b: &Path, drop: &[&str]) {
+    let (ha, ra) = split_log(a, drop);
+    let (hb, rb) = split_log(b, drop);
+    assert_eq!(ha, hb, "headers differ (apart from {drop:?})");
+    if ra != rb {
+        let at = ra
+            .lines()
+            .zip(rb.lines())
+            .position(|(x, y)| x != y)
+            .unwrap_or(ra.lines().count().min(rb.lines().count()));
+        panic!(
+            "{} and {} differ from line {}:\n  {:?}\n  {:?}",
+            a.display(),
+            b.display(),
+            at + 2,
+            ra.lines().nth(at),
+            rb.lines().nth(at)
+        );
+    }
+}
+
+/// `python3 ../shared/tools/check_survey_log.py LOG RUN`, when the shared tools are there.
+fn contract_check(log: &Path, run: &Path) {
+    let tool = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../shared/tools/check_survey_log.py"
+    );
+    if !Path::new(tool).exists() {
+        eprintln!("note: {tool} is absent; skipping the shared contract check");
+        return;
+    }
+    let res = Command::new("python3")
+        .arg(tool)
+        .arg(log)
+        .arg(run)
+        .output()
+        .expect("python3 runs");
+    assert!(
+        res.status.success(),
+        "check_survey_log.py {}: {}{}",
+        log.display(),
+        String::from_utf8_lossy(&res.stdout),
+        String::from_utf8_lossy(&res.stderr)
+    );
+}
+
+fn frame_files(run: &Path) -> Vec<(String, Vec<u8>)> {
+    let mut files: Vec<(String, Vec<u8>)> = std::fs::read_dir(run.join("frames"))
+        .unwrap()
+        .map(|e| {
+            let e = e.unwrap();
+            (
+                e.file_name().to_string_lossy().into_owned(),
+                std::fs::read(e.path()).unwrap(),
+            )
+        })
+        .collect();
+    files.sort();
+    files
+}
+
+#[test]
+fn surveying_a_recorded_run_twice_gives_identical_logs() {
+    let tmp = tempfile::tempdir().unwrap();
+    let run = tmp.path().join("run");
+    synth(&run);
+    let (a, b) = (tmp.path().join("a.jsonl"), tmp.path().join("b.jsonl"));
+    survey(&run, &a, &[]);
+    survey(&run, &b, &[]);
+    assert_same_log(&a, &b, &["started_at"]);
+    contract_check(&a, &run);
+
+    // Our own reader takes it whole, and it holds more than poses.
+    let contents = pipescout::surveylog::read_log(&a).unwrap();
+    assert!(!contents.torn_tail);
+    let text = std::fs::read_to_string(&a).unwrap();
+    assert!(
+        text.contains("\"type\":\"joint\""),
+        "8 m of a 2 m-jointed pipe and not one joint counted"
+    );
+}
+
+#[test]
+fn recorded_survey_replays_to_the_same_log() {
+    let tmp = tempfile::tempdir().unwrap();
+    let run = tmp.path().join("run");
+    synth(&run);
+    let rec = tmp.path().join("recorded");
+    let (live, replay) = (
+        tmp.path().join("live.jsonl"),
+        tmp.path().join("replay.jsonl"),
+    );
+    survey(&run, &live, &["--record".as_ref(), rec.as_os_str()]);
+    survey(&rec, &replay, &[]);
+    // The header names the source, which is another directory on replay.
+    assert_same_log(&live, &replay, &["started_at", "source"]);
+    contract_check(&replay, &rec);
+
+    // The recording holds what was received: the same images, byte for byte, and rows.
+    assert!(
+        frame_files(&rec) == frame_files(&run),
+        "recorded frames differ"
+    );
+    let rows = |dir: &Path| pipescout::source::read_run_csv(&dir.join("run.csv")).unwrap();
+    assert_eq!(rows(&rec), rows(&run));
+    assert!(
+        !rec.join("truth.csv").exists(),
+        "a recording cannot know the truth"
+    );
+}
