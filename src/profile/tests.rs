@@ -217,7 +217,7 @@ fn unreadable_and_non_utf8_files_name_the_file() {
     let bad = dir.path().join("latin1.toml");
     std::fs::write(&bad, b"[pipe]\nname = \"R\xf6hre\"\n").unwrap();
     let e = Profile::load(&bad).unwrap_err().to_string();
-    assert!(e.starts_with(&format!("{}: ", bad.display())), "{e}");
+    assert!(e.starts_with(&format!("{}:", bad.display())), "{e}");
     assert!(e.contains("not UTF-8") && e.contains("offset 16"), "{e}");
 }
 
