@@ -246,6 +246,13 @@ fn malformed_runs_fail_the_survey_naming_the_file_and_line() {
         let log = tmp.path().join(format!("{i}.jsonl"));
         let out = survey(case, &log);
         problems.extend(failures_of(case, &out, &case.fragments));
+        // A run rejected at the start leaves no log, so the same --log can be used again.
+        if log.exists() {
+            problems.push(format!(
+                "expected.tsv:{}: a rejected run left a log behind",
+                case.line
+            ));
+        }
     }
     assert!(problems.is_empty(), "\n{}", problems.join("\n"));
 }
