@@ -133,15 +133,39 @@ fn failures_of(case: &Case, out: &Output, fragments: &[String]) -> Vec<String> {
     problems
 }
 
+/// Check every case on a few threads (each starts a process, which spends most of its
+/// time loading OpenCV); the problems come back in table order.
+fn check_all(cases: &[Case], check: impl Fn(usize, &Case) -> Vec<String> + Sync) -> Vec<String> {
+    const THREADS: usize = 4;
+    let mut found: Vec<(usize, Vec<String>)> = std::thread::scope(|s| {
+        let workers: Vec<_> = (0..THREADS)
+            .map(|t| {
+                let check = &check;
+                s.spawn(move || {
+                    (t..cases.len())
+                        .step_by(THREADS)
+                        .map(|i| (i, check(i, &cases[i])))
+                        .collect::<Vec<_>>()
+                })
+            })
+            .collect();
+        workers
+            .into_iter()
+            .flat_map(|w| w.join().unwrap())
+            .collect()
+    });
+    found.sort_by_key(|(i, _)| *i);
+    found.into_iter().flat_map(|(_, p)| p).collect()
+}
+
 #[test]
 fn malformed_profiles_fail_naming_file_line_col_and_key() {
     let cases = cases_of("profile");
     assert!(cases.len() >= 20, "only {} profile cases", cases.len());
-    let mut problems = Vec::new();
-    for case in &cases {
-        assert!(!case.ok, "a bad profile cannot be ok");
+    assert!(cases.iter().all(|c| !c.ok), "a bad profile cannot be ok");
+    let problems = check_all(&cases, |_, case| {
         let out = check_profile(case);
-        problems.extend(failures_of(case, &out, &case.fragments));
+        let mut problems = failures_of(case, &out, &case.fragments);
         // The place comes first, as `file:` at least, so editors can jump to it.
         let stderr = String::from_utf8_lossy(&out.stderr);
         let prefix = format!("{}:", case.path.display());
@@ -154,7 +178,8 @@ fn malformed_profiles_fail_naming_file_line_col_and_key() {
                 case.path.display()
             ));
         }
-    }
+        problems
+    });
     assert!(problems.is_empty(), "\n{}", problems.join("\n"));
 }
 
@@ -239,13 +264,12 @@ fn corrupt_image_comes_through_as_a_frame_without_image() {
 #[test]
 fn malformed_runs_fail_the_survey_naming_the_file_and_line() {
     let tmp = tempfile::tempdir().unwrap();
-    let mut problems = Vec::new();
     let cases: Vec<Case> = cases_of("run").into_iter().filter(|c| !c.ok).collect();
     assert!(cases.len() >= 10, "only {} bad run cases", cases.len());
-    for (i, case) in cases.iter().enumerate() {
+    let problems = check_all(&cases, |i, case| {
         let log = tmp.path().join(format!("{i}.jsonl"));
         let out = survey(case, &log);
-        problems.extend(failures_of(case, &out, &case.fragments));
+        let mut problems = failures_of(case, &out, &case.fragments);
         // A run rejected at the start leaves no log, so the same --log can be used again.
         if log.exists() {
             problems.push(format!(
@@ -253,7 +277,8 @@ fn malformed_runs_fail_the_survey_naming_the_file_and_line() {
                 case.line
             ));
         }
-    }
+        problems
+    });
     assert!(problems.is_empty(), "\n{}", problems.join("\n"));
 }
 
