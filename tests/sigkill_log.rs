@@ -2,6 +2,11 @@
 //! seeded random moments, and every log left behind must parse completely, end with a whole
 //! line, be a prefix of the log of an uninterrupted survey, and have lost at most the last
 //! second of processing. A log that exists is never overwritten.
+//!
+//! "A random moment" is a random point of the survey's progress (frames read, from
+//! `/proc/PID/io`), and the loss is frames read minus poses logged, in seconds at the pace of
+//! an uninterrupted survey: both hold on a loaded machine, where wall-clock delays would not.
+//! Linux only (`/proc`), like the robot.
 
 use rand::{Rng, SeedableRng};
 use std::path::{Path, PathBuf};
@@ -10,15 +15,19 @@ use std::time::{Duration, Instant};
 
 const BIN: &str = env!("CARGO_BIN_EXE_pipescout");
 
-/// Kills per run of the test, and the most wall time they may take together.
+/// Kills per run of the test.
 const KILLS: usize = 25;
-const KILL_BUDGET_S: f64 = 40.0;
+/// Kills running at once.
+const KILL_THREADS: usize = 3;
 /// The loss a kill may cause, in seconds of processing.
 const MAX_LOSS_S: f64 = 1.0;
 
 fn demo_profile() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("profiles/demo.toml")
 }
+
+/// Each rendered frame is shown this many times in the surveyed run (see [`stretched_run`]).
+const REPEAT: usize = 8;
 
 fn synth(out: &Path) {
     let res = Command::new(BIN)
@@ -29,7 +38,7 @@ fn synth(out: &Path) {
             "--seed",
             "5",
             "--fps",
-            "10",
+            "5",
             "--out",
         ])
         .arg(out)
@@ -40,6 +49,41 @@ fn synth(out: &Path) {
         "synth: {}",
         String::from_utf8_lossy(&res.stderr)
     );
+}
+
+/// The rendered run with every frame repeated `REPEAT` times (hard links; times and
+/// odometry interpolated), as a camera at `REPEAT` times the frame rate would see it. The
+/// survey is fast, so without this it would finish before "lost at most the last second"
+/// could tell a crash-safe log from one written at the end.
+fn stretched_run(rendered: &Path, out: &Path) {
+    let rows = pipescout::source::read_run_csv(&rendered.join("run.csv")).unwrap();
+    let images = {
+        let mut v: Vec<PathBuf> = std::fs::read_dir(rendered.join("frames"))
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .collect();
+        v.sort();
+        v
+    };
+    assert_eq!(images.len(), rows.len());
+    std::fs::create_dir_all(out.join("frames")).unwrap();
+    let mut csv = String::from("frame,t_s,odometry_m\n");
+    for (i, row) in rows.iter().enumerate() {
+        let next = rows.get(i + 1);
+        for r in 0..REPEAT {
+            let n = i * REPEAT + r;
+            let f = r as f64 / REPEAT as f64;
+            let t = next.map_or(row.t_s + f * 0.1, |nx| row.t_s + f * (nx.t_s - row.t_s));
+            let odo = match (row.odometry_m, next.and_then(|nx| nx.odometry_m)) {
+                (Some(a), Some(b)) => format!("{:.5}", a + f * (b - a)),
+                (Some(a), None) => format!("{a:.5}"),
+                _ => String::new(),
+            };
+            csv.push_str(&format!("{n},{t:.5},{odo}\n"));
+            std::fs::hard_link(&images[i], out.join("frames").join(format!("{n:06}.jpg"))).unwrap();
+        }
+    }
+    std::fs::write(out.join("run.csv"), csv).unwrap();
 }
 
 /// Start a survey; its stderr goes to `LOG.stderr` (a pipe nobody reads could fill and
@@ -170,11 +214,75 @@ fn check_killed_log(log: &Path, full: &FullRun) -> Result<usize, String> {
     Ok(pose_count(&lines))
 }
 
+/// How many frames a survey has read, from the bytes it has read (`rchar` of
+/// `/proc/PID/io`): the survey reads the profile, run.csv, then each image whole, in order.
+/// Bytes read at start-up (shared-library headers) count as frames too, so this errs high
+/// by a few dozen frames: stricter, not looser.
+struct ReadProgress {
+    before_frames: u64,
+    /// Bytes read when frame `i` has been read: `cumulative[i]`.
+    cumulative: Vec<u64>,
+}
+
+impl ReadProgress {
+    fn of(run: &Path) -> ReadProgress {
+        let size = |p: PathBuf| std::fs::metadata(p).unwrap().len();
+        let mut names: Vec<PathBuf> = std::fs::read_dir(run.join("frames"))
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .collect();
+        names.sort();
+        let mut total = 0;
+        let cumulative = names
+            .into_iter()
+            .map(|p| {
+                total += size(p);
+                total
+            })
+            .collect();
+        ReadProgress {
+            before_frames: size(run.join("run.csv")) + size(demo_profile()),
+            cumulative,
+        }
+    }
+
+    fn frames_read(&self, rchar: u64) -> usize {
+        let in_frames = rchar.saturating_sub(self.before_frames);
+        self.cumulative.partition_point(|&c| c <= in_frames)
+    }
+}
+
+/// Stop the process (SIGSTOP), wait until it is stopped, and return its `rchar`.
+fn stop_and_read_rchar(pid: u32) -> Option<u64> {
+    // SAFETY: kill(2) on our own child's pid; no memory is shared.
+    unsafe { libc::kill(pid as libc::pid_t, libc::SIGSTOP) };
+    for _ in 0..200 {
+        let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+        let state = stat.rsplit(')').next()?.split_whitespace().next()?;
+        if state == "T" || state == "t" || state == "Z" {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    read_rchar(pid)
+}
+
+/// Bytes the process has read so far (`rchar` of `/proc/PID/io`).
+fn read_rchar(pid: u32) -> Option<u64> {
+    let io = std::fs::read_to_string(format!("/proc/{pid}/io")).ok()?;
+    io.lines()
+        .find_map(|l| l.strip_prefix("rchar: "))
+        .and_then(|n| n.trim().parse().ok())
+}
+
 #[test]
 fn log_survives_sigkill_at_random_moments() {
     let tmp = tempfile::tempdir().unwrap();
+    let rendered = tmp.path().join("rendered");
+    synth(&rendered);
     let run = tmp.path().join("run");
-    synth(&run);
+    stretched_run(&rendered, &run);
+    let progress = ReadProgress::of(&run);
     let full = full_survey(&run, &tmp.path().join("full.jsonl"));
     eprintln!(
         "full survey: {} poses, first after {:.2} s, done after {:.2} s ({:.0} poses/s)",
@@ -183,63 +291,150 @@ fn log_survives_sigkill_at_random_moments() {
         full.end_s,
         full.rate()
     );
+    // Unless kills come later than a second into the survey, losing everything would pass.
+    assert!(
+        full.end_s - full.first_pose_s > 1.5 * MAX_LOSS_S,
+        "the survey is too quick for this test; raise REPEAT"
+    );
 
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
-    // Kill anywhere from before the log exists to a little after the survey would end,
-    // within the time budget.
-    let max_delay = (full.end_s * 1.1).min(2.0 * KILL_BUDGET_S / KILLS as f64);
+    // Each kill comes when the survey has read a random number of frames, from none (still
+    // starting) to a few past the end (it has finished): a random moment of its progress,
+    // whatever else the machine is doing.
+    let total = full.poses;
+    let mut targets: Vec<usize> = (0..KILLS)
+        .map(|_| rng.gen_range(0..total + total / 20))
+        .collect();
+    // And one the moment it starts, before there is a log.
+    targets[0] = 0;
     let started = Instant::now();
+    // Kills run a few at a time: the loss is measured against what each survey had read,
+    // so sharing the CPU slows the surveys but does not skew the measure.
+    let mut outcomes: Vec<(usize, Result<Kill, String>)> = std::thread::scope(|s| {
+        let workers: Vec<_> = (0..KILL_THREADS)
+            .map(|t| {
+                let (run, tmp, full, progress, targets) =
+                    (&run, tmp.path(), &full, &progress, &targets);
+                s.spawn(move || {
+                    (t..KILLS)
+                        .step_by(KILL_THREADS)
+                        .map(|i| {
+                            (
+                                i,
+                                kill_once(
+                                    run,
+                                    &tmp.join(format!("killed-{i}.jsonl")),
+                                    targets[i],
+                                    full,
+                                    progress,
+                                ),
+                            )
+                        })
+                        .collect::<Vec<_>>()
+                })
+            })
+            .collect();
+        workers
+            .into_iter()
+            .flat_map(|w| w.join().unwrap())
+            .collect()
+    });
+    outcomes.sort_by_key(|(i, _)| *i);
+
     let mut problems = Vec::new();
     let mut worst_loss_s: f64 = 0.0;
-    for i in 0..KILLS {
-        let delay = rng.gen_range(0.0..max_delay);
-        let log = tmp.path().join(format!("killed-{i}.jsonl"));
-        let spawned = Instant::now();
-        let mut child = spawn_survey(&run, &log);
-        std::thread::sleep(Duration::from_secs_f64(delay));
-        let finished_first = child.try_wait().unwrap();
-        child.kill().unwrap(); // SIGKILL on Unix
-        let status = child.wait().unwrap();
-        let alive_s = spawned.elapsed().as_secs_f64();
-        let kept = match check_killed_log(&log, &full) {
-            Ok(k) => k,
-            Err(e) => {
-                problems.push(format!("kill {i} after {delay:.3} s: {e}"));
-                continue;
+    let mut late_kills = 0;
+    for (i, outcome) in outcomes {
+        let target = targets[i];
+        match outcome {
+            Err(e) => problems.push(format!("kill {i} at frame {target}: {e}")),
+            Ok(Kill::EndedFirst) => {
+                eprintln!("kill {i:2} at frame {target:4}: the survey had ended")
             }
-        };
-        if let Some(st) = finished_first {
-            // It ended on its own before the kill: then the log must be complete.
-            if !st.success() || kept != full.poses {
-                problems.push(format!(
-                    "kill {i}: survey ended by itself ({st}) with {kept} of {} poses",
-                    full.poses
-                ));
+            Ok(Kill::Killed {
+                read,
+                kept,
+                after_s,
+            }) => {
+                let loss_s = read.saturating_sub(kept) as f64 / full.rate();
+                worst_loss_s = worst_loss_s.max(loss_s);
+                if read as f64 > MAX_LOSS_S * full.rate() {
+                    late_kills += 1;
+                }
+                eprintln!(
+                    "kill {i:2} at frame {target:4} after {after_s:.3} s: {read:4} frames read, {kept:4} poses kept, loss {loss_s:.2} s"
+                );
+                if loss_s > MAX_LOSS_S {
+                    problems.push(format!(
+                        "kill {i} after {after_s:.3} s: {read} frames read but {kept} poses kept: lost {loss_s:.2} s > {MAX_LOSS_S} s"
+                    ));
+                }
             }
-            continue;
-        }
-        assert!(
-            status.code().is_none(),
-            "kill {i}: the survey was not killed"
-        );
-        // How far the survey should have got, by the full run's pace.
-        let expected = ((delay - full.first_pose_s) * full.rate()).clamp(0.0, full.poses as f64);
-        let loss_s = (expected - kept as f64) / full.rate();
-        worst_loss_s = worst_loss_s.max(loss_s);
-        eprintln!(
-            "kill {i:2} after {delay:.3} s (alive {alive_s:.3} s): {kept:4} poses kept, ~{expected:4.0} expected, loss {loss_s:+.2} s"
-        );
-        if loss_s > MAX_LOSS_S {
-            problems.push(format!(
-                "kill {i} after {delay:.3} s: {kept} poses kept, about {expected:.0} processed: lost {loss_s:.2} s > {MAX_LOSS_S} s"
-            ));
         }
     }
     eprintln!(
-        "{KILLS} kills in {:.1} s, worst loss {worst_loss_s:.2} s",
+        "{KILLS} kills in {:.1} s ({late_kills} more than {MAX_LOSS_S} s into the frames), worst loss {worst_loss_s:.2} s",
         started.elapsed().as_secs_f64()
     );
     assert!(problems.is_empty(), "\n{}", problems.join("\n"));
+    assert!(
+        late_kills >= KILLS / 5,
+        "only {late_kills} kills came late enough to catch a lost second"
+    );
+}
+
+enum Kill {
+    /// The survey finished before the kill (and its log was complete).
+    EndedFirst,
+    /// Killed `after_s` from its start with `read` frames read and `kept` pose lines logged.
+    Killed {
+        read: usize,
+        kept: usize,
+        after_s: f64,
+    },
+}
+
+/// Start a survey, SIGKILL it once it has read `target` frames, and check the log it left.
+fn kill_once(
+    run: &Path,
+    log: &Path,
+    target: usize,
+    full: &FullRun,
+    progress: &ReadProgress,
+) -> Result<Kill, String> {
+    let started = Instant::now();
+    let mut child = spawn_survey(run, log);
+    let pid = child.id();
+    let rchar = loop {
+        if child.try_wait().unwrap().is_some() {
+            break None;
+        }
+        let read = read_rchar(pid).map_or(0, |r| progress.frames_read(r));
+        if read >= target || started.elapsed() > Duration::from_secs(20) {
+            break stop_and_read_rchar(pid);
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    };
+    let after_s = started.elapsed().as_secs_f64();
+    child.kill().unwrap(); // SIGKILL on Unix
+    let status = child.wait().unwrap();
+    let kept = check_killed_log(log, full)?;
+    if status.code().is_some() {
+        // It ended on its own before the kill: then the log must be complete.
+        if !status.success() || kept != full.poses {
+            return Err(format!(
+                "survey ended by itself ({status}) with {kept} of {} poses",
+                full.poses
+            ));
+        }
+        return Ok(Kill::EndedFirst);
+    }
+    let rchar = rchar.ok_or("could not read /proc/PID/io")?;
+    Ok(Kill::Killed {
+        read: progress.frames_read(rchar),
+        kept,
+        after_s,
+    })
 }
 
 #[test]
