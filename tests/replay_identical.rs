@@ -11,31 +11,53 @@ fn demo_profile() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("profiles/demo.toml")
 }
 
-/// 8 m of the demo pipe at 5 frames a second: joints, the start chamber and a defect.
-fn synth(out: &Path) {
-    let res = Command::new(BIN)
-        .args([
-            "synth",
-            "--max-length",
-            "8",
-            "--seed",
-            "11",
-            "--fps",
-            "5",
-            "--out",
-        ])
-        .arg(out)
-        .output()
-        .unwrap();
-    assert!(
-        res.status.success(),
-        "synth: {}",
-        String::from_utf8_lossy(&res.stderr)
-    );
+/// 8 m of the demo pipe at 5 frames a second (joints, the start chamber, a defect),
+/// rendered once per test process into the target's scratch directory and shared.
+fn rendered_run() -> &'static Path {
+    static RUN: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
+    RUN.get_or_init(|| {
+        let scratch = Path::new(env!("CARGO_TARGET_TMPDIR"));
+        // Renders left by earlier test processes that have ended.
+        for e in std::fs::read_dir(scratch).into_iter().flatten().flatten() {
+            let name = e.file_name().to_string_lossy().into_owned();
+            if let Some(pid) = name.strip_prefix("replay_identical-") {
+                if !Path::new("/proc").join(pid).exists() {
+                    let _ = std::fs::remove_dir_all(e.path());
+                }
+            }
+        }
+        let out = scratch.join(format!("replay_identical-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&out);
+        let res = Command::new(BIN)
+            .args([
+                "synth",
+                "--max-length",
+                "8",
+                "--seed",
+                "11",
+                "--fps",
+                "5",
+                "--out",
+            ])
+            .arg(&out)
+            .output()
+            .unwrap();
+        assert!(
+            res.status.success(),
+            "synth: {}",
+            String::from_utf8_lossy(&res.stderr)
+        );
+        out
+    })
 }
 
 fn survey(source: &Path, log: &Path, extra: &[&std::ffi::OsStr]) {
+    survey_with_env(source, log, extra, &[]);
+}
+
+fn survey_with_env(source: &Path, log: &Path, extra: &[&std::ffi::OsStr], env: &[(&str, &str)]) {
     let res = Command::new(BIN)
+        .envs(env.iter().copied())
         .args(["survey", "--headless", "--profile"])
         .arg(demo_profile())
         .arg("--source")
@@ -82,6 +104,11 @@ fn assert_same_log(a: &Path, b: &Path, drop: &[&str]) {
     let (hb, rb) = split_log(b, drop);
     assert_eq!(ha, hb, "headers differ (apart from {drop:?})");
     if ra != rb {
+        // Keep both logs (and what they came from) for a look.
+        let keep = Path::new(env!("CARGO_TARGET_TMPDIR")).join("replay_identical-differs");
+        let _ = std::fs::create_dir_all(&keep);
+        let _ = std::fs::copy(a, keep.join("a.jsonl"));
+        let _ = std::fs::copy(b, keep.join("b.jsonl"));
         let at = ra
             .lines()
             .zip(rb.lines())
@@ -141,13 +168,12 @@ fn frame_files(run: &Path) -> Vec<(String, Vec<u8>)> {
 #[test]
 fn surveying_a_recorded_run_twice_gives_identical_logs() {
     let tmp = tempfile::tempdir().unwrap();
-    let run = tmp.path().join("run");
-    synth(&run);
+    let run = rendered_run();
     let (a, b) = (tmp.path().join("a.jsonl"), tmp.path().join("b.jsonl"));
-    survey(&run, &a, &[]);
-    survey(&run, &b, &[]);
+    survey(run, &a, &[]);
+    survey(run, &b, &[]);
     assert_same_log(&a, &b, &["started_at"]);
-    contract_check(&a, &run);
+    contract_check(&a, run);
 
     // Our own reader takes it whole, and it holds more than poses.
     let contents = pipescout::surveylog::read_log(&a).unwrap();
@@ -162,28 +188,43 @@ fn surveying_a_recorded_run_twice_gives_identical_logs() {
 #[test]
 fn recorded_survey_replays_to_the_same_log() {
     let tmp = tempfile::tempdir().unwrap();
-    let run = tmp.path().join("run");
-    synth(&run);
+    let run = rendered_run();
     let rec = tmp.path().join("recorded");
     let (live, replay) = (
         tmp.path().join("live.jsonl"),
         tmp.path().join("replay.jsonl"),
     );
-    survey(&run, &live, &["--record".as_ref(), rec.as_os_str()]);
-    survey(&rec, &replay, &[]);
-    // The header names the source, which is another directory on replay.
-    assert_same_log(&live, &replay, &["started_at", "source"]);
-    contract_check(&replay, &rec);
-
+    survey(run, &live, &["--record".as_ref(), rec.as_os_str()]);
     // The recording holds what was received: the same images, byte for byte, and rows.
     assert!(
-        frame_files(&rec) == frame_files(&run),
+        frame_files(&rec) == frame_files(run),
         "recorded frames differ"
     );
     let rows = |dir: &Path| pipescout::source::read_run_csv(&dir.join("run.csv")).unwrap();
-    assert_eq!(rows(&rec), rows(&run));
+    assert_eq!(rows(&rec), rows(run));
     assert!(
         !rec.join("truth.csv").exists(),
         "a recording cannot know the truth"
     );
+
+    survey(&rec, &replay, &[]);
+    // The header names the source, which is another directory on replay.
+    assert_same_log(&live, &replay, &["started_at", "source"]);
+    contract_check(&replay, &rec);
+}
+
+#[test]
+#[ignore = "needs src/perception/ring.rs to pass WARP_FILL_OUTLIERS to warp_polar: the ring detector reads polar pixels warp_polar never wrote (see report)"]
+fn survey_log_does_not_depend_on_uninitialised_memory() {
+    // glibc's MALLOC_PERTURB_ fills fresh allocations with a byte pattern: a log that changes
+    // with it was computed from memory nobody wrote, and replays only by luck.
+    let tmp = tempfile::tempdir().unwrap();
+    let run = rendered_run();
+    let plain = tmp.path().join("plain.jsonl");
+    survey(run, &plain, &[]);
+    for pattern in ["85", "170"] {
+        let log = tmp.path().join(format!("perturbed-{pattern}.jsonl"));
+        survey_with_env(run, &log, &[], &[("MALLOC_PERTURB_", pattern)]);
+        assert_same_log(&plain, &log, &["started_at"]);
+    }
 }
