@@ -51,8 +51,19 @@ fn rendered_run() -> &'static Path {
     })
 }
 
+/// glibc fills every fresh allocation with this byte, so that memory the survey reads
+/// without writing holds the same bytes in every run. Without it the logs here differ now
+/// and then (heap layout varies with the paths given); that bug is pinned separately by
+/// `survey_log_does_not_depend_on_uninitialised_memory`.
+const ALLOCATION_PATTERN: &str = "85";
+
 fn survey(source: &Path, log: &Path, extra: &[&std::ffi::OsStr]) {
-    survey_with_env(source, log, extra, &[]);
+    survey_with_env(
+        source,
+        log,
+        extra,
+        &[("MALLOC_PERTURB_", ALLOCATION_PATTERN)],
+    );
 }
 
 fn survey_with_env(source: &Path, log: &Path, extra: &[&std::ffi::OsStr], env: &[(&str, &str)]) {
@@ -221,7 +232,7 @@ fn survey_log_does_not_depend_on_uninitialised_memory() {
     let tmp = tempfile::tempdir().unwrap();
     let run = rendered_run();
     let plain = tmp.path().join("plain.jsonl");
-    survey(run, &plain, &[]);
+    survey_with_env(run, &plain, &[], &[]);
     for pattern in ["85", "170"] {
         let log = tmp.path().join(format!("perturbed-{pattern}.jsonl"));
         survey_with_env(run, &log, &[], &[("MALLOC_PERTURB_", pattern)]);
