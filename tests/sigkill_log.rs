@@ -6,6 +6,8 @@
 //! "A random moment" is a random point of the survey's progress (frames read, from
 //! `/proc/PID/io`), and the loss is frames read minus poses logged, in seconds at the pace of
 //! an uninterrupted survey: both hold on a loaded machine, where wall-clock delays would not.
+//! The rendered 8 m run is stretched (each frame shown several times) until an uninterrupted
+//! survey of it takes a couple of seconds, or every kill would fall within its first second.
 //! Linux only (`/proc`), like the robot.
 
 use rand::{Rng, SeedableRng};
@@ -26,8 +28,11 @@ fn demo_profile() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("profiles/demo.toml")
 }
 
-/// Each rendered frame is shown this many times in the surveyed run (see [`stretched_run`]).
-const REPEAT: usize = 8;
+/// How long an uninterrupted survey of the stretched run should take (see
+/// [`stretched_run`]): long enough that most kills come more than a second in, short enough
+/// to kill it 25 times; and the least it may take for the test to mean anything.
+const FULL_SURVEY_S: f64 = 2.5;
+const MIN_FULL_SURVEY_S: f64 = 1.5;
 
 fn synth(out: &Path) {
     let res = Command::new(BIN)
@@ -51,11 +56,11 @@ fn synth(out: &Path) {
     );
 }
 
-/// The rendered run with every frame repeated `REPEAT` times (hard links; times and
-/// odometry interpolated), as a camera at `REPEAT` times the frame rate would see it. The
+/// The rendered run with every frame repeated `repeat` times (hard links; times and
+/// odometry interpolated), as a camera at `repeat` times the frame rate would see it. The
 /// survey is fast, so without this it would finish before "lost at most the last second"
 /// could tell a crash-safe log from one written at the end.
-fn stretched_run(rendered: &Path, out: &Path) {
+fn stretched_run(rendered: &Path, out: &Path, repeat: usize) {
     let rows = pipescout::source::read_run_csv(&rendered.join("run.csv")).unwrap();
     let images = {
         let mut v: Vec<PathBuf> = std::fs::read_dir(rendered.join("frames"))
@@ -70,9 +75,9 @@ fn stretched_run(rendered: &Path, out: &Path) {
     let mut csv = String::from("frame,t_s,odometry_m\n");
     for (i, row) in rows.iter().enumerate() {
         let next = rows.get(i + 1);
-        for r in 0..REPEAT {
-            let n = i * REPEAT + r;
-            let f = r as f64 / REPEAT as f64;
+        for r in 0..repeat {
+            let n = i * repeat + r;
+            let f = r as f64 / repeat as f64;
             let t = next.map_or(row.t_s + f * 0.1, |nx| row.t_s + f * (nx.t_s - row.t_s));
             let odo = match (row.odometry_m, next.and_then(|nx| nx.odometry_m)) {
                 (Some(a), Some(b)) => format!("{:.5}", a + f * (b - a)),
@@ -133,9 +138,13 @@ impl FullRun {
     fn lines(&self) -> Vec<&str> {
         self.text.lines().collect()
     }
+    /// Seconds from the first pose to the end.
+    fn processing_s(&self) -> f64 {
+        (self.end_s - self.first_pose_s).max(1e-3)
+    }
     /// Poses per second of processing.
     fn rate(&self) -> f64 {
-        self.poses as f64 / (self.end_s - self.first_pose_s).max(1e-3)
+        self.poses as f64 / self.processing_s()
     }
 }
 
@@ -283,21 +292,32 @@ fn log_survives_sigkill_at_random_moments() {
     let tmp = tempfile::tempdir().unwrap();
     let rendered = tmp.path().join("rendered");
     synth(&rendered);
-    let run = tmp.path().join("run");
-    stretched_run(&rendered, &run);
+    // Stretch the run until an uninterrupted survey of it takes about FULL_SURVEY_S here.
+    let quick = full_survey(&rendered, &tmp.path().join("rendered.jsonl"));
+    let mut repeat = (FULL_SURVEY_S / quick.processing_s())
+        .ceil()
+        .clamp(2.0, 64.0) as usize;
+    let (run, full) = loop {
+        let run = tmp.path().join(format!("run-x{repeat}"));
+        stretched_run(&rendered, &run, repeat);
+        let full = full_survey(&run, &tmp.path().join(format!("full-x{repeat}.jsonl")));
+        // Unless kills come later than a second into the survey, losing everything would pass.
+        if full.processing_s() >= MIN_FULL_SURVEY_S || repeat >= 256 {
+            break (run, full);
+        }
+        repeat *= 2;
+    };
     let progress = ReadProgress::of(&run);
-    let full = full_survey(&run, &tmp.path().join("full.jsonl"));
     eprintln!(
-        "full survey: {} poses, first after {:.2} s, done after {:.2} s ({:.0} poses/s)",
+        "full survey of the run stretched x{repeat}: {} poses, first after {:.2} s, done after {:.2} s ({:.0} poses/s)",
         full.poses,
         full.first_pose_s,
         full.end_s,
         full.rate()
     );
-    // Unless kills come later than a second into the survey, losing everything would pass.
     assert!(
-        full.end_s - full.first_pose_s > 1.5 * MAX_LOSS_S,
-        "the survey is too quick for this test; raise REPEAT"
+        full.processing_s() >= MIN_FULL_SURVEY_S,
+        "the survey is too quick for this test even stretched x{repeat}"
     );
 
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
