@@ -126,11 +126,12 @@ fn pose_count(lines: &[&str]) -> usize {
         .count()
 }
 
-/// An uninterrupted survey: its lines, and when poses started to appear and when it ended.
+/// An uninterrupted survey: its lines, and when it started reading frames and when it ended
+/// (timed by what it read, not by its log, which is what is under test).
 struct FullRun {
     text: String,
     poses: usize,
-    first_pose_s: f64,
+    first_frame_s: f64,
     end_s: f64,
 }
 
@@ -138,31 +139,31 @@ impl FullRun {
     fn lines(&self) -> Vec<&str> {
         self.text.lines().collect()
     }
-    /// Seconds from the first pose to the end.
+    /// Seconds from reading the first frame to the end.
     fn processing_s(&self) -> f64 {
-        (self.end_s - self.first_pose_s).max(1e-3)
+        (self.end_s - self.first_frame_s).max(1e-3)
     }
-    /// Poses per second of processing.
+    /// Poses (frames) per second of processing.
     fn rate(&self) -> f64 {
         self.poses as f64 / self.processing_s()
     }
 }
 
-fn full_survey(run: &Path, log: &Path) -> FullRun {
+fn full_survey(run: &Path, log: &Path, startup_bytes: u64) -> FullRun {
+    let progress = ReadProgress::of(run, startup_bytes);
     let start = Instant::now();
     let mut child = spawn_survey(run, log);
-    let mut first_pose_s = None;
+    let mut first_frame_s = None;
     let status = loop {
         if let Some(status) = child.try_wait().unwrap() {
             break status;
         }
-        if first_pose_s.is_none() {
-            let text = std::fs::read_to_string(log).unwrap_or_default();
-            if text.contains("\"type\":\"pose\"") {
-                first_pose_s = Some(start.elapsed().as_secs_f64());
-            }
+        if first_frame_s.is_none()
+            && read_rchar(child.id()).is_some_and(|r| progress.frames_read(r) > 0)
+        {
+            first_frame_s = Some(start.elapsed().as_secs_f64());
         }
-        std::thread::sleep(Duration::from_millis(5));
+        std::thread::sleep(Duration::from_millis(2));
     };
     let end_s = start.elapsed().as_secs_f64();
     let stderr = std::fs::read_to_string(log.with_extension("stderr")).unwrap();
@@ -178,7 +179,7 @@ fn full_survey(run: &Path, log: &Path) -> FullRun {
     FullRun {
         text,
         poses,
-        first_pose_s: first_pose_s.unwrap_or(end_s),
+        first_frame_s: first_frame_s.unwrap_or(0.0),
         end_s,
     }
 }
@@ -227,9 +228,8 @@ fn check_killed_log(log: &Path, full: &FullRun) -> Result<usize, String> {
 }
 
 /// How many frames a survey has read, from the bytes it has read (`rchar` of
-/// `/proc/PID/io`): the survey reads the profile, run.csv, then each image whole, in order.
-/// Bytes read at start-up (shared-library headers) count as frames too, so this errs high
-/// by a few dozen frames: stricter, not looser.
+/// `/proc/PID/io`): the survey reads its shared libraries' headers and such, the profile,
+/// run.csv, then each image whole, in order.
 struct ReadProgress {
     before_frames: u64,
     /// Bytes read when frame `i` has been read: `cumulative[i]`.
@@ -237,7 +237,7 @@ struct ReadProgress {
 }
 
 impl ReadProgress {
-    fn of(run: &Path) -> ReadProgress {
+    fn of(run: &Path, startup_bytes: u64) -> ReadProgress {
         let size = |p: PathBuf| std::fs::metadata(p).unwrap().len();
         let mut names: Vec<PathBuf> = std::fs::read_dir(run.join("frames"))
             .unwrap()
@@ -253,7 +253,7 @@ impl ReadProgress {
             })
             .collect();
         ReadProgress {
-            before_frames: size(run.join("run.csv")) + size(demo_profile()),
+            before_frames: startup_bytes + size(run.join("run.csv")) + size(demo_profile()),
             cumulative,
         }
     }
@@ -262,6 +262,33 @@ impl ReadProgress {
         let in_frames = rchar.saturating_sub(self.before_frames);
         self.cumulative.partition_point(|&c| c <= in_frames)
     }
+}
+
+/// Bytes a survey reads before it reads its run, other than the profile: measured on a
+/// survey that stops at an empty run.csv. (Start-up reads it does not make, such as OpenCV's
+/// on the first image, then count as frames: the measure errs strict.)
+fn startup_bytes(tmp: &Path) -> u64 {
+    let run = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/bad_inputs/runs/empty_run_csv");
+    let child = spawn_survey(&run, &tmp.join("startup.jsonl"));
+    let pid = child.id();
+    // Read its counters as a zombie, after it has done everything and before it is reaped.
+    let started = Instant::now();
+    while started.elapsed() < Duration::from_secs(10) {
+        let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap_or_default();
+        if stat
+            .rsplit(')')
+            .next()
+            .and_then(|r| r.split_whitespace().next())
+            == Some("Z")
+        {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    let rchar = read_rchar(pid).unwrap_or(0);
+    let status = child.wait_with_output().unwrap().status;
+    assert!(!status.success(), "a survey of an empty run.csv succeeded");
+    rchar.saturating_sub(std::fs::metadata(demo_profile()).unwrap().len())
 }
 
 /// Stop the process (SIGSTOP), wait until it is stopped, and return its `rchar`.
@@ -292,26 +319,31 @@ fn log_survives_sigkill_at_random_moments() {
     let tmp = tempfile::tempdir().unwrap();
     let rendered = tmp.path().join("rendered");
     synth(&rendered);
+    let startup = startup_bytes(tmp.path());
     // Stretch the run until an uninterrupted survey of it takes about FULL_SURVEY_S here.
-    let quick = full_survey(&rendered, &tmp.path().join("rendered.jsonl"));
+    let quick = full_survey(&rendered, &tmp.path().join("rendered.jsonl"), startup);
     let mut repeat = (FULL_SURVEY_S / quick.processing_s())
         .ceil()
         .clamp(2.0, 64.0) as usize;
     let (run, full) = loop {
         let run = tmp.path().join(format!("run-x{repeat}"));
         stretched_run(&rendered, &run, repeat);
-        let full = full_survey(&run, &tmp.path().join(format!("full-x{repeat}.jsonl")));
+        let full = full_survey(
+            &run,
+            &tmp.path().join(format!("full-x{repeat}.jsonl")),
+            startup,
+        );
         // Unless kills come later than a second into the survey, losing everything would pass.
-        if full.processing_s() >= MIN_FULL_SURVEY_S || repeat >= 256 {
+        if full.processing_s() >= MIN_FULL_SURVEY_S || repeat >= 64 {
             break (run, full);
         }
         repeat *= 2;
     };
-    let progress = ReadProgress::of(&run);
+    let progress = ReadProgress::of(&run, startup);
     eprintln!(
-        "full survey of the run stretched x{repeat}: {} poses, first after {:.2} s, done after {:.2} s ({:.0} poses/s)",
+        "full survey of the run stretched x{repeat}: {} poses, first frame read after {:.2} s, done after {:.2} s ({:.0} poses/s)",
         full.poses,
-        full.first_pose_s,
+        full.first_frame_s,
         full.end_s,
         full.rate()
     );
