@@ -458,6 +458,8 @@ impl Estimator {
     }
 
     fn try_snap(&mut self, ob: &Observation) -> Option<Record> {
+        // A chamber recognised further than this from where the estimate expects it is more
+        // likely a false recognition (far chambers seen down small pipes) than drift.
         let tol = self.profile.detection.manhole.snap_tolerance_m;
         let lead = self.profile.detection.manhole.lead_m;
         let idx = (0..self.mh.chainage.len())

@@ -310,7 +310,7 @@ impl Default for ManholeParams {
             n_w: 10,
             raise: 7,
             lower: 2,
-            snap_tolerance_m: 6.0,
+            snap_tolerance_m: 2.5,
             svm_c: 1.0,
             lead_m: 0.7,
         }
