@@ -16,4 +16,5 @@ pub mod survey;
 pub mod surveylog;
 pub mod synth;
 pub mod train;
+pub mod tui;
 pub mod tune;

@@ -1,0 +1,773 @@
+//! The console's state and how events change it. Everything the screen shows lives in
+//! [`App`]; it changes only through [`App::handle`], fed from one channel (keys, ticks,
+//! survey-log records, camera frames, robot state). Key presses become typed
+//! [`OperatorIntent`]s and replay controls returned as [`Effect`]s; the caller hands them on.
+//! Time comes in with the events, so a test can build any state exactly.
+
+use super::intent::{CleaningStep, OperatorIntent};
+use super::keys::{Action, KeyConfig, KeyMap};
+use super::view::{CameraFrame, RobotView, Tool};
+use crate::profile::Profile;
+use crate::surveylog::{Evidence, Record};
+use crossterm::event::{KeyCode, KeyEvent, KeyModifiers};
+use std::collections::VecDeque;
+
+/// Which command the console runs for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Mode {
+    /// `pipescout survey`: the real robot.
+    Live,
+    /// `pipescout demo`: simulated robot, synthetic pipe.
+    Demo,
+    /// `pipescout replay RUN`: a recorded survey, no robot.
+    Replay,
+}
+
+impl Mode {
+    pub fn word(self) -> &'static str {
+        match self {
+            Mode::Live => "LIVE",
+            Mode::Demo => "DEMO",
+            Mode::Replay => "REPLAY",
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Screen {
+    Survey,
+    Camera,
+    Defects,
+    Drives,
+    Events,
+}
+
+impl Screen {
+    pub const ALL: [Screen; 5] = [
+        Screen::Survey,
+        Screen::Camera,
+        Screen::Defects,
+        Screen::Drives,
+        Screen::Events,
+    ];
+    pub fn title(self) -> &'static str {
+        match self {
+            Screen::Survey => "Survey",
+            Screen::Camera => "Camera",
+            Screen::Defects => "Defects",
+            Screen::Drives => "Drives",
+            Screen::Events => "Events",
+        }
+    }
+    fn index(self) -> usize {
+        Screen::ALL.iter().position(|s| *s == self).unwrap_or(0)
+    }
+}
+
+/// Replay position and pace, as the replay feed reports it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ReplayStatus {
+    pub paused: bool,
+    pub speed: f64,
+    pub position_s: f64,
+    pub length_s: f64,
+}
+
+/// What the caller must do after an event.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Effect {
+    /// Hand this to the safety gate.
+    Robot(OperatorIntent),
+    /// Tell the replay feed.
+    Replay(ReplayControl),
+    /// Write an `operator` record to the survey log.
+    LogOperator(String),
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum ReplayControl {
+    TogglePause,
+    Step,
+    /// Multiply the pace by this.
+    Speed(f64),
+    SeekBy(f64),
+}
+
+/// A key press with its modifiers (crossterm's, so the runner passes them straight in).
+pub type KeyPress = KeyEvent;
+
+/// Everything that reaches the UI loop, through one channel.
+#[derive(Debug, Clone)]
+pub enum AppEvent {
+    Key(KeyPress),
+    /// A clock tick: monotonic seconds since start, and the wall clock for the status bar.
+    Tick {
+        mono_s: f64,
+        wall: String,
+    },
+    /// A survey-log record the survey produced (or the replay read).
+    Record(Record),
+    Camera(CameraFrame),
+    Robot(RobotView),
+    /// The vision pipeline's measured rate.
+    FrameRate(f64),
+    Replay(ReplayStatus),
+    /// The frame source is exhausted (replay end, recorded run end).
+    SourceEnded,
+    /// SIGTERM / SIGHUP / terminal gone: stop motion and quit.
+    Hangup(String),
+    Resize(u16, u16),
+}
+
+/// Kind of a line in the events panel (drives its colour and mark).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum EventKind {
+    Joint,
+    Manhole,
+    Defect,
+    Fault,
+    Refused,
+    Operator,
+    Info,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct EventLine {
+    pub t_s: f64,
+    pub kind: EventKind,
+    pub text: String,
+}
+
+/// Where a defect is in the crew's work on it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DefectStatus {
+    Found,
+    Targeted,
+    Cleaned,
+}
+
+impl DefectStatus {
+    pub fn word(self) -> &'static str {
+        match self {
+            DefectStatus::Found => "found",
+            DefectStatus::Targeted => "targeted",
+            DefectStatus::Cleaned => "cleaned",
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct DefectRow {
+    pub class: String,
+    pub code: String,
+    pub chainage_m: f64,
+    pub clock: Option<f64>,
+    pub depth_m: Option<f64>,
+    pub confidence: f64,
+    pub status: DefectStatus,
+}
+
+/// A manhole as (id, chainage_m).
+pub type NamedPoint<'a> = &'a (String, f64);
+
+/// The pipe as the distance strip needs it, from the profile.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PipeInfo {
+    pub name: String,
+    pub diameter_mm: f64,
+    pub material: Option<String>,
+    pub manholes: Vec<(String, f64)>,
+    /// Per segment (index = upstream manhole index): the joint spacing, if known.
+    pub joint_spacing_m: Vec<Option<f64>>,
+    pub start_chainage_m: f64,
+}
+
+impl PipeInfo {
+    pub fn from_profile(p: &Profile) -> PipeInfo {
+        let manholes: Vec<(String, f64)> = p
+            .manholes
+            .iter()
+            .map(|m| (m.id.clone(), m.chainage_m))
+            .collect();
+        let joint_spacing_m = p
+            .manholes
+            .windows(2)
+            .map(|w| p.joint_spacing_at((w[0].chainage_m + w[1].chainage_m) / 2.0))
+            .collect();
+        PipeInfo {
+            name: p.pipe.name.clone(),
+            diameter_mm: p.pipe.diameter_mm,
+            material: p.pipe.material.clone(),
+            manholes,
+            joint_spacing_m,
+            start_chainage_m: p.start_chainage_m(),
+        }
+    }
+
+    /// The segment containing a chainage: (index, upstream, downstream), clamped to the ends.
+    pub fn segment_at(&self, chainage_m: f64) -> Option<(usize, NamedPoint<'_>, NamedPoint<'_>)> {
+        if self.manholes.len() < 2 {
+            return None;
+        }
+        let i = self
+            .manholes
+            .windows(2)
+            .position(|w| chainage_m < w[1].1)
+            .unwrap_or(self.manholes.len() - 2);
+        Some((i, &self.manholes[i], &self.manholes[i + 1]))
+    }
+}
+
+/// A yes/no question on screen; nothing else but e-stop works while it is open.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Confirm {
+    ArmCutter,
+    ReleaseEStop,
+}
+
+/// Progress of the cleaning workflow at one defect.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Cleaning {
+    pub defect: usize,
+    /// The next step to do; `None` when every step is done.
+    pub next: Option<CleaningStep>,
+}
+
+/// How long the "at a joint" / "manhole correction" banners stay up, seconds.
+pub const BANNER_S: f64 = 3.0;
+/// The events panel keeps this many lines.
+pub const EVENTS_KEPT: usize = 500;
+
+pub struct App {
+    pub mode: Mode,
+    pub screen: Screen,
+    pub show_help: bool,
+    pub confirm: Option<Confirm>,
+    pub keys: KeyConfig,
+    keymap: KeyMap,
+    /// Colour off (NO_COLOR): meaning is carried by words, bold and reverse instead.
+    pub no_color: bool,
+    pub pipe: PipeInfo,
+    pub log_file: Option<String>,
+
+    /// The current estimate; `None` until the survey has a fix.
+    pub chainage_m: Option<f64>,
+    pub evidence: Option<Evidence>,
+    pub segment: Option<String>,
+    pub frame: u64,
+    pub t_s: f64,
+    pub joints_counted: u64,
+    pub joint_chainages_m: Vec<f64>,
+    /// (t_s, chainage) of the last joint counted, for the "at joint" banner.
+    pub last_joint: Option<(f64, f64)>,
+    /// (t_s, manhole id, correction) of the last manhole recognised.
+    pub last_manhole: Option<(f64, String, Option<f64>)>,
+    pub events: VecDeque<EventLine>,
+    pub defects: Vec<DefectRow>,
+    pub selected_defect: Option<usize>,
+    pub cleaning: Option<Cleaning>,
+
+    pub camera: Option<CameraFrame>,
+    pub robot: Option<RobotView>,
+    /// E-stop as the console knows it: latched at once on the key, cleared only by the
+    /// robot reporting it released (or, with no robot, by the confirmed release).
+    pub estop: bool,
+    pub speed_setpoint_m_s: f64,
+    pub arm_joint: usize,
+    pub tool: Tool,
+    pub frame_rate: Option<f64>,
+    pub replay: Option<ReplayStatus>,
+    pub source_ended: bool,
+    /// Seconds since start and the wall clock from the last tick.
+    pub mono_s: f64,
+    pub wall: String,
+    pub should_quit: bool,
+    pub quit_reason: Option<String>,
+}
+
+/// Speed step per key press, m/s, and the limit the console asks for.
+pub const SPEED_STEP_M_S: f64 = 0.05;
+pub const SPEED_MAX_M_S: f64 = 0.5;
+
+impl App {
+    /// A console for a pipe. Fails only if the key configuration is inconsistent.
+    pub fn new(
+        mode: Mode,
+        pipe: PipeInfo,
+        keys: KeyConfig,
+        no_color: bool,
+    ) -> Result<App, super::keys::KeyError> {
+        let keymap = keys.keymap()?;
+        Ok(App {
+            mode,
+            screen: Screen::Survey,
+            show_help: false,
+            confirm: None,
+            keys,
+            keymap,
+            no_color,
+            chainage_m: None,
+            evidence: None,
+            segment: None,
+            frame: 0,
+            t_s: 0.0,
+            joints_counted: 0,
+            joint_chainages_m: Vec::new(),
+            last_joint: None,
+            last_manhole: None,
+            events: VecDeque::new(),
+            defects: Vec::new(),
+            selected_defect: None,
+            cleaning: None,
+            camera: None,
+            robot: None,
+            estop: false,
+            speed_setpoint_m_s: 0.0,
+            arm_joint: 0,
+            tool: Tool::Camera,
+            frame_rate: None,
+            replay: None,
+            source_ended: false,
+            mono_s: 0.0,
+            wall: String::new(),
+            should_quit: false,
+            quit_reason: None,
+            log_file: None,
+            pipe,
+        })
+    }
+
+    /// True while the "at a joint" banner shows.
+    pub fn at_joint(&self) -> bool {
+        self.last_joint
+            .is_some_and(|(t, _)| self.t_s - t <= BANNER_S && self.t_s >= t)
+    }
+
+    /// The manhole correction banner, while it shows.
+    pub fn recent_manhole(&self) -> Option<(&str, Option<f64>)> {
+        self.last_manhole
+            .as_ref()
+            .filter(|(t, _, _)| self.t_s - t <= BANNER_S && self.t_s >= *t)
+            .map(|(_, id, c)| (id.as_str(), *c))
+    }
+
+    fn push_event(&mut self, t_s: f64, kind: EventKind, text: String) {
+        self.events.push_front(EventLine { t_s, kind, text });
+        self.events.truncate(EVENTS_KEPT);
+    }
+
+    /// Apply one event; the returned effects must be carried out in order.
+    pub fn handle(&mut self, ev: AppEvent) -> Vec<Effect> {
+        match ev {
+            AppEvent::Key(k) => return self.key(k),
+            AppEvent::Tick { mono_s, wall } => {
+                self.mono_s = mono_s;
+                self.wall = wall;
+            }
+            AppEvent::Record(r) => self.record(r),
+            AppEvent::Camera(c) => self.camera = Some(c),
+            AppEvent::Robot(r) => {
+                self.estop = r.estop_engaged || (self.estop && self.robot.is_none());
+                self.tool = r.tool;
+                self.robot = Some(r);
+            }
+            AppEvent::FrameRate(f) => self.frame_rate = Some(f),
+            AppEvent::Replay(s) => self.replay = Some(s),
+            AppEvent::SourceEnded => {
+                if !self.source_ended {
+                    self.source_ended = true;
+                    self.push_event(self.t_s, EventKind::Info, "end of the recording".into());
+                }
+            }
+            AppEvent::Hangup(why) => return self.quit(why),
+            AppEvent::Resize(..) => {}
+        }
+        Vec::new()
+    }
+
+    fn record(&mut self, r: Record) {
+        match r {
+            Record::Header { profile, .. } => {
+                self.push_event(0.0, EventKind::Info, format!("survey of {profile} started"))
+            }
+            Record::Pose {
+                frame,
+                t_s,
+                chainage_m,
+                evidence,
+                segment,
+                ..
+            } => {
+                self.frame = frame;
+                self.t_s = t_s;
+                self.chainage_m = Some(chainage_m);
+                self.evidence = evidence;
+                self.segment = segment;
+            }
+            Record::Joint {
+                t_s,
+                chainage_m,
+                count,
+                how,
+                ..
+            } => {
+                self.t_s = self.t_s.max(t_s);
+                self.joints_counted = count;
+                self.joint_chainages_m.push(chainage_m);
+                self.last_joint = Some((t_s, chainage_m));
+                let how = match how.as_deref() {
+                    Some("inserted") => " (missed, counted by odometry)",
+                    _ => "",
+                };
+                self.push_event(
+                    t_s,
+                    EventKind::Joint,
+                    format!("joint {count} at {chainage_m:.2} m{how}"),
+                );
+            }
+            Record::JointRejected { t_s, reason, .. } => {
+                self.push_event(t_s, EventKind::Info, format!("joint not counted: {reason}"))
+            }
+            Record::Manhole {
+                t_s,
+                id,
+                chainage_m,
+                correction_m,
+                ..
+            } => {
+                self.t_s = self.t_s.max(t_s);
+                let text = match correction_m {
+                    Some(c) if c.abs() >= 0.005 => {
+                        format!("manhole {id} at {chainage_m:.2} m, corrected {c:+.2} m")
+                    }
+                    _ => format!("manhole {id} at {chainage_m:.2} m"),
+                };
+                self.last_manhole = Some((t_s, id, correction_m));
+                self.push_event(t_s, EventKind::Manhole, text);
+            }
+            Record::Defect {
+                t_s,
+                class,
+                confidence,
+                chainage_m,
+                depth_m,
+                code,
+                clock,
+                ..
+            } => {
+                let at = clock
+                    .map(|c| format!(" at {c:.0} o'clock"))
+                    .unwrap_or_default();
+                self.push_event(
+                    t_s,
+                    EventKind::Defect,
+                    format!(
+                        "defect {code} {} at {chainage_m:.2} m{at}",
+                        class.replace('_', " ")
+                    ),
+                );
+                self.defects.push(DefectRow {
+                    class,
+                    code,
+                    chainage_m,
+                    clock,
+                    depth_m,
+                    confidence,
+                    status: DefectStatus::Found,
+                });
+                if self.selected_defect.is_none() {
+                    self.selected_defect = Some(self.defects.len() - 1);
+                }
+            }
+            Record::JointSpacing {
+                joint_spacing_m, ..
+            } => self.push_event(
+                self.t_s,
+                EventKind::Info,
+                format!("joint spacing learned: {joint_spacing_m:.2} m"),
+            ),
+            Record::FrameSkipped { frame, reason } => self.push_event(
+                self.t_s,
+                EventKind::Info,
+                format!("frame {frame} skipped: {reason}"),
+            ),
+            Record::Command { .. } | Record::Actuators { .. } | Record::Other => {}
+            Record::Refused {
+                t_s,
+                device,
+                command,
+                reason,
+            } => self.push_event(
+                t_s,
+                EventKind::Refused,
+                format!("refused {command} on {device}: {reason}"),
+            ),
+            Record::Fault { t_s, device, fault } => {
+                self.push_event(t_s, EventKind::Fault, format!("FAULT {device}: {fault}"))
+            }
+            Record::Operator { t_s, action } => self.push_event(t_s, EventKind::Operator, action),
+            Record::Summary {
+                joints,
+                defects,
+                final_chainage_m,
+                ..
+            } => self.push_event(
+                self.t_s,
+                EventKind::Info,
+                format!("survey done: {final_chainage_m:.2} m, {joints} joints, {defects} defects"),
+            ),
+        }
+    }
+
+    /// Stop motion first, then quit.
+    fn quit(&mut self, why: String) -> Vec<Effect> {
+        self.should_quit = true;
+        self.quit_reason = Some(why.clone());
+        let mut out = Vec::new();
+        if self.mode != Mode::Replay {
+            self.speed_setpoint_m_s = 0.0;
+            out.push(Effect::Robot(OperatorIntent::StopMotion));
+            if self
+                .robot
+                .as_ref()
+                .is_some_and(|r| r.cutter != super::view::CutterState::Safe)
+            {
+                out.push(Effect::Robot(OperatorIntent::DisarmCutter));
+            }
+        }
+        out.push(Effect::LogOperator(format!("quit ({why})")));
+        out
+    }
+
+    fn operator(&mut self, intent: OperatorIntent) -> Vec<Effect> {
+        let words = intent.describe();
+        self.push_event(self.t_s, EventKind::Operator, words.clone());
+        vec![Effect::LogOperator(words), Effect::Robot(intent)]
+    }
+
+    /// The effect of a key press.
+    fn key(&mut self, k: KeyPress) -> Vec<Effect> {
+        // Ctrl-C always quits (with motion stopped), whatever the bindings say.
+        if k.code == KeyCode::Char('c') && k.modifiers.contains(KeyModifiers::CONTROL) {
+            return self.quit("ctrl-c".into());
+        }
+        let replay = self.mode == Mode::Replay;
+        let action = self.keymap.action(&k, replay);
+        // E-stop works from every screen, over help and over a question.
+        if action == Some(Action::EStop) {
+            self.confirm = None;
+            self.estop = true;
+            self.speed_setpoint_m_s = 0.0;
+            if let Some(c) = self.cleaning.as_mut() {
+                // A cut in progress must be started again deliberately.
+                if c.next
+                    .is_some_and(|s| s.index() > CleaningStep::Cut.index())
+                {
+                    c.next = Some(CleaningStep::Cut);
+                }
+            }
+            return self.operator(OperatorIntent::EStop);
+        }
+        if let Some(q) = self.confirm {
+            return match k.code {
+                KeyCode::Char('y') | KeyCode::Char('Y') => {
+                    self.confirm = None;
+                    match q {
+                        Confirm::ArmCutter => self.operator(OperatorIntent::ArmCutter),
+                        Confirm::ReleaseEStop => {
+                            if self.robot.is_none() {
+                                self.estop = false;
+                            }
+                            self.operator(OperatorIntent::ReleaseEStop)
+                        }
+                    }
+                }
+                KeyCode::Char('n') | KeyCode::Char('N') | KeyCode::Esc => {
+                    self.confirm = None;
+                    Vec::new()
+                }
+                _ => Vec::new(),
+            };
+        }
+        let Some(action) = action else {
+            if k.code == KeyCode::Esc {
+                self.show_help = false;
+            }
+            return Vec::new();
+        };
+        match action {
+            Action::EStop => Vec::new(),
+            Action::Quit => self.quit("q pressed".into()),
+            Action::Help => {
+                self.show_help = !self.show_help;
+                Vec::new()
+            }
+            Action::ReleaseEStop => {
+                if self.estop {
+                    self.confirm = Some(Confirm::ReleaseEStop);
+                }
+                Vec::new()
+            }
+            Action::NextScreen | Action::PrevScreen => {
+                let n = Screen::ALL.len();
+                let i = self.screen.index();
+                let j = if action == Action::NextScreen {
+                    (i + 1) % n
+                } else {
+                    (i + n - 1) % n
+                };
+                self.screen = Screen::ALL[j];
+                Vec::new()
+            }
+            Action::ScreenSurvey => self.go(Screen::Survey),
+            Action::ScreenCamera => self.go(Screen::Camera),
+            Action::ScreenDefects => self.go(Screen::Defects),
+            Action::ScreenDrives => self.go(Screen::Drives),
+            Action::ScreenEvents => self.go(Screen::Events),
+            Action::ReplayPause => vec![Effect::Replay(ReplayControl::TogglePause)],
+            Action::ReplayStep => vec![Effect::Replay(ReplayControl::Step)],
+            Action::ReplayFaster => vec![Effect::Replay(ReplayControl::Speed(2.0))],
+            Action::ReplaySlower => vec![Effect::Replay(ReplayControl::Speed(0.5))],
+            Action::ReplaySeekBack => vec![Effect::Replay(ReplayControl::SeekBy(-10.0))],
+            Action::ReplaySeekForward => vec![Effect::Replay(ReplayControl::SeekBy(10.0))],
+            Action::DefectPrev | Action::DefectNext => {
+                if !self.defects.is_empty() {
+                    let n = self.defects.len();
+                    let i = self.selected_defect.unwrap_or(0);
+                    self.selected_defect = Some(if action == Action::DefectNext {
+                        (i + 1).min(n - 1)
+                    } else {
+                        i.saturating_sub(1)
+                    });
+                }
+                Vec::new()
+            }
+            _ if self.estop => {
+                // Motion keys do nothing while the e-stop is latched; say so once per press.
+                self.push_event(
+                    self.t_s,
+                    EventKind::Refused,
+                    "e-stop is engaged: release it (R) before moving".into(),
+                );
+                Vec::new()
+            }
+            Action::Faster | Action::Slower => {
+                let d = if action == Action::Faster {
+                    SPEED_STEP_M_S
+                } else {
+                    -SPEED_STEP_M_S
+                };
+                let s = ((self.speed_setpoint_m_s + d) * 100.0).round() / 100.0;
+                self.speed_setpoint_m_s = s.clamp(-SPEED_MAX_M_S, SPEED_MAX_M_S);
+                self.operator(OperatorIntent::Drive {
+                    speed_m_s: self.speed_setpoint_m_s,
+                })
+            }
+            Action::Stop => {
+                self.speed_setpoint_m_s = 0.0;
+                self.operator(OperatorIntent::StopMotion)
+            }
+            Action::PressExtend => self.operator(OperatorIntent::Press { delta_mm: 5.0 }),
+            Action::PressRetract => self.operator(OperatorIntent::Press { delta_mm: -5.0 }),
+            Action::ArmJointNext => {
+                let n = self
+                    .robot
+                    .as_ref()
+                    .map_or(3, |r| r.arm_joints_deg.len().max(1));
+                self.arm_joint = (self.arm_joint + 1) % n;
+                Vec::new()
+            }
+            Action::ArmJogPlus => self.operator(OperatorIntent::ArmJog {
+                joint: self.arm_joint,
+                delta_deg: 2.0,
+            }),
+            Action::ArmJogMinus => self.operator(OperatorIntent::ArmJog {
+                joint: self.arm_joint,
+                delta_deg: -2.0,
+            }),
+            Action::GimbalUp => self.operator(OperatorIntent::GimbalTilt { delta_deg: 5.0 }),
+            Action::GimbalDown => self.operator(OperatorIntent::GimbalTilt { delta_deg: -5.0 }),
+            Action::ToolNext => {
+                self.tool = self.tool.next();
+                self.operator(OperatorIntent::SelectTool(self.tool))
+            }
+            Action::ArmCutter => {
+                self.confirm = Some(Confirm::ArmCutter);
+                Vec::new()
+            }
+            Action::DisarmCutter => self.operator(OperatorIntent::DisarmCutter),
+            Action::TargetDefect => {
+                let Some(i) = self.selected_defect else {
+                    return Vec::new();
+                };
+                if let Some(old) = self.cleaning.take() {
+                    if self.defects[old.defect].status == DefectStatus::Targeted {
+                        self.defects[old.defect].status = DefectStatus::Found;
+                    }
+                }
+                let d = &mut self.defects[i];
+                d.status = DefectStatus::Targeted;
+                let text = format!("targeted {} at {:.2} m", d.code, d.chainage_m);
+                self.cleaning = Some(Cleaning {
+                    defect: i,
+                    next: Some(CleaningStep::Approach),
+                });
+                self.push_event(self.t_s, EventKind::Operator, text.clone());
+                vec![Effect::LogOperator(text)]
+            }
+            Action::StepNext => {
+                let Some(c) = self.cleaning else {
+                    self.push_event(
+                        self.t_s,
+                        EventKind::Refused,
+                        "no defect targeted: select one and press enter".into(),
+                    );
+                    return Vec::new();
+                };
+                let Some(step) = c.next else {
+                    return Vec::new();
+                };
+                if step == CleaningStep::Cut
+                    && self
+                        .robot
+                        .as_ref()
+                        .is_some_and(|r| r.cutter == super::view::CutterState::Safe)
+                {
+                    self.push_event(
+                        self.t_s,
+                        EventKind::Refused,
+                        "cut: the cutter is not armed (c to arm)".into(),
+                    );
+                    return Vec::new();
+                }
+                let d = &self.defects[c.defect];
+                let intent = OperatorIntent::Cleaning {
+                    step,
+                    chainage_m: d.chainage_m,
+                    clock: d.clock,
+                };
+                let next = CleaningStep::ALL.get(step.index() + 1).copied();
+                if next.is_none() {
+                    self.defects[c.defect].status = DefectStatus::Cleaned;
+                }
+                self.cleaning = Some(Cleaning { next, ..c });
+                self.operator(intent)
+            }
+            Action::StepBack => {
+                if let Some(c) = self.cleaning.as_mut() {
+                    let i = c.next.map_or(CleaningStep::ALL.len(), |s| s.index());
+                    c.next = Some(CleaningStep::ALL[i.saturating_sub(1)]);
+                    if self.defects[c.defect].status == DefectStatus::Cleaned {
+                        self.defects[c.defect].status = DefectStatus::Targeted;
+                    }
+                }
+                Vec::new()
+            }
+        }
+    }
+
+    fn go(&mut self, s: Screen) -> Vec<Effect> {
+        self.screen = s;
+        Vec::new()
+    }
+}

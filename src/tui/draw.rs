@@ -1,0 +1,866 @@
+//! Drawing: a pure function of [`App`]. `draw(&app, frame)` lays out the status bar, the
+//! distance strip with the chainage in large digits, the current screen's panels, the key
+//! hints, and any help or question on top. It reads nothing but the state it is given, so
+//! snapshot tests build a state and draw it with ratatui's `TestBackend`.
+
+use super::app::{App, Confirm, DefectStatus, EventKind, Mode, Screen};
+use super::camera::CameraWidget;
+use super::intent::CleaningStep;
+use super::keys::{key_label, Group, BINDINGS};
+use super::theme::Theme;
+use super::view::{CutterState, LinkHealth};
+use ratatui::layout::{Alignment, Constraint, Layout, Rect};
+use ratatui::style::{Modifier, Style};
+use ratatui::text::{Line, Span};
+use ratatui::widgets::{Block, Cell, Clear, Paragraph, Row, Table, Wrap};
+use ratatui::Frame;
+
+/// Smallest terminal the full console is laid out for; below it a compact view shows the
+/// e-stop, the chainage and what to do.
+pub const MIN_WIDTH: u16 = 80;
+pub const MIN_HEIGHT: u16 = 24;
+
+/// Draw the whole console.
+pub fn draw(app: &App, f: &mut Frame) {
+    let theme = Theme::new(app.no_color);
+    let area = f.area();
+    if area.width < MIN_WIDTH || area.height < MIN_HEIGHT {
+        draw_tiny(app, f, area, theme);
+        return;
+    }
+    let [status, strip, body, hints] = Layout::vertical([
+        Constraint::Length(1),
+        Constraint::Length(4),
+        Constraint::Min(8),
+        Constraint::Length(1),
+    ])
+    .areas(area);
+    draw_status(app, f, status, theme);
+    draw_strip(app, f, strip, theme);
+    match app.screen {
+        Screen::Survey => draw_survey(app, f, body, theme),
+        Screen::Camera => draw_camera_panel(app, f, body, theme, true),
+        Screen::Defects => draw_defects_screen(app, f, body, theme),
+        Screen::Drives => draw_drives(app, f, body, theme),
+        Screen::Events => draw_events(app, f, body, theme),
+    }
+    draw_hints(app, f, hints, theme);
+    if app.show_help {
+        draw_help(app, f, body.union(hints), theme);
+    }
+    if let Some(q) = app.confirm {
+        draw_confirm(q, f, body, theme);
+    }
+}
+
+fn estop_span(app: &App, theme: Theme) -> Span<'static> {
+    if app.estop {
+        let release = key_label(&app.keys.release_estop);
+        Span::styled(
+            format!(" ■ E-STOP ENGAGED ({release} release) "),
+            theme.estop(true),
+        )
+    } else {
+        let key = key_label(&app.keys.estop);
+        Span::styled(format!(" e-stop: clear ({key}) "), theme.estop(false))
+    }
+}
+
+fn draw_status(app: &App, f: &mut Frame, area: Rect, theme: Theme) {
+    let bar = theme.status_bar();
+    let mut spans = vec![
+        Span::styled(
+            format!(" {} ", app.mode.word()),
+            bar.add_modifier(Modifier::BOLD),
+        ),
+        estop_span(app, theme),
+    ];
+    if let Some(r) = app.replay {
+        let state = if r.paused { "paused" } else { "playing" };
+        spans.push(Span::styled(
+            format!(
+                " {state} ×{} {:.1}/{:.1} s ",
+                fmt_speed(r.speed),
+                r.position_s,
+                r.length_s
+            ),
+            bar,
+        ));
+    }
+    let fps = app
+        .frame_rate
+        .map_or("-- frames/s".to_string(), |r| format!("{r:.1} frames/s"));
+    let log = app.log_file.as_deref().unwrap_or("no log");
+    let right = format!(
+        " {fps} │ {} ",
+        if app.wall.is_empty() {
+            "--:--:--"
+        } else {
+            &app.wall
+        }
+    );
+    let used: usize = spans.iter().map(|s| s.width()).sum::<usize>() + right.chars().count();
+    let room = (area.width as usize).saturating_sub(used + 1);
+    let log_text = format!(" log {}", shorten_path(log, room.saturating_sub(5)));
+    let log_text: String = log_text.chars().take(room).collect();
+    let pad = room.saturating_sub(log_text.chars().count());
+    spans.push(Span::styled(format!("{log_text}{} ", " ".repeat(pad)), bar));
+    spans.push(Span::styled(right, bar));
+    f.render_widget(Paragraph::new(Line::from(spans)).style(bar), area);
+}
+
+fn fmt_speed(s: f64) -> String {
+    if s >= 1.0 {
+        format!("{s:.0}")
+    } else {
+        format!("{s:.2}").trim_end_matches('0').to_string()
+    }
+}
+
+/// Keep the end of a long path (the file name is what matters).
+fn shorten_path(p: &str, max: usize) -> String {
+    let n = p.chars().count();
+    if n <= max || max < 4 {
+        return p.to_string();
+    }
+    let tail: String = p.chars().skip(n - (max - 1)).collect();
+    format!("…{tail}")
+}
+
+/// Three-row block digits, for the chainage read at arm's length.
+fn big_glyph(c: char) -> [&'static str; 3] {
+    match c {
+        '0' => ["█▀█", "█ █", "█▄█"],
+        '1' => ["▀█ ", " █ ", "▄█▄"],
+        '2' => ["▀▀█", "█▀▀", "█▄▄"],
+        '3' => ["▀▀█", " ▀█", "▄▄█"],
+        '4' => ["█ █", "▀▀█", "  █"],
+        '5' => ["█▀▀", "▀▀█", "▄▄█"],
+        '6' => ["█▀▀", "█▀█", "█▄█"],
+        '7' => ["▀▀█", "  █", "  █"],
+        '8' => ["█▀█", "█▀█", "█▄█"],
+        '9' => ["█▀█", "▀▀█", "▄▄█"],
+        '.' => [" ", " ", "▄"],
+        '-' => ["   ", "▀▀▀", "   "],
+        _ => ["   ", "   ", "   "],
+    }
+}
+
+/// The chainage in big digits: three lines, each glyph followed by a space.
+pub fn big_text(s: &str) -> [String; 3] {
+    let mut rows = [String::new(), String::new(), String::new()];
+    for c in s.chars() {
+        let g = big_glyph(c);
+        for (row, part) in rows.iter_mut().zip(g) {
+            row.push_str(part);
+            row.push(' ');
+        }
+    }
+    rows
+}
+
+fn draw_strip(app: &App, f: &mut Frame, area: Rect, theme: Theme) {
+    let chainage = app.chainage_m;
+    let digits = chainage.map_or("--.--".to_string(), |c| format!("{c:.2}"));
+    let big = big_text(&digits);
+    let big_w = big[0].chars().count() as u16 + 2;
+    let [left, right] =
+        Layout::horizontal([Constraint::Length(big_w), Constraint::Min(20)]).areas(area);
+    let style = theme.chainage(chainage.is_some());
+    let mut lines: Vec<Line> = big
+        .iter()
+        .enumerate()
+        .map(|(i, r)| {
+            let unit = if i == 2 { "m" } else { " " };
+            Line::from(vec![
+                Span::styled(r.clone(), style),
+                Span::styled(unit, style),
+            ])
+        })
+        .collect();
+    lines.push(Line::from(Span::styled(
+        if chainage.is_some() {
+            "chainage"
+        } else {
+            "NO FIX YET"
+        },
+        if chainage.is_some() {
+            theme.dim()
+        } else {
+            theme.warn()
+        },
+    )));
+    f.render_widget(Paragraph::new(lines), left);
+
+    // The strip: the current segment, upstream manhole to downstream manhole.
+    let at = chainage.unwrap_or(app.pipe.start_chainage_m);
+    let Some((seg_i, up, down)) = app.pipe.segment_at(at) else {
+        f.render_widget(Paragraph::new("no manholes in the profile"), right);
+        return;
+    };
+    let spacing = app.pipe.joint_spacing_m.get(seg_i).copied().flatten();
+    let w = right.width as usize;
+    let (a, b) = (up.1, down.1);
+    let len = (b - a).max(1e-6);
+    let col = |z: f64| -> usize {
+        (((z - a) / len) * (w.saturating_sub(1)) as f64)
+            .round()
+            .clamp(0.0, (w.saturating_sub(1)) as f64) as usize
+    };
+    // Row 1: the pipe with joint ticks and the robot.
+    let mut pipe: Vec<(char, Style)> = vec![('─', theme.dim()); w];
+    if let Some(l) = spacing.filter(|l| *l > 0.0) {
+        let mut z = a + l;
+        while z < b - 1e-6 {
+            pipe[col(z)] = ('┼', theme.base());
+            z += l;
+        }
+    }
+    for &j in &app.joint_chainages_m {
+        if j > a && j < b {
+            pipe[col(j)] = ('╋', theme.good());
+        }
+    }
+    pipe[0] = ('┃', theme.manhole());
+    pipe[w - 1] = ('┃', theme.manhole());
+    // Row 0: defects above the pipe; robot marker.
+    let mut above: Vec<(char, Style)> = vec![(' ', theme.base()); w];
+    for d in &app.defects {
+        if d.chainage_m >= a && d.chainage_m <= b {
+            above[col(d.chainage_m)] = ('▼', theme.defect(d.status));
+        }
+    }
+    if let Some(c) = chainage {
+        pipe[col(c)] = ('◆', theme.robot());
+    }
+    let to_line = |cells: Vec<(char, Style)>| -> Line<'static> {
+        Line::from(
+            cells
+                .into_iter()
+                .map(|(c, s)| Span::styled(c.to_string(), s))
+                .collect::<Vec<_>>(),
+        )
+    };
+    // Row 2: the ends, named, with their chainages.
+    let left_lbl = format!("{} {:.1} m", up.0, a);
+    let right_lbl = format!("{:.1} m {}", b, down.0);
+    let mid = match chainage {
+        Some(c) => format!("robot {:.2} m from {}", c - a, up.0),
+        None => "robot: no position yet".to_string(),
+    };
+    let gap = w.saturating_sub(left_lbl.chars().count() + right_lbl.chars().count());
+    let mid: String = mid.chars().take(gap.saturating_sub(2)).collect();
+    let lpad = gap.saturating_sub(mid.chars().count()) / 2;
+    let rpad = gap.saturating_sub(mid.chars().count() + lpad);
+    let ends = Line::from(vec![
+        Span::styled(left_lbl, theme.manhole()),
+        Span::raw(" ".repeat(lpad)),
+        Span::styled(mid, theme.robot()),
+        Span::raw(" ".repeat(rpad)),
+        Span::styled(right_lbl, theme.manhole()),
+    ]);
+    // Row 3: segment facts, or the banner of the moment.
+    let info = if let Some((id, corr)) = app.recent_manhole() {
+        let text = match corr {
+            Some(c) if c.abs() >= 0.005 => format!("MANHOLE {id} recognised: corrected {c:+.2} m"),
+            _ => format!("MANHOLE {id} recognised"),
+        };
+        Line::from(Span::styled(text, theme.warn()))
+    } else if app.at_joint() {
+        let (_, z) = app.last_joint.unwrap_or((0.0, 0.0));
+        Line::from(Span::styled(
+            format!("AT JOINT {} ({z:.2} m)", app.joints_counted),
+            theme.good().add_modifier(Modifier::BOLD),
+        ))
+    } else {
+        let joint = spacing.map_or("joints: spacing unknown".to_string(), |l| {
+            format!("joints every {l:.2} m")
+        });
+        let material = app.pipe.material.as_deref().unwrap_or("pipe");
+        let ev = app
+            .evidence
+            .map(|e| format!(" · by {}", format!("{e:?}").to_lowercase()))
+            .unwrap_or_default();
+        Line::from(Span::styled(
+            format!(
+                "{} mm {material} · {joint} · {} counted{ev}",
+                app.pipe.diameter_mm, app.joints_counted
+            ),
+            theme.dim(),
+        ))
+    };
+    f.render_widget(
+        Paragraph::new(vec![to_line(above), to_line(pipe), ends, info]),
+        right,
+    );
+}
+
+fn block(title: &str, theme: Theme) -> Block<'static> {
+    Block::bordered().title(Span::styled(format!(" {title} "), theme.title()))
+}
+
+fn draw_survey(app: &App, f: &mut Frame, area: Rect, theme: Theme) {
+    let [left, right] =
+        Layout::horizontal([Constraint::Percentage(50), Constraint::Percentage(50)]).areas(area);
+    draw_camera_panel(app, f, left, theme, false);
+    let [ev, df, rb] = Layout::vertical([
+        Constraint::Min(4),
+        Constraint::Length(((app.defects.len() as u16).clamp(1, 4)) + 2),
+        Constraint::Length(4),
+    ])
+    .areas(right);
+    draw_events(app, f, ev, theme);
+    draw_defect_table(app, f, df, theme, true);
+    draw_robot_summary(app, f, rb, theme);
+}
+
+fn draw_camera_panel(app: &App, f: &mut Frame, area: Rect, theme: Theme, full: bool) {
+    let title = match &app.camera {
+        Some(c) => {
+            let ring = c
+                .circle
+                .map(|k| format!(" · joint ring r {:.0} px", k.r))
+                .unwrap_or_default();
+            format!("Camera · frame {}{ring}", c.frame)
+        }
+        None => "Camera".to_string(),
+    };
+    let b = block(&title, theme);
+    let inner = b.inner(area);
+    f.render_widget(b, area);
+    let Some(cam) = &app.camera else {
+        f.render_widget(
+            Paragraph::new("no picture yet")
+                .alignment(Alignment::Center)
+                .style(theme.dim()),
+            inner,
+        );
+        return;
+    };
+    let pic = if full && inner.height > 2 {
+        let [pic, legend] =
+            Layout::vertical([Constraint::Min(1), Constraint::Length(1)]).areas(inner);
+        let text = if theme.color {
+            "green ring: joint · orange box: defect"
+        } else {
+            "o ring: joint · # box: defect"
+        };
+        f.render_widget(Paragraph::new(text).style(theme.dim()), legend);
+        pic
+    } else {
+        inner
+    };
+    f.render_widget(CameraWidget { frame: cam, theme }, pic);
+}
+
+fn event_mark(k: EventKind) -> &'static str {
+    match k {
+        EventKind::Joint => "┼",
+        EventKind::Manhole => "M",
+        EventKind::Defect => "▼",
+        EventKind::Fault => "!",
+        EventKind::Refused => "✗",
+        EventKind::Operator => ">",
+        EventKind::Info => "·",
+    }
+}
+
+fn draw_events(app: &App, f: &mut Frame, area: Rect, theme: Theme) {
+    let b = block("Events (newest first)", theme);
+    let inner = b.inner(area);
+    f.render_widget(b, area);
+    if app.events.is_empty() {
+        f.render_widget(Paragraph::new("nothing yet").style(theme.dim()), inner);
+        return;
+    }
+    let lines: Vec<Line> = app
+        .events
+        .iter()
+        .take(inner.height as usize)
+        .map(|e| {
+            Line::from(vec![
+                Span::styled(format!("{:>7.1}s ", e.t_s), theme.dim()),
+                Span::styled(format!("{} ", event_mark(e.kind)), theme.event(e.kind)),
+                Span::styled(e.text.clone(), theme.event(e.kind)),
+            ])
+        })
+        .collect();
+    f.render_widget(Paragraph::new(lines), inner);
+}
+
+fn clock_text(c: Option<f64>) -> String {
+    c.map_or("-".into(), |c| {
+        format!("{:.0}h", if c < 0.5 { 12.0 } else { c })
+    })
+}
+
+fn draw_defect_table(app: &App, f: &mut Frame, area: Rect, theme: Theme, compact: bool) {
+    let b = block(&format!("Defects ({})", app.defects.len()), theme);
+    if app.defects.is_empty() {
+        let inner = b.inner(area);
+        f.render_widget(b, area);
+        f.render_widget(Paragraph::new("none found yet").style(theme.dim()), inner);
+        return;
+    }
+    let header = if compact {
+        Row::new(["code", "class", "chainage", "clock", "status"])
+    } else {
+        Row::new([
+            "#", "code", "class", "chainage", "clock", "depth", "conf", "status",
+        ])
+    }
+    .style(theme.title());
+    // Newest first in the compact list; in order of chainage on the defects screen.
+    let mut order: Vec<usize> = (0..app.defects.len()).collect();
+    if compact {
+        order.reverse();
+    } else {
+        order.sort_by(|&i, &j| {
+            app.defects[i]
+                .chainage_m
+                .total_cmp(&app.defects[j].chainage_m)
+        });
+    }
+    let rows: Vec<Row> = order
+        .iter()
+        .map(|&i| {
+            let d = &app.defects[i];
+            let status = Cell::from(Span::styled(d.status.word(), theme.defect(d.status)));
+            let class = d.class.replace('_', " ");
+            let row = if compact {
+                Row::new(vec![
+                    Cell::from(d.code.clone()),
+                    Cell::from(class),
+                    Cell::from(format!("{:.2} m", d.chainage_m)),
+                    Cell::from(clock_text(d.clock)),
+                    status,
+                ])
+            } else {
+                Row::new(vec![
+                    Cell::from(format!("{}", i + 1)),
+                    Cell::from(d.code.clone()),
+                    Cell::from(class),
+                    Cell::from(format!("{:.2} m", d.chainage_m)),
+                    Cell::from(clock_text(d.clock)),
+                    Cell::from(d.depth_m.map_or("-".into(), |m| format!("{m:.2} m"))),
+                    Cell::from(format!("{:.0}%", d.confidence * 100.0)),
+                    status,
+                ])
+            };
+            if !compact && app.selected_defect == Some(i) {
+                row.style(theme.selected())
+            } else {
+                row
+            }
+        })
+        .collect();
+    let widths: Vec<Constraint> = if compact {
+        vec![
+            Constraint::Length(5),
+            Constraint::Min(8),
+            Constraint::Length(9),
+            Constraint::Length(5),
+            Constraint::Length(8),
+        ]
+    } else {
+        vec![
+            Constraint::Length(3),
+            Constraint::Length(5),
+            Constraint::Min(12),
+            Constraint::Length(9),
+            Constraint::Length(5),
+            Constraint::Length(7),
+            Constraint::Length(5),
+            Constraint::Length(8),
+        ]
+    };
+    f.render_widget(Table::new(rows, widths).header(header).block(b), area);
+}
+
+fn draw_defects_screen(app: &App, f: &mut Frame, area: Rect, theme: Theme) {
+    let [table, work] = Layout::vertical([Constraint::Min(4), Constraint::Length(6)]).areas(area);
+    draw_defect_table(app, f, table, theme, false);
+    let b = block("Cleaning", theme);
+    let inner = b.inner(work);
+    f.render_widget(b, work);
+    let cutter = app.robot.as_ref().map_or(CutterState::Safe, |r| r.cutter);
+    let tool_line = Line::from(vec![
+        Span::raw(format!("tool {} · cutter ", app.tool.word())),
+        Span::styled(cutter.word(), theme.cutter(cutter)),
+        Span::styled(
+            format!(
+                "   ({} arm, {} disarm)",
+                key_label(&app.keys.arm_cutter),
+                key_label(&app.keys.disarm_cutter)
+            ),
+            theme.dim(),
+        ),
+    ]);
+    let lines = match app.cleaning {
+        None => vec![
+            Line::from(format!(
+                "No defect targeted. Select with {} {} and press {} to target it.",
+                key_label(&app.keys.defect_prev),
+                key_label(&app.keys.defect_next),
+                key_label(&app.keys.target_defect)
+            )),
+            tool_line,
+        ],
+        Some(c) => {
+            let d = &app.defects[c.defect];
+            let mut steps = vec![Span::raw("steps: ")];
+            for s in CleaningStep::ALL {
+                let done = c.next.is_none_or(|n| s.index() < n.index());
+                let current = c.next == Some(s);
+                let (mark, style) = if done {
+                    ("✓", theme.good())
+                } else if current {
+                    ("▶", theme.warn())
+                } else {
+                    ("·", theme.dim())
+                };
+                steps.push(Span::styled(format!("{mark} {}  ", s.word()), style));
+            }
+            vec![
+                Line::from(vec![
+                    Span::raw(format!(
+                        "{} {} at {:.2} m, {}: ",
+                        d.code,
+                        d.class.replace('_', " "),
+                        d.chainage_m,
+                        clock_text(d.clock)
+                    )),
+                    Span::styled(d.status.word(), theme.defect(d.status)),
+                ]),
+                Line::from(steps),
+                Line::from(Span::styled(
+                    format!(
+                        "{} next step · {} back",
+                        key_label(&app.keys.step_next),
+                        key_label(&app.keys.step_back)
+                    ),
+                    theme.dim(),
+                )),
+                tool_line,
+            ]
+        }
+    };
+    f.render_widget(Paragraph::new(lines), inner);
+}
+
+fn draw_robot_summary(app: &App, f: &mut Frame, area: Rect, theme: Theme) {
+    let b = block("Robot", theme);
+    let inner = b.inner(area);
+    f.render_widget(b, area);
+    let Some(r) = &app.robot else {
+        let text = if app.mode == Mode::Replay {
+            "replay: no robot connected"
+        } else {
+            "no robot state yet"
+        };
+        f.render_widget(Paragraph::new(text).style(theme.dim()), inner);
+        return;
+    };
+    let faulty: Vec<&str> = r.faulty_devices().map(|d| d.name.as_str()).collect();
+    let health = if faulty.is_empty() {
+        Span::styled("all links ok", theme.good())
+    } else {
+        Span::styled(format!("FAULT: {}", faulty.join(", ")), theme.alarm())
+    };
+    let lines = vec![
+        Line::from(vec![
+            Span::raw(format!(
+                "speed {:+.2} m/s (asked {:+.2}) · tool {} · cutter ",
+                r.speed_m_s,
+                app.speed_setpoint_m_s,
+                r.tool.word()
+            )),
+            Span::styled(r.cutter.word(), theme.cutter(r.cutter)),
+        ]),
+        Line::from(health),
+    ];
+    f.render_widget(Paragraph::new(lines).wrap(Wrap { trim: true }), inner);
+}
+
+fn bar(value: f64, max: f64, width: usize) -> String {
+    let n = ((value / max.max(1e-9)).clamp(0.0, 1.0) * width as f64).round() as usize;
+    format!("{}{}", "█".repeat(n), "░".repeat(width - n))
+}
+
+fn draw_drives(app: &App, f: &mut Frame, area: Rect, theme: Theme) {
+    let Some(r) = &app.robot else {
+        let b = block("Drives and actuators", theme);
+        let inner = b.inner(area);
+        f.render_widget(b, area);
+        let text = if app.mode == Mode::Replay {
+            "replay: no robot connected"
+        } else {
+            "no robot state yet"
+        };
+        f.render_widget(Paragraph::new(text).style(theme.dim()), inner);
+        return;
+    };
+    let [left, right] =
+        Layout::horizontal([Constraint::Percentage(55), Constraint::Percentage(45)]).areas(area);
+    let mut lines = vec![
+        Line::from(format!(
+            "wheels   left {:>6.1} rpm   right {:>6.1} rpm",
+            r.left_wheel_rpm, r.right_wheel_rpm
+        )),
+        Line::from(format!(
+            "speed    {:+.2} m/s  (asked {:+.2} m/s)",
+            r.speed_m_s, app.speed_setpoint_m_s
+        )),
+    ];
+    for a in &r.actuators {
+        lines.push(Line::from(format!(
+            "{:<12} {} {:>5.1}/{:.0} mm {:>4.1} A",
+            a.name,
+            bar(a.stroke_mm, a.max_stroke_mm, 8),
+            a.stroke_mm,
+            a.max_stroke_mm,
+            a.current_a
+        )));
+    }
+    let joints: Vec<Span> = r
+        .arm_joints_deg
+        .iter()
+        .enumerate()
+        .map(|(i, (name, deg))| {
+            let text = format!("{name} {deg:+.1}° ");
+            if i == app.arm_joint {
+                Span::styled(text, theme.selected())
+            } else {
+                Span::raw(text)
+            }
+        })
+        .collect();
+    let mut arm = vec![Span::raw("arm      ")];
+    arm.extend(joints);
+    lines.push(Line::from(arm));
+    let hot = r.roll_temperature_c >= 70.0;
+    lines.push(Line::from(vec![
+        Span::raw(format!("roll     {:+.1}°  ", r.roll_angle_deg)),
+        Span::styled(
+            format!("{:.0} °C", r.roll_temperature_c),
+            if hot { theme.alarm() } else { theme.base() },
+        ),
+        Span::raw(format!("  {:.1} A", r.roll_current_a)),
+    ]));
+    lines.push(Line::from(vec![
+        Span::raw("cutter   "),
+        Span::styled(r.cutter.word(), theme.cutter(r.cutter)),
+        Span::raw(format!(
+            "  {:.0} rpm · tool {}",
+            r.cutter_speed_rpm,
+            r.tool.word()
+        )),
+    ]));
+    lines.push(Line::from(format!(
+        "gimbal   tilt {:+.1}°",
+        r.gimbal_tilt_deg
+    )));
+    let b = block("Drives and actuators", theme);
+    f.render_widget(Paragraph::new(lines).block(b), left);
+
+    let rows: Vec<Row> = r
+        .devices
+        .iter()
+        .map(|d| {
+            let faults = if d.faults.is_empty() {
+                "-".to_string()
+            } else {
+                d.faults.join("; ")
+            };
+            let fault_style = if d.faults.is_empty() {
+                theme.dim()
+            } else {
+                theme.alarm()
+            };
+            Row::new(vec![
+                Cell::from(d.name.clone()),
+                Cell::from(Span::styled(d.link.word(), theme.link(d.link))),
+                Cell::from(Span::styled(faults, fault_style)),
+            ])
+        })
+        .collect();
+    let bad = r
+        .devices
+        .iter()
+        .filter(|d| d.link != LinkHealth::Ok || !d.faults.is_empty())
+        .count();
+    let title = if bad == 0 {
+        "Devices: all ok".to_string()
+    } else {
+        format!("Devices: {bad} need attention")
+    };
+    let table = Table::new(
+        rows,
+        [
+            Constraint::Length(10),
+            Constraint::Length(8),
+            Constraint::Min(10),
+        ],
+    )
+    .header(Row::new(["device", "link", "faults"]).style(theme.title()))
+    .block(block(&title, theme));
+    f.render_widget(table, right);
+}
+
+fn draw_hints(app: &App, f: &mut Frame, area: Rect, theme: Theme) {
+    let k = &app.keys;
+    let mut spans: Vec<Span> = Vec::new();
+    let mut hint = |key: &str, what: &str, style: Style| {
+        spans.push(Span::styled(format!(" {} ", key_label(key)), style));
+        spans.push(Span::styled(format!("{what} "), theme.dim()));
+    };
+    hint(&k.estop, "E-STOP", theme.estop(true));
+    let tabs: String = Screen::ALL
+        .iter()
+        .enumerate()
+        .map(|(i, s)| {
+            if *s == app.screen {
+                format!("[{} {}]", i + 1, s.title())
+            } else {
+                format!("{} {}", i + 1, s.title())
+            }
+        })
+        .collect::<Vec<_>>()
+        .join(" ");
+    if app.mode == Mode::Replay {
+        hint(&k.replay_pause, "pause", theme.key());
+        hint(&k.replay_step, "step", theme.key());
+        hint("↑↓", "pace", theme.key());
+        hint("←→", "seek", theme.key());
+    } else {
+        hint("↑↓", "speed", theme.key());
+        hint(&k.stop, "stop", theme.key());
+    }
+    hint(&k.help, "help", theme.key());
+    hint(&k.quit, "quit", theme.key());
+    let used: usize = spans.iter().map(|s| s.width()).sum();
+    if used + tabs.chars().count() < area.width as usize {
+        spans.push(Span::raw(
+            " ".repeat(area.width as usize - used - tabs.chars().count()),
+        ));
+        spans.push(Span::styled(tabs, theme.base()));
+    }
+    f.render_widget(Paragraph::new(Line::from(spans)), area);
+}
+
+fn centered(area: Rect, w: u16, h: u16) -> Rect {
+    let w = w.min(area.width);
+    let h = h.min(area.height);
+    Rect {
+        x: area.x + (area.width - w) / 2,
+        y: area.y + (area.height - h) / 2,
+        width: w,
+        height: h,
+    }
+}
+
+fn draw_help(app: &App, f: &mut Frame, area: Rect, theme: Theme) {
+    let group = if app.mode == Mode::Replay {
+        Group::Replay
+    } else {
+        Group::Robot
+    };
+    let mut items: Vec<(String, &str)> = BINDINGS
+        .iter()
+        .filter(|b| b.group == Group::Global || b.group == group)
+        .map(|b| (key_label(app.keys.name_of(b.field)), b.help))
+        .collect();
+    items.push(("ctrl-c".into(), "quit (stops motion first)"));
+    items.push(("y / n".into(), "answer a question"));
+    items.push(("esc".into(), "close help or question"));
+    let cols = if area.width >= 80 { 2 } else { 1 };
+    let per_col = items.len().div_ceil(cols);
+    let h = (per_col as u16 + 3).min(area.height);
+    let rect = centered(area, area.width.min(84), h);
+    f.render_widget(Clear, rect);
+    let b = block("Keys (? closes)", theme);
+    let inner = b.inner(rect);
+    f.render_widget(b, rect);
+    let col_w = inner.width / cols as u16;
+    for c in 0..cols {
+        let lines: Vec<Line> = items
+            .iter()
+            .skip(c * per_col)
+            .take(per_col)
+            .map(|(k, what)| {
+                Line::from(vec![
+                    Span::styled(format!("{k:>9} "), theme.key()),
+                    Span::raw(what.to_string()),
+                ])
+            })
+            .collect();
+        let r = Rect {
+            x: inner.x + c as u16 * col_w,
+            y: inner.y,
+            width: col_w,
+            height: inner.height,
+        };
+        f.render_widget(Paragraph::new(lines), r);
+    }
+}
+
+fn draw_confirm(q: Confirm, f: &mut Frame, area: Rect, theme: Theme) {
+    let (title, lines) = match q {
+        Confirm::ArmCutter => (
+            "Arm the cutter?",
+            vec![
+                "The cutter can turn once it is armed.".to_string(),
+                "Check nobody is at the manhole opening.".to_string(),
+                String::new(),
+                "y = ARM the cutter    n = cancel".to_string(),
+            ],
+        ),
+        Confirm::ReleaseEStop => (
+            "Release the e-stop?",
+            vec![
+                "Motion will be allowed again.".to_string(),
+                "The robot will not move until you drive it.".to_string(),
+                String::new(),
+                "y = release    n = keep it engaged".to_string(),
+            ],
+        ),
+    };
+    let rect = centered(area, 48, lines.len() as u16 + 2);
+    f.render_widget(Clear, rect);
+    let b = Block::bordered()
+        .title(Span::styled(format!(" {title} "), theme.warn()))
+        .border_style(theme.warn());
+    f.render_widget(Paragraph::new(lines.join("\n")).block(b), rect);
+}
+
+/// Below 80×24: the e-stop state, the chainage and what to do, nothing else.
+fn draw_tiny(app: &App, f: &mut Frame, area: Rect, theme: Theme) {
+    let chain = app
+        .chainage_m
+        .map_or("no fix yet".to_string(), |c| format!("{c:.2} m"));
+    let mut lines = vec![
+        Line::from(estop_span(app, theme)),
+        Line::from(vec![
+            Span::styled(format!("{} ", app.mode.word()), theme.title()),
+            Span::styled(chain, theme.chainage(app.chainage_m.is_some())),
+        ]),
+    ];
+    let faults = app.robot.as_ref().map_or(0, |r| r.faulty_devices().count());
+    if faults > 0 {
+        lines.push(Line::from(Span::styled(
+            format!("{faults} device fault(s)"),
+            theme.alarm(),
+        )));
+    }
+    lines.push(Line::from(format!(
+        "Terminal {}×{}: need {MIN_WIDTH}×{MIN_HEIGHT}.",
+        area.width, area.height
+    )));
+    lines.push(Line::from(format!(
+        "{} = E-STOP   {} = quit",
+        key_label(&app.keys.estop),
+        key_label(&app.keys.quit)
+    )));
+    f.render_widget(Paragraph::new(lines).wrap(Wrap { trim: true }), area);
+    let _ = DefectStatus::Found;
+}

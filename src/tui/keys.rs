@@ -1,0 +1,637 @@
+//! Key bindings: which key does what, configurable from the profile's `[keys]` table or
+//! `~/.config/pipescout/keys.toml`. Every action has a serde default, so a file names only
+//! the keys it changes. Keys are checked for clashes within the group that is active at
+//! once (robot keys are inert in replay, so the replay group may reuse them).
+
+use crossterm::event::{KeyCode, KeyEvent, KeyModifiers};
+use serde::{Deserialize, Serialize};
+use std::collections::HashMap;
+use std::path::Path;
+use thiserror::Error;
+
+/// Everything a key can do.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Action {
+    EStop,
+    ReleaseEStop,
+    Quit,
+    Help,
+    NextScreen,
+    PrevScreen,
+    ScreenSurvey,
+    ScreenCamera,
+    ScreenDefects,
+    ScreenDrives,
+    ScreenEvents,
+    Faster,
+    Slower,
+    Stop,
+    PressExtend,
+    PressRetract,
+    ArmJointNext,
+    ArmJogPlus,
+    ArmJogMinus,
+    GimbalUp,
+    GimbalDown,
+    ToolNext,
+    ArmCutter,
+    DisarmCutter,
+    DefectPrev,
+    DefectNext,
+    TargetDefect,
+    StepNext,
+    StepBack,
+    ReplayPause,
+    ReplayStep,
+    ReplayFaster,
+    ReplaySlower,
+    ReplaySeekBack,
+    ReplaySeekForward,
+}
+
+/// Which actions are live at once; clashes are errors only inside one group plus Global.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Group {
+    Global,
+    Robot,
+    Replay,
+}
+
+/// The `[keys]` table. Key names: a single character (`q`, `?`, `]`), or `space`, `enter`,
+/// `esc`, `tab`, `backtab`, `up`, `down`, `left`, `right`, `pageup`, `pagedown`, `home`,
+/// `end`, `f1`…`f12`, optionally with a `ctrl-` prefix.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct KeyConfig {
+    pub estop: String,
+    pub release_estop: String,
+    pub quit: String,
+    pub help: String,
+    pub next_screen: String,
+    pub prev_screen: String,
+    pub screen_survey: String,
+    pub screen_camera: String,
+    pub screen_defects: String,
+    pub screen_drives: String,
+    pub screen_events: String,
+    pub faster: String,
+    pub slower: String,
+    pub stop: String,
+    pub press_extend: String,
+    pub press_retract: String,
+    pub arm_joint_next: String,
+    pub arm_jog_plus: String,
+    pub arm_jog_minus: String,
+    pub gimbal_up: String,
+    pub gimbal_down: String,
+    pub tool_next: String,
+    pub arm_cutter: String,
+    pub disarm_cutter: String,
+    pub defect_prev: String,
+    pub defect_next: String,
+    pub target_defect: String,
+    pub step_next: String,
+    pub step_back: String,
+    pub replay_pause: String,
+    pub replay_step: String,
+    pub replay_faster: String,
+    pub replay_slower: String,
+    pub replay_seek_back: String,
+    pub replay_seek_forward: String,
+}
+
+impl Default for KeyConfig {
+    fn default() -> Self {
+        let s = |k: &str| k.to_string();
+        KeyConfig {
+            estop: s("space"),
+            release_estop: s("R"),
+            quit: s("q"),
+            help: s("?"),
+            next_screen: s("tab"),
+            prev_screen: s("backtab"),
+            screen_survey: s("1"),
+            screen_camera: s("2"),
+            screen_defects: s("3"),
+            screen_drives: s("4"),
+            screen_events: s("5"),
+            faster: s("up"),
+            slower: s("down"),
+            stop: s("s"),
+            press_extend: s("]"),
+            press_retract: s("["),
+            arm_joint_next: s("j"),
+            arm_jog_plus: s("right"),
+            arm_jog_minus: s("left"),
+            gimbal_up: s("pageup"),
+            gimbal_down: s("pagedown"),
+            tool_next: s("t"),
+            arm_cutter: s("c"),
+            disarm_cutter: s("x"),
+            defect_prev: s(","),
+            defect_next: s("."),
+            target_defect: s("enter"),
+            step_next: s("n"),
+            step_back: s("b"),
+            replay_pause: s("p"),
+            replay_step: s("."),
+            replay_faster: s("up"),
+            replay_slower: s("down"),
+            replay_seek_back: s("left"),
+            replay_seek_forward: s("right"),
+        }
+    }
+}
+
+/// A key as bindings see it: a code and whether Ctrl is held (Shift is in the character).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct KeySpec {
+    pub code: KeyCode,
+    pub ctrl: bool,
+}
+
+impl KeySpec {
+    pub fn from_event(ev: &KeyEvent) -> KeySpec {
+        KeySpec {
+            code: ev.code,
+            ctrl: ev.modifiers.contains(KeyModifiers::CONTROL),
+        }
+    }
+}
+
+#[derive(Debug, Error, PartialEq)]
+pub enum KeyError {
+    #[error("keys.{field}: {found:?} is not a key name (try a character, space, enter, up, pageup, f1, ctrl-x)")]
+    BadName { field: &'static str, found: String },
+    #[error("keys.{a} and keys.{b} are both {key:?}; give one of them another key")]
+    Clash {
+        a: &'static str,
+        b: &'static str,
+        key: String,
+    },
+    #[error("{file}: {message}")]
+    File { file: String, message: String },
+}
+
+/// Parse one key name.
+pub fn parse_key(name: &str) -> Option<KeySpec> {
+    let (ctrl, rest) = match name.strip_prefix("ctrl-") {
+        Some(r) if !r.is_empty() => (true, r),
+        _ => (false, name),
+    };
+    let mut chars = rest.chars();
+    let code = match (chars.next(), chars.next()) {
+        (Some(c), None) => KeyCode::Char(c),
+        _ => match rest.to_ascii_lowercase().as_str() {
+            "space" => KeyCode::Char(' '),
+            "enter" => KeyCode::Enter,
+            "esc" => KeyCode::Esc,
+            "tab" => KeyCode::Tab,
+            "backtab" => KeyCode::BackTab,
+            "up" => KeyCode::Up,
+            "down" => KeyCode::Down,
+            "left" => KeyCode::Left,
+            "right" => KeyCode::Right,
+            "pageup" => KeyCode::PageUp,
+            "pagedown" => KeyCode::PageDown,
+            "home" => KeyCode::Home,
+            "end" => KeyCode::End,
+            "backspace" => KeyCode::Backspace,
+            "delete" => KeyCode::Delete,
+            f if f.starts_with('f') => {
+                KeyCode::F(f[1..].parse().ok().filter(|n| (1..=12).contains(n))?)
+            }
+            _ => return None,
+        },
+    };
+    Some(KeySpec { code, ctrl })
+}
+
+/// How a key is written on screen: `space`, `↑`, `PgUp`, `ctrl-c`, `]`.
+pub fn key_label(name: &str) -> String {
+    match name {
+        "up" => "↑".into(),
+        "down" => "↓".into(),
+        "left" => "←".into(),
+        "right" => "→".into(),
+        "pageup" => "PgUp".into(),
+        "pagedown" => "PgDn".into(),
+        "backtab" => "shift-tab".into(),
+        other => other.into(),
+    }
+}
+
+/// One row of the table that drives parsing, the clash check and the help screen.
+pub struct Binding {
+    pub action: Action,
+    pub field: &'static str,
+    pub group: Group,
+    /// What the key does, for the help screen.
+    pub help: &'static str,
+}
+
+/// Every action, in the order the help screen lists them.
+pub const BINDINGS: &[Binding] = &[
+    b(
+        Action::EStop,
+        "estop",
+        Group::Global,
+        "E-STOP, from every screen",
+    ),
+    b(
+        Action::ReleaseEStop,
+        "release_estop",
+        Group::Global,
+        "release e-stop (confirm)",
+    ),
+    b(
+        Action::Quit,
+        "quit",
+        Group::Global,
+        "quit (stops motion first)",
+    ),
+    b(Action::Help, "help", Group::Global, "show / hide this help"),
+    b(
+        Action::NextScreen,
+        "next_screen",
+        Group::Global,
+        "next screen",
+    ),
+    b(
+        Action::PrevScreen,
+        "prev_screen",
+        Group::Global,
+        "previous screen",
+    ),
+    b(
+        Action::ScreenSurvey,
+        "screen_survey",
+        Group::Global,
+        "Survey screen",
+    ),
+    b(
+        Action::ScreenCamera,
+        "screen_camera",
+        Group::Global,
+        "Camera screen",
+    ),
+    b(
+        Action::ScreenDefects,
+        "screen_defects",
+        Group::Global,
+        "Defects screen",
+    ),
+    b(
+        Action::ScreenDrives,
+        "screen_drives",
+        Group::Global,
+        "Drives screen",
+    ),
+    b(
+        Action::ScreenEvents,
+        "screen_events",
+        Group::Global,
+        "Events screen",
+    ),
+    b(
+        Action::Faster,
+        "faster",
+        Group::Robot,
+        "faster downstream +0.05 m/s",
+    ),
+    b(
+        Action::Slower,
+        "slower",
+        Group::Robot,
+        "slower/upstream −0.05 m/s",
+    ),
+    b(Action::Stop, "stop", Group::Robot, "stop driving"),
+    b(
+        Action::PressExtend,
+        "press_extend",
+        Group::Robot,
+        "press: extend 5 mm",
+    ),
+    b(
+        Action::PressRetract,
+        "press_retract",
+        Group::Robot,
+        "press: retract 5 mm",
+    ),
+    b(
+        Action::ArmJointNext,
+        "arm_joint_next",
+        Group::Robot,
+        "arm: select next joint",
+    ),
+    b(
+        Action::ArmJogPlus,
+        "arm_jog_plus",
+        Group::Robot,
+        "arm: jog joint +2°",
+    ),
+    b(
+        Action::ArmJogMinus,
+        "arm_jog_minus",
+        Group::Robot,
+        "arm: jog joint −2°",
+    ),
+    b(
+        Action::GimbalUp,
+        "gimbal_up",
+        Group::Robot,
+        "gimbal: tilt up 5°",
+    ),
+    b(
+        Action::GimbalDown,
+        "gimbal_down",
+        Group::Robot,
+        "gimbal: tilt down 5°",
+    ),
+    b(
+        Action::ToolNext,
+        "tool_next",
+        Group::Robot,
+        "select next tool",
+    ),
+    b(
+        Action::ArmCutter,
+        "arm_cutter",
+        Group::Robot,
+        "ARM cutter (confirm)",
+    ),
+    b(
+        Action::DisarmCutter,
+        "disarm_cutter",
+        Group::Robot,
+        "disarm cutter",
+    ),
+    b(
+        Action::DefectPrev,
+        "defect_prev",
+        Group::Robot,
+        "select previous defect",
+    ),
+    b(
+        Action::DefectNext,
+        "defect_next",
+        Group::Robot,
+        "select next defect",
+    ),
+    b(
+        Action::TargetDefect,
+        "target_defect",
+        Group::Robot,
+        "target defect to clean",
+    ),
+    b(
+        Action::StepNext,
+        "step_next",
+        Group::Robot,
+        "cleaning: do next step",
+    ),
+    b(
+        Action::StepBack,
+        "step_back",
+        Group::Robot,
+        "cleaning: step back",
+    ),
+    b(
+        Action::ReplayPause,
+        "replay_pause",
+        Group::Replay,
+        "pause / play",
+    ),
+    b(
+        Action::ReplayStep,
+        "replay_step",
+        Group::Replay,
+        "one frame (when paused)",
+    ),
+    b(
+        Action::ReplayFaster,
+        "replay_faster",
+        Group::Replay,
+        "replay twice as fast",
+    ),
+    b(
+        Action::ReplaySlower,
+        "replay_slower",
+        Group::Replay,
+        "replay half as fast",
+    ),
+    b(
+        Action::ReplaySeekBack,
+        "replay_seek_back",
+        Group::Replay,
+        "back 10 s",
+    ),
+    b(
+        Action::ReplaySeekForward,
+        "replay_seek_forward",
+        Group::Replay,
+        "forward 10 s",
+    ),
+];
+
+const fn b(action: Action, field: &'static str, group: Group, help: &'static str) -> Binding {
+    Binding {
+        action,
+        field,
+        group,
+        help,
+    }
+}
+
+impl KeyConfig {
+    /// The key name configured for a binding's field.
+    pub fn name_of(&self, field: &str) -> &str {
+        match field {
+            "estop" => &self.estop,
+            "release_estop" => &self.release_estop,
+            "quit" => &self.quit,
+            "help" => &self.help,
+            "next_screen" => &self.next_screen,
+            "prev_screen" => &self.prev_screen,
+            "screen_survey" => &self.screen_survey,
+            "screen_camera" => &self.screen_camera,
+            "screen_defects" => &self.screen_defects,
+            "screen_drives" => &self.screen_drives,
+            "screen_events" => &self.screen_events,
+            "faster" => &self.faster,
+            "slower" => &self.slower,
+            "stop" => &self.stop,
+            "press_extend" => &self.press_extend,
+            "press_retract" => &self.press_retract,
+            "arm_joint_next" => &self.arm_joint_next,
+            "arm_jog_plus" => &self.arm_jog_plus,
+            "arm_jog_minus" => &self.arm_jog_minus,
+            "gimbal_up" => &self.gimbal_up,
+            "gimbal_down" => &self.gimbal_down,
+            "tool_next" => &self.tool_next,
+            "arm_cutter" => &self.arm_cutter,
+            "disarm_cutter" => &self.disarm_cutter,
+            "defect_prev" => &self.defect_prev,
+            "defect_next" => &self.defect_next,
+            "target_defect" => &self.target_defect,
+            "step_next" => &self.step_next,
+            "step_back" => &self.step_back,
+            "replay_pause" => &self.replay_pause,
+            "replay_step" => &self.replay_step,
+            "replay_faster" => &self.replay_faster,
+            "replay_slower" => &self.replay_slower,
+            "replay_seek_back" => &self.replay_seek_back,
+            "replay_seek_forward" => &self.replay_seek_forward,
+            _ => "",
+        }
+    }
+
+    /// Load `[keys]` from a TOML file that holds only key names (or a `[keys]` table).
+    pub fn load(path: &Path) -> Result<KeyConfig, KeyError> {
+        let file = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|e| KeyError::File {
+            file: file.clone(),
+            message: e.to_string(),
+        })?;
+        #[derive(Deserialize)]
+        struct Wrapped {
+            keys: KeyConfig,
+        }
+        let parsed = toml::from_str::<Wrapped>(&text)
+            .map(|w| w.keys)
+            .or_else(|_| toml::from_str::<KeyConfig>(&text))
+            .map_err(|e| KeyError::File {
+                file: file.clone(),
+                message: e.to_string(),
+            })?;
+        parsed.keymap().map_err(|e| KeyError::File {
+            file,
+            message: e.to_string(),
+        })?;
+        Ok(parsed)
+    }
+
+    /// `~/.config/pipescout/keys.toml` when it exists, else the defaults.
+    pub fn from_user_config() -> Result<KeyConfig, KeyError> {
+        let Some(home) = std::env::var_os("HOME") else {
+            return Ok(KeyConfig::default());
+        };
+        let path = Path::new(&home).join(".config/pipescout/keys.toml");
+        if path.exists() {
+            KeyConfig::load(&path)
+        } else {
+            Ok(KeyConfig::default())
+        }
+    }
+
+    /// Parse every name and check for clashes.
+    pub fn keymap(&self) -> Result<KeyMap, KeyError> {
+        let mut map: HashMap<(KeySpec, u8), (Action, &'static str)> = HashMap::new();
+        for bind in BINDINGS {
+            let name = self.name_of(bind.field);
+            let spec = parse_key(name).ok_or_else(|| KeyError::BadName {
+                field: bind.field,
+                found: name.to_string(),
+            })?;
+            // Global keys clash with both groups; robot and replay keys only among themselves.
+            let slots: &[u8] = match bind.group {
+                Group::Global => &[1, 2],
+                Group::Robot => &[1],
+                Group::Replay => &[2],
+            };
+            for slot in slots {
+                if let Some((_, other)) = map.get(&(spec, *slot)) {
+                    return Err(KeyError::Clash {
+                        a: other,
+                        b: bind.field,
+                        key: name.to_string(),
+                    });
+                }
+                map.insert((spec, *slot), (bind.action, bind.field));
+            }
+        }
+        Ok(KeyMap {
+            map: map.into_iter().map(|(k, (a, _))| (k, a)).collect(),
+        })
+    }
+}
+
+/// Parsed bindings, looked up per key press.
+#[derive(Debug, Clone)]
+pub struct KeyMap {
+    map: HashMap<(KeySpec, u8), Action>,
+}
+
+impl KeyMap {
+    /// The action for a key in robot modes (`replay == false`) or replay.
+    pub fn action(&self, key: &KeyEvent, replay: bool) -> Option<Action> {
+        let slot = if replay { 2 } else { 1 };
+        let spec = KeySpec::from_event(key);
+        // Shift is not part of the spec: terminals differ on reporting it; `R` is `R`.
+        self.map.get(&(spec, slot)).copied()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn default_keys_parse_without_clashes() {
+        KeyConfig::default()
+            .keymap()
+            .expect("defaults are consistent");
+    }
+
+    #[test]
+    fn key_names_parse_as_crews_write_them() {
+        for (name, code, ctrl) in [
+            ("q", KeyCode::Char('q'), false),
+            ("space", KeyCode::Char(' '), false),
+            ("Space", KeyCode::Char(' '), false),
+            ("pageup", KeyCode::PageUp, false),
+            ("f5", KeyCode::F(5), false),
+            ("ctrl-x", KeyCode::Char('x'), true),
+            ("]", KeyCode::Char(']'), false),
+        ] {
+            assert_eq!(parse_key(name), Some(KeySpec { code, ctrl }), "{name}");
+        }
+        assert_eq!(parse_key("f13"), None);
+        assert_eq!(parse_key("banana"), None);
+    }
+
+    #[test]
+    fn a_clash_names_both_keys() {
+        let cfg = KeyConfig {
+            stop: "q".into(),
+            ..KeyConfig::default()
+        };
+        assert_eq!(
+            cfg.keymap().unwrap_err().to_string(),
+            "keys.quit and keys.stop are both \"q\"; give one of them another key"
+        );
+    }
+
+    #[test]
+    fn replay_keys_may_reuse_robot_keys() {
+        let map = KeyConfig::default().keymap().unwrap();
+        let up = KeyEvent::new(KeyCode::Up, KeyModifiers::NONE);
+        assert_eq!(map.action(&up, false), Some(Action::Faster));
+        assert_eq!(map.action(&up, true), Some(Action::ReplayFaster));
+    }
+
+    #[test]
+    fn keys_file_changes_only_what_it_names() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("keys.toml");
+        std::fs::write(&p, "[keys]\nstop = \"ctrl-s\"\n").unwrap();
+        let cfg = KeyConfig::load(&p).unwrap();
+        assert_eq!(cfg.stop, "ctrl-s");
+        assert_eq!(cfg.estop, "space");
+        std::fs::write(&p, "[keys]\nstpo = \"s\"\n").unwrap();
+        assert!(KeyConfig::load(&p)
+            .unwrap_err()
+            .to_string()
+            .contains("stpo"));
+    }
+}
