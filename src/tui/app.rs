@@ -100,6 +100,10 @@ pub type KeyPress = KeyEvent;
 #[derive(Debug, Clone)]
 pub enum AppEvent {
     Key(KeyPress),
+    /// A key with the instant the key reader read it (the runner measures latency).
+    KeyAt(KeyPress, std::time::Instant),
+    /// Forget the survey so far (replay seeking back re-sends the records up to a point).
+    Reset,
     /// A clock tick: monotonic seconds since start, and the wall clock for the status bar.
     Tick {
         mono_s: f64,
@@ -351,6 +355,30 @@ impl App {
             .map(|(_, id, c)| (id.as_str(), *c))
     }
 
+    /// Add a line to the events panel at the current survey time.
+    pub fn note(&mut self, kind: EventKind, text: String) {
+        self.push_event(self.t_s, kind, text);
+    }
+
+    /// Forget the survey's progress (chainage, joints, events, defects, cleaning).
+    fn reset_survey(&mut self) {
+        self.chainage_m = None;
+        self.evidence = None;
+        self.segment = None;
+        self.frame = 0;
+        self.t_s = 0.0;
+        self.joints_counted = 0;
+        self.joint_chainages_m.clear();
+        self.last_joint = None;
+        self.last_manhole = None;
+        self.events.clear();
+        self.defects.clear();
+        self.selected_defect = None;
+        self.cleaning = None;
+        self.camera = None;
+        self.source_ended = false;
+    }
+
     fn push_event(&mut self, t_s: f64, kind: EventKind, text: String) {
         self.events.push_front(EventLine { t_s, kind, text });
         self.events.truncate(EVENTS_KEPT);
@@ -359,7 +387,8 @@ impl App {
     /// Apply one event; the returned effects must be carried out in order.
     pub fn handle(&mut self, ev: AppEvent) -> Vec<Effect> {
         match ev {
-            AppEvent::Key(k) => return self.key(k),
+            AppEvent::Key(k) | AppEvent::KeyAt(k, _) => return self.key(k),
+            AppEvent::Reset => self.reset_survey(),
             AppEvent::Tick { mono_s, wall } => {
                 self.mono_s = mono_s;
                 self.wall = wall;

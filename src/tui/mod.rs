@@ -5,9 +5,12 @@
 
 pub mod app;
 pub mod camera;
+pub mod demo;
 pub mod draw;
 pub mod intent;
 pub mod keys;
+pub mod replay;
+pub mod runner;
 pub mod theme;
 pub mod view;
 
