@@ -59,7 +59,7 @@ impl Screen {
             Screen::Events => "Events",
         }
     }
-    fn index(self) -> usize {
+    pub fn index(self) -> usize {
         Screen::ALL.iter().position(|s| *s == self).unwrap_or(0)
     }
 }

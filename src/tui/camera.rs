@@ -15,8 +15,8 @@ use ratatui::layout::Rect;
 use ratatui::style::{Color, Style};
 use ratatui::widgets::Widget;
 
-/// Brightness ramp for the no-colour picture, dark to light.
-const RAMP: &[u8] = b" .:-=+*#%@";
+/// Brightness ramp for the no-colour picture, dark to light (no `o` or `#`: overlays).
+const RAMP: &[u8] = b" .:-=+*%@";
 
 pub struct CameraWidget<'a> {
     pub frame: &'a CameraFrame,

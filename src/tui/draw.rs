@@ -100,11 +100,12 @@ fn draw_status(app: &App, f: &mut Frame, area: Rect, theme: Theme) {
         }
     );
     let used: usize = spans.iter().map(|s| s.width()).sum::<usize>() + right.chars().count();
-    let room = (area.width as usize).saturating_sub(used + 1);
-    let log_text = format!(" log {}", shorten_path(log, room.saturating_sub(5)));
-    let log_text: String = log_text.chars().take(room).collect();
-    let pad = room.saturating_sub(log_text.chars().count());
-    spans.push(Span::styled(format!("{log_text}{} ", " ".repeat(pad)), bar));
+    let room = (area.width as usize).saturating_sub(used);
+    if room > 8 {
+        let log_text = format!(" log {}", shorten_path(log, room - 6));
+        let pad = room.saturating_sub(log_text.chars().count());
+        spans.push(Span::styled(format!("{log_text}{}", " ".repeat(pad)), bar));
+    }
     spans.push(Span::styled(right, bar));
     f.render_widget(Paragraph::new(Line::from(spans)).style(bar), area);
 }
@@ -379,13 +380,23 @@ fn draw_events(app: &App, f: &mut Frame, area: Rect, theme: Theme) {
         .take(inner.height as usize)
         .map(|e| {
             Line::from(vec![
-                Span::styled(format!("{:>7.1}s ", e.t_s), theme.dim()),
+                Span::styled(format!("{:>5} ", clock_mmss(e.t_s)), theme.dim()),
                 Span::styled(format!("{} ", event_mark(e.kind)), theme.event(e.kind)),
                 Span::styled(e.text.clone(), theme.event(e.kind)),
             ])
         })
         .collect();
     f.render_widget(Paragraph::new(lines), inner);
+}
+
+/// Survey time as m:ss (h:mm:ss past an hour).
+fn clock_mmss(t_s: f64) -> String {
+    let t = t_s.max(0.0).round() as u64;
+    if t >= 3600 {
+        format!("{}:{:02}:{:02}", t / 3600, t / 60 % 60, t % 60)
+    } else {
+        format!("{}:{:02}", t / 60, t % 60)
+    }
 }
 
 fn clock_text(c: Option<f64>) -> String {
@@ -568,16 +579,18 @@ fn draw_robot_summary(app: &App, f: &mut Frame, area: Rect, theme: Theme) {
         Span::styled(format!("FAULT: {}", faulty.join(", ")), theme.alarm())
     };
     let lines = vec![
+        Line::from(format!(
+            "{:+.2} m/s (asked {:+.2}) · tool {}",
+            r.speed_m_s,
+            app.speed_setpoint_m_s,
+            r.tool.word()
+        )),
         Line::from(vec![
-            Span::raw(format!(
-                "speed {:+.2} m/s (asked {:+.2}) · tool {} · cutter ",
-                r.speed_m_s,
-                app.speed_setpoint_m_s,
-                r.tool.word()
-            )),
+            Span::raw("cutter "),
             Span::styled(r.cutter.word(), theme.cutter(r.cutter)),
+            Span::raw(" · "),
+            health,
         ]),
-        Line::from(health),
     ];
     f.render_widget(Paragraph::new(lines).wrap(Wrap { trim: true }), inner);
 }
@@ -601,22 +614,22 @@ fn draw_drives(app: &App, f: &mut Frame, area: Rect, theme: Theme) {
         return;
     };
     let [left, right] =
-        Layout::horizontal([Constraint::Percentage(55), Constraint::Percentage(45)]).areas(area);
+        Layout::horizontal([Constraint::Percentage(50), Constraint::Percentage(50)]).areas(area);
     let mut lines = vec![
         Line::from(format!(
-            "wheels   left {:>6.1} rpm   right {:>6.1} rpm",
+            "wheels L {:>5.1} R {:>5.1} rpm",
             r.left_wheel_rpm, r.right_wheel_rpm
         )),
         Line::from(format!(
-            "speed    {:+.2} m/s  (asked {:+.2} m/s)",
+            "speed  {:+.2} m/s (asked {:+.2})",
             r.speed_m_s, app.speed_setpoint_m_s
         )),
     ];
     for a in &r.actuators {
         lines.push(Line::from(format!(
-            "{:<12} {} {:>5.1}/{:.0} mm {:>4.1} A",
+            "{:<11} {} {:>5.1}/{:.0} mm {:.1} A",
             a.name,
-            bar(a.stroke_mm, a.max_stroke_mm, 8),
+            bar(a.stroke_mm, a.max_stroke_mm, 6),
             a.stroke_mm,
             a.max_stroke_mm,
             a.current_a
@@ -635,12 +648,12 @@ fn draw_drives(app: &App, f: &mut Frame, area: Rect, theme: Theme) {
             }
         })
         .collect();
-    let mut arm = vec![Span::raw("arm      ")];
+    let mut arm = vec![Span::raw("arm ")];
     arm.extend(joints);
     lines.push(Line::from(arm));
     let hot = r.roll_temperature_c >= 70.0;
     lines.push(Line::from(vec![
-        Span::raw(format!("roll     {:+.1}°  ", r.roll_angle_deg)),
+        Span::raw(format!("roll   {:+.1}°  ", r.roll_angle_deg)),
         Span::styled(
             format!("{:.0} °C", r.roll_temperature_c),
             if hot { theme.alarm() } else { theme.base() },
@@ -648,16 +661,13 @@ fn draw_drives(app: &App, f: &mut Frame, area: Rect, theme: Theme) {
         Span::raw(format!("  {:.1} A", r.roll_current_a)),
     ]));
     lines.push(Line::from(vec![
-        Span::raw("cutter   "),
+        Span::raw("cutter "),
         Span::styled(r.cutter.word(), theme.cutter(r.cutter)),
-        Span::raw(format!(
-            "  {:.0} rpm · tool {}",
-            r.cutter_speed_rpm,
-            r.tool.word()
-        )),
+        Span::raw(format!(" {:.0} rpm", r.cutter_speed_rpm)),
     ]));
     lines.push(Line::from(format!(
-        "gimbal   tilt {:+.1}°",
+        "tool   {} · gimbal tilt {:+.1}°",
+        r.tool.word(),
         r.gimbal_tilt_deg
     )));
     let b = block("Drives and actuators", theme);
@@ -739,6 +749,15 @@ fn draw_hints(app: &App, f: &mut Frame, area: Rect, theme: Theme) {
     hint(&k.help, "help", theme.key());
     hint(&k.quit, "quit", theme.key());
     let used: usize = spans.iter().map(|s| s.width()).sum();
+    let tabs = if used + tabs.chars().count() < area.width as usize {
+        tabs
+    } else {
+        format!(
+            "[{} {}] tab: next",
+            app.screen.index() + 1,
+            app.screen.title()
+        )
+    };
     if used + tabs.chars().count() < area.width as usize {
         spans.push(Span::raw(
             " ".repeat(area.width as usize - used - tabs.chars().count()),
