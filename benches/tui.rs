@@ -1,0 +1,83 @@
+//! Time to draw one console frame (state → ratatui buffer) at 80×24 and 200×60, with a
+//! camera picture, a part-driven survey, defects and a robot state: the work the UI loop
+//! does per redraw, without the terminal write. Target ≤ 2 ms (docs/performance-tui.md).
+
+use criterion::{criterion_group, criterion_main, Criterion};
+use crossterm::event::{KeyCode, KeyEvent, KeyModifiers};
+use pipescout::profile::Profile;
+use pipescout::surveylog::{Evidence, Record};
+use pipescout::tui::app::{App, AppEvent, Mode, PipeInfo, Screen};
+use pipescout::tui::demo::DemoWorld;
+use pipescout::tui::view::RobotView;
+use pipescout::tui::{draw, KeyConfig};
+use ratatui::backend::TestBackend;
+use ratatui::Terminal;
+
+fn state(screen: Screen) -> App {
+    let profile = Profile::demo();
+    let mut a = App::new(
+        Mode::Demo,
+        PipeInfo::from_profile(&profile),
+        KeyConfig::default(),
+        false,
+    )
+    .expect("default keys are valid");
+    a.handle(AppEvent::Tick {
+        mono_s: 30.0,
+        wall: "10:42:07".into(),
+    });
+    a.handle(AppEvent::Key(KeyEvent::new(KeyCode::Up, KeyModifiers::NONE)));
+    for i in 1..=3u64 {
+        a.handle(AppEvent::Record(Record::Joint {
+            frame: i * 60,
+            t_s: i as f64 * 6.0,
+            chainage_m: i as f64 * 2.0,
+            count: i,
+            how: None,
+        }));
+    }
+    for (c, code, z) in [("roots", "BBA", 7.3), ("crack", "BAB", 13.1)] {
+        a.handle(AppEvent::Record(Record::Defect {
+            frame: 200,
+            t_s: 20.0,
+            class: c.into(),
+            confidence: 0.8,
+            chainage_m: z,
+            depth_m: Some(1.1),
+            code: code.into(),
+            clock: Some(2.0),
+        }));
+    }
+    a.handle(AppEvent::Record(Record::Pose {
+        frame: 226,
+        t_s: 22.6,
+        chainage_m: 6.8,
+        evidence: Some(Evidence::Odometry),
+        segment: None,
+        from_upstream_m: None,
+        odometry_m: None,
+    }));
+    a.handle(AppEvent::Robot(RobotView::at_rest()));
+    let world = DemoWorld::new(&profile, 1, 160);
+    let mut buf = Vec::new();
+    a.handle(AppEvent::Camera(world.picture(6.1, 0.0, 226, &mut buf)));
+    a.screen = screen;
+    a
+}
+
+fn bench(c: &mut Criterion) {
+    for (w, h) in [(80u16, 24u16), (200, 60)] {
+        for screen in [Screen::Survey, Screen::Camera, Screen::Drives] {
+            let app = state(screen);
+            let mut term = Terminal::new(TestBackend::new(w, h)).expect("test backend");
+            c.bench_function(&format!("draw {} {w}x{h}", screen.title()), |b| {
+                b.iter(|| {
+                    term.draw(|f| draw(&app, f)).expect("draw");
+                })
+            });
+        }
+    }
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);
