@@ -26,7 +26,10 @@ fn state(screen: Screen) -> App {
         mono_s: 30.0,
         wall: "10:42:07".into(),
     });
-    a.handle(AppEvent::Key(KeyEvent::new(KeyCode::Up, KeyModifiers::NONE)));
+    a.handle(AppEvent::Key(KeyEvent::new(
+        KeyCode::Up,
+        KeyModifiers::NONE,
+    )));
     for i in 1..=3u64 {
         a.handle(AppEvent::Record(Record::Joint {
             frame: i * 60,

@@ -454,6 +454,19 @@ impl App {
                     format!("joint {count} at {chainage_m:.2} m{how}"),
                 );
             }
+            Record::Origin {
+                t_s,
+                chainage_m,
+                manhole,
+                ..
+            } => {
+                let at = manhole.map(|m| format!("{m}, ")).unwrap_or_default();
+                self.push_event(
+                    t_s,
+                    EventKind::Info,
+                    format!("survey starts at {at}{chainage_m:.2} m"),
+                )
+            }
             Record::JointRejected { t_s, reason, .. } => {
                 self.push_event(t_s, EventKind::Info, format!("joint not counted: {reason}"))
             }

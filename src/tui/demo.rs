@@ -1,20 +1,26 @@
 //! `pipescout demo` for the console: a simulated robot driving down the profile's
 //! synthetic pipe. The robot ([`SimRobot`]) takes the operator's intents like a safety gate
 //! would (e-stop latch, no driving while clamped, no cut unless armed); the feed thread
-//! renders the camera view at the robot's position with [`crate::synth::render`] and
-//! reports poses, joints, manholes and defects from the scene, with an odometry drift that
-//! manholes correct. It stands in for the survey pipeline until that is wired to the demo.
+//! renders the camera view at the robot's position with [`crate::synth::render`], with an
+//! odometry that over-reads, and runs the real survey [`crate::survey::Pipeline`] on it
+//! (joints, chainage, and manholes when a model is given). Defects come from the scene
+//! (a stand-in for the defect detector, which the pipeline does not have yet).
 
 use super::app::{App, AppEvent, Mode, PipeInfo};
 use super::intent::{CleaningStep, IntentSink, OperatorIntent};
 use super::keys::KeyConfig;
 use super::runner::{self, LoopStats, Wiring};
+use super::survey::{log_record, SharedLog, VisionStep, PICTURE_WIDTH};
 use super::view::{CameraFrame, Circle, CutterState, DefectBox, RobotView, Tool};
+use crate::perception::model::Model;
 use crate::profile::{Profile, DEFECT_CLASSES};
-use crate::surveylog::{Evidence, Record, SurveyLogWriter};
+use crate::source::Frame;
+use crate::surveylog::{Record, SurveyLogWriter};
 use crate::synth::look::{Family, Look};
 use crate::synth::render::{CameraPose, Intrinsics, Scene, SceneDefect};
 use crate::synth::{joint_chainages, CHAMBER_HALF_M};
+use opencv::core::Mat;
+use opencv::prelude::*;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use std::path::PathBuf;
@@ -168,8 +174,8 @@ pub struct DemoOptions {
     /// Render and report frames as fast as the machine can (for latency measurements)
     /// instead of at the profile's frame rate.
     pub full_speed: bool,
-    /// Picture width rendered for the console (pixels).
-    pub width: usize,
+    /// A trained model (manhole recognition, keypoint joints), as `pipescout train` writes.
+    pub model: Option<Model>,
 }
 
 impl Default for DemoOptions {
@@ -178,7 +184,7 @@ impl Default for DemoOptions {
             seed: 1,
             log: None,
             full_speed: false,
-            width: 160,
+            model: None,
         }
     }
 }
@@ -186,7 +192,8 @@ impl Default for DemoOptions {
 /// The synthetic pipe and where things are in it.
 pub struct DemoWorld {
     scene: Scene,
-    k: Intrinsics,
+    /// The rendering camera (the profile's, scaled to the rendered width).
+    pub k: Intrinsics,
     joints_m: Vec<f64>,
     defects: Vec<(SceneDefect, String)>,
     manholes: Vec<(String, f64)>,
@@ -332,16 +339,20 @@ impl DemoWorld {
                 })
             })
             .collect();
-        CameraFrame::from_bgr(buf, k.width, k.height, k.width, circle, boxes, frame)
+        CameraFrame::from_bgr(buf, k.width, k.height, PICTURE_WIDTH, circle, boxes, frame)
     }
 }
 
-/// The feed: advance the simulated robot, render, report; until `stop` or the channel closes.
+/// The feed: advance the simulated robot, render, survey, report; until `stop` or the
+/// channel closes.
+#[allow(clippy::too_many_arguments)]
 pub fn spawn_feed(
     world: DemoWorld,
+    profile: Profile,
+    model: Option<Model>,
     robot: SimRobot,
     tx: Sender<AppEvent>,
-    log: Option<Arc<Mutex<SurveyLogWriter>>>,
+    log: Option<SharedLog>,
     fps: f64,
     full_speed: bool,
     stop: Arc<AtomicBool>,
@@ -349,32 +360,27 @@ pub fn spawn_feed(
     std::thread::Builder::new()
         .name("demo-feed".into())
         .spawn(move || {
+            let mut step =
+                match VisionStep::new(&profile, model.as_ref(), profile.detection.detector) {
+                    Ok(s) => s,
+                    Err(e) => {
+                        let r = Record::Fault {
+                            t_s: 0.0,
+                            device: "survey".into(),
+                            fault: format!("cannot start the vision pipeline: {e}"),
+                        };
+                        log_record(&log, &r);
+                        let _ = tx.send(AppEvent::Record(r));
+                        return;
+                    }
+                };
             let dt = 1.0 / fps.max(1.0);
             let mut z = world.start_m;
-            let mut odo_err = 0.0f64;
+            let mut odo = 0.0f64;
             let mut t = 0.0f64;
             let mut frame = 0u64;
-            let mut joints_seen = 0usize;
-            let mut count = 0u64;
             let mut defects_seen = vec![false; world.defects.len()];
-            let mut manhole_seen: Vec<bool> = world
-                .manholes
-                .iter()
-                .map(|(_, c)| (c - z).abs() < CHAMBER_HALF_M)
-                .collect();
             let mut buf = Vec::new();
-            let mut rate_t0 = Instant::now();
-            let mut rate_n = 0u32;
-            let emit = |r: Record| -> bool {
-                if let Some(l) = &log {
-                    let mut w = l.lock().unwrap_or_else(|p| p.into_inner());
-                    // A failing log is reported once per record; the survey goes on.
-                    if let Err(e) = w.write(&r) {
-                        tracing::warn!("survey log: {e}");
-                    }
-                }
-                tx.send(AppEvent::Record(r)).is_ok()
-            };
             while !stop.load(Ordering::Relaxed) {
                 let tick_start = Instant::now();
                 let (view, tilt) = {
@@ -409,78 +415,62 @@ pub fn spawn_feed(
                             vec![]
                         };
                     }
-                    if s.view.roll_temperature_c >= ROLL_HOT_C && running {
+                    if hot && running {
                         s.view.cutter = CutterState::Armed;
                     }
                     (s.view.clone(), s.view.gimbal_tilt_deg)
                 };
                 let dz = view.speed_m_s * dt;
                 z = (z + dz).clamp(world.start_m, world.end_m);
-                odo_err += dz.abs() * ODOMETRY_SCALE_ERROR;
+                odo += dz * (1.0 + ODOMETRY_SCALE_ERROR);
                 t += dt;
                 let mut ok = true;
-                let mut evidence = Evidence::Odometry;
-                while joints_seen < world.joints_m.len() && world.joints_m[joints_seen] <= z {
-                    count += 1;
-                    evidence = Evidence::Joint;
-                    ok &= emit(Record::Joint {
-                        frame,
-                        t_s: t,
-                        chainage_m: world.joints_m[joints_seen] + odo_err,
-                        count,
-                        how: Some("detected".into()),
-                    });
-                    joints_seen += 1;
-                }
-                for (i, (id, c)) in world.manholes.iter().enumerate() {
-                    if !manhole_seen[i] && (z - c).abs() < CHAMBER_HALF_M * 0.5 {
-                        manhole_seen[i] = true;
-                        evidence = Evidence::Manhole;
-                        ok &= emit(Record::Manhole {
-                            frame,
-                            t_s: t,
-                            id: id.clone(),
-                            chainage_m: *c,
-                            correction_m: Some(-odo_err),
-                        });
-                        odo_err = 0.0;
-                    }
-                }
+                // The simulated defect detector: report each defect once, 0.8–1.6 m ahead.
                 for (i, (d, code)) in world.defects.iter().enumerate() {
                     let ahead = d.z_m - z;
                     if !defects_seen[i] && (0.8..=1.6).contains(&ahead) {
                         defects_seen[i] = true;
-                        ok &= emit(Record::Defect {
+                        let r = Record::Defect {
                             frame,
                             t_s: t,
                             class: d.class.clone(),
                             confidence: 0.82,
-                            chainage_m: d.z_m + odo_err,
+                            chainage_m: step.pipeline.last_chainage_m + ahead,
                             depth_m: Some(ahead),
                             code: code.clone(),
                             clock: Some(d.clock_rad / std::f64::consts::TAU * 12.0),
-                        });
+                        };
+                        log_record(&log, &r);
+                        ok &= tx.send(AppEvent::Record(r)).is_ok();
                     }
                 }
-                ok &= emit(Record::Pose {
-                    frame,
-                    t_s: t,
-                    chainage_m: z + odo_err,
-                    evidence: Some(if dz == 0.0 { Evidence::Hold } else { evidence }),
-                    segment: None,
-                    from_upstream_m: None,
-                    odometry_m: Some(z - world.start_m + odo_err),
+                let mut pic = world.picture(z, tilt, frame, &mut buf);
+                let image = Mat::from_slice(&buf).and_then(|m| {
+                    m.reshape(3, world.k.height as i32)
+                        .and_then(|m| m.try_clone())
                 });
-                let pic = world.picture(z, tilt, frame, &mut buf);
+                let f = Frame {
+                    index: frame,
+                    t_s: t,
+                    odometry_m: Some(odo),
+                    problem: image.as_ref().err().map(|e| e.to_string()),
+                    image: image.ok(),
+                    encoded: None,
+                };
+                match step.process(&f, &log, &tx, false) {
+                    Ok(circle) => {
+                        let s = pic.width as f64 / world.k.width as f64;
+                        let w = world.k.width as f64 / profile.camera.width as f64;
+                        pic.circle = circle.map(|c| Circle {
+                            cx: c.cx * w * s,
+                            cy: c.cy * w * s,
+                            r: c.r * w * s,
+                        });
+                    }
+                    Err(()) => return,
+                }
                 ok &= tx.send(AppEvent::Camera(pic)).is_ok();
                 ok &= tx.send(AppEvent::Robot(view)).is_ok();
-                rate_n += 1;
-                if rate_t0.elapsed() >= Duration::from_secs(1) {
-                    let rate = rate_n as f64 / rate_t0.elapsed().as_secs_f64();
-                    ok &= tx.send(AppEvent::FrameRate(rate)).is_ok();
-                    rate_t0 = Instant::now();
-                    rate_n = 0;
-                }
                 if !ok {
                     return;
                 }
@@ -490,6 +480,7 @@ pub fn spawn_feed(
                     std::thread::sleep(wait);
                 }
             }
+            log_record(&log, &step.pipeline.summary());
         })
 }
 
@@ -531,9 +522,11 @@ pub fn run_demo(
     let robot = SimRobot::default();
     let stop = Arc::new(AtomicBool::new(false));
     let fps = profile.synth.as_ref().map_or(10.0, |s| s.fps);
-    let world = DemoWorld::new(profile, opts.seed, opts.width);
+    let world = DemoWorld::new(profile, opts.seed, profile.camera.width as usize);
     let feed = spawn_feed(
         world,
+        profile.clone(),
+        opts.model.clone(),
         robot.clone(),
         tx.clone(),
         log.clone(),

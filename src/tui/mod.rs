@@ -11,6 +11,7 @@ pub mod intent;
 pub mod keys;
 pub mod replay;
 pub mod runner;
+pub mod survey;
 pub mod theme;
 pub mod view;
 

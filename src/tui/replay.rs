@@ -20,6 +20,7 @@ pub fn record_time(r: &Record) -> Option<f64> {
     match r {
         Record::Pose { t_s, .. }
         | Record::Joint { t_s, .. }
+        | Record::Origin { t_s, .. }
         | Record::JointRejected { t_s, .. }
         | Record::Manhole { t_s, .. }
         | Record::Defect { t_s, .. }
