@@ -233,6 +233,9 @@ pub fn run_tui(
 
 /// Redraw at most this often when only the survey moved (keys redraw at once).
 const FRAME_INTERVAL: Duration = Duration::from_millis(33);
+/// A new camera picture is taken at most this often; the newest one waits meanwhile. Each
+/// picture rewrites most of its cells, so this bounds what goes down an SSH link.
+pub const PICTURE_INTERVAL: Duration = Duration::from_millis(100);
 
 fn event_loop(
     app: &mut App,
@@ -246,6 +249,8 @@ fn event_loop(
     let mut dirty = true;
     let mut pending_keys: Vec<Instant> = Vec::new();
     let mut hung_up = false;
+    let mut pending_picture: Option<AppEvent> = None;
+    let mut last_picture = Instant::now() - PICTURE_INTERVAL;
     loop {
         let first = match rx.recv_timeout(FRAME_INTERVAL) {
             Ok(ev) => Some(ev),
@@ -260,7 +265,17 @@ fn event_loop(
                 Err(_) => break,
             }
         }
+        if pending_picture.is_some() && last_picture.elapsed() >= PICTURE_INTERVAL {
+            batch.extend(pending_picture.take());
+        }
         for ev in batch {
+            if let AppEvent::Camera(_) = ev {
+                if last_picture.elapsed() < PICTURE_INTERVAL {
+                    pending_picture = Some(ev);
+                    continue;
+                }
+                last_picture = Instant::now();
+            }
             let ev = match ev {
                 AppEvent::KeyAt(k, at) => {
                     pending_keys.push(at);
