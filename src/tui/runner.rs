@@ -46,6 +46,9 @@ pub fn no_color_from_env() -> bool {
     std::env::var_os("NO_COLOR").is_some_and(|v| !v.is_empty())
 }
 
+/// Writes an `operator` record (survey time, words) to the survey log.
+pub type OperatorLog<'a> = Box<dyn FnMut(f64, &str) + 'a>;
+
 /// What the loop hands its effects to.
 pub struct Wiring<'a> {
     /// The safety gate (or the demo's simulated robot, or [`super::intent::NoRobot`]).
@@ -53,7 +56,7 @@ pub struct Wiring<'a> {
     /// The replay feed's controls, in replay mode.
     pub replay: Option<Sender<ReplayControl>>,
     /// Writes an `operator` record to the survey log (t_s, words).
-    pub log_operator: Box<dyn FnMut(f64, &str) + 'a>,
+    pub log_operator: OperatorLog<'a>,
 }
 
 /// Key-to-screen latencies the loop measured (time from the key reader reading a key to

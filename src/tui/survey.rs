@@ -185,19 +185,34 @@ pub struct SurveyConsole {
     pub pace: bool,
 }
 
+/// Everything the vision thread owns.
+pub struct VisionFeed {
+    pub profile: Profile,
+    pub model: Option<(Model, String)>,
+    pub detector: DetectorKind,
+    pub source: Box<dyn FrameSource>,
+    pub log: Option<SharedLog>,
+    pub recorder: Option<RunRecorder>,
+    /// Play a recorded source at its own pace.
+    pub pace: bool,
+}
+
 /// Spawn the vision thread: source → pipeline → log + console, until the source ends,
 /// `stop` is set, or the console goes away.
 pub fn spawn_vision(
-    profile: Profile,
-    model: Option<(Model, String)>,
-    detector: DetectorKind,
-    mut source: Box<dyn FrameSource>,
-    log: Option<SharedLog>,
-    mut recorder: Option<RunRecorder>,
-    pace: bool,
+    feed: VisionFeed,
     tx: Sender<AppEvent>,
     stop: Arc<AtomicBool>,
 ) -> std::io::Result<std::thread::JoinHandle<()>> {
+    let VisionFeed {
+        profile,
+        model,
+        detector,
+        mut source,
+        log,
+        mut recorder,
+        pace,
+    } = feed;
     std::thread::Builder::new()
         .name("survey-vision".into())
         .spawn(move || {
@@ -282,13 +297,15 @@ pub fn run_survey(args: SurveyConsole, gate: &mut dyn IntentSink) -> anyhow::Res
     let (tx, rx) = runner::channel();
     let stop = Arc::new(AtomicBool::new(false));
     let vision = spawn_vision(
-        args.profile,
-        args.model,
-        args.detector,
-        args.source,
-        Some(log.clone()),
-        args.recorder,
-        args.pace,
+        VisionFeed {
+            profile: args.profile,
+            model: args.model,
+            detector: args.detector,
+            source: args.source,
+            log: Some(log.clone()),
+            recorder: args.recorder,
+            pace: args.pace,
+        },
         tx.clone(),
         stop.clone(),
     )?;
