@@ -569,3 +569,60 @@ fn lock_log(l: &Mutex<SurveyLogWriter>) -> std::sync::MutexGuard<'_, SurveyLogWr
     // The writer holds no invariant a panic elsewhere could break.
     l.lock().unwrap_or_else(|p| p.into_inner())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn simulated_gate_refuses_driving_while_clamped_and_cutting_unless_armed() {
+        let mut r = SimRobot::default();
+        r.send(OperatorIntent::Press { delta_mm: 5.0 }).unwrap();
+        assert_eq!(
+            r.send(OperatorIntent::Drive { speed_m_s: 0.1 }),
+            Err("the press is against the wall: retract it first".into())
+        );
+        let cut = OperatorIntent::Cleaning {
+            step: CleaningStep::Cut,
+            chainage_m: 7.3,
+            clock: Some(2.0),
+        };
+        assert_eq!(r.send(cut.clone()), Err("the cutter is not armed".into()));
+        assert!(
+            r.send(OperatorIntent::ArmCutter).is_err(),
+            "needs the cutter tool"
+        );
+        r.send(OperatorIntent::SelectTool(Tool::Cutter)).unwrap();
+        r.send(OperatorIntent::ArmCutter).unwrap();
+        r.send(cut).unwrap();
+        assert_eq!(lock(&r.state).view.cutter, CutterState::Running);
+    }
+
+    #[test]
+    fn estop_latches_until_released_and_stops_a_running_cutter() {
+        let mut r = SimRobot::default();
+        r.send(OperatorIntent::Drive { speed_m_s: 0.2 }).unwrap();
+        r.send(OperatorIntent::EStop).unwrap();
+        assert_eq!(lock(&r.state).target_speed_m_s, 0.0);
+        assert_eq!(
+            r.send(OperatorIntent::Drive { speed_m_s: 0.2 }),
+            Err("e-stop is engaged".into())
+        );
+        r.send(OperatorIntent::ReleaseEStop).unwrap();
+        r.send(OperatorIntent::Drive { speed_m_s: 0.2 }).unwrap();
+    }
+
+    #[test]
+    fn demo_picture_shows_the_pipe_with_a_joint_ring_in_the_band() {
+        let p = Profile::demo();
+        let w = DemoWorld::new(&p, 1, 320);
+        let mut buf = Vec::new();
+        // The first joint is near 2 m: from 0.9 m back it sits in the counting band.
+        let pic = (0..40)
+            .map(|i| w.picture(0.6 + i as f64 * 0.02, 0.0, i, &mut buf))
+            .find(|p| p.circle.is_some())
+            .expect("a ring in the band on the way to the first joint");
+        assert_eq!((pic.width, pic.height), (160, 120));
+        assert!(pic.rgb.iter().any(|v| *v > 40), "the lamp lights the wall");
+    }
+}

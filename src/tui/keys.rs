@@ -497,13 +497,19 @@ impl KeyConfig {
         struct Wrapped {
             keys: KeyConfig,
         }
-        let parsed = toml::from_str::<Wrapped>(&text)
-            .map(|w| w.keys)
-            .or_else(|_| toml::from_str::<KeyConfig>(&text))
-            .map_err(|e| KeyError::File {
-                file: file.clone(),
-                message: e.to_string(),
-            })?;
+        let bad = |e: toml::de::Error| KeyError::File {
+            file: file.clone(),
+            message: e.to_string(),
+        };
+        // Either a whole `[keys]` table (as in a profile) or just its keys.
+        let table: toml::Table = toml::from_str(&text).map_err(bad)?;
+        let parsed = if table.contains_key("keys") {
+            toml::from_str::<Wrapped>(&text)
+                .map(|w| w.keys)
+                .map_err(bad)?
+        } else {
+            toml::from_str::<KeyConfig>(&text).map_err(bad)?
+        };
         parsed.keymap().map_err(|e| KeyError::File {
             file,
             message: e.to_string(),

@@ -175,6 +175,7 @@ pub fn spawn_feed(
             let mut clock = ReplayClock::new(&records);
             let mut last = Instant::now();
             let mut ended = false;
+            let mut last_status = Instant::now();
             let send = |range: std::ops::Range<usize>, clock: &ReplayClock| -> bool {
                 let mut last_pose = None;
                 for r in &records[range] {
@@ -193,40 +194,49 @@ pub fn spawn_feed(
                 tx.send(AppEvent::Replay(clock.status())).is_ok()
             };
             loop {
-                let range = match controls.recv_timeout(Duration::from_millis(20)) {
-                    Ok(c) => match c {
-                        ReplayControl::TogglePause => {
-                            clock.paused = !clock.paused;
-                            clock.advance(0.0)
-                        }
-                        ReplayControl::Step => {
-                            clock.paused = true;
-                            clock.step(&records)
-                        }
-                        ReplayControl::Speed(x) => {
-                            clock.speed = (clock.speed * x).clamp(0.125, 64.0);
-                            clock.advance(0.0)
-                        }
-                        ReplayControl::SeekBy(s) => match clock.seek(s) {
-                            Ok(r) => r,
-                            Err(r) => {
-                                ended = false;
-                                if tx.send(AppEvent::Reset).is_err() {
-                                    return;
-                                }
-                                r
+                let (range, control) = match controls.recv_timeout(Duration::from_millis(20)) {
+                    Ok(c) => (
+                        match c {
+                            ReplayControl::TogglePause => {
+                                clock.paused = !clock.paused;
+                                clock.advance(0.0)
                             }
+                            ReplayControl::Step => {
+                                clock.paused = true;
+                                clock.step(&records)
+                            }
+                            ReplayControl::Speed(x) => {
+                                clock.speed = (clock.speed * x).clamp(0.125, 64.0);
+                                clock.advance(0.0)
+                            }
+                            ReplayControl::SeekBy(s) => match clock.seek(s) {
+                                Ok(r) => r,
+                                Err(r) => {
+                                    ended = false;
+                                    if tx.send(AppEvent::Reset).is_err() {
+                                        return;
+                                    }
+                                    r
+                                }
+                            },
                         },
-                    },
+                        true,
+                    ),
                     Err(RecvTimeoutError::Timeout) => {
-                        let now = Instant::now();
-                        clock.advance((now - last).as_secs_f64())
+                        (clock.advance(last.elapsed().as_secs_f64()), false)
                     }
                     Err(RecvTimeoutError::Disconnected) => return,
                 };
                 last = Instant::now();
-                if !send(range, &clock) {
-                    return;
+                // The status goes with new records, after a control, and 4 times a second
+                // while playing; a paused or finished replay sends nothing.
+                let playing = !clock.paused && !clock.finished();
+                let status_due = playing && last_status.elapsed() >= Duration::from_millis(250);
+                if !range.is_empty() || control || status_due {
+                    last_status = Instant::now();
+                    if !send(range, &clock) {
+                        return;
+                    }
                 }
                 if clock.finished() && !ended {
                     ended = true;

@@ -352,3 +352,60 @@ pub fn report_latency(stats: &LoopStats) {
         );
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::profile::Profile;
+    use crate::tui::app::PipeInfo;
+    use crate::tui::keys::KeyConfig;
+
+    struct Refuser(Vec<OperatorIntent>);
+    impl IntentSink for Refuser {
+        fn send(&mut self, i: OperatorIntent) -> Result<(), String> {
+            self.0.push(i);
+            Err("press is clamped".into())
+        }
+    }
+
+    #[test]
+    fn a_refused_intent_shows_in_events_with_the_gates_reason() {
+        let mut app = App::new(
+            Mode::Demo,
+            PipeInfo::from_profile(&Profile::demo()),
+            KeyConfig::default(),
+            false,
+        )
+        .unwrap();
+        let mut sink = Refuser(Vec::new());
+        let mut logged = Vec::new();
+        let mut w = Wiring {
+            sink: &mut sink,
+            replay: None,
+            log_operator: Box::new(|_, s| logged.push(s.to_string())),
+        };
+        let fx = app.handle(AppEvent::Key(crossterm::event::KeyEvent::new(
+            crossterm::event::KeyCode::Up,
+            crossterm::event::KeyModifiers::NONE,
+        )));
+        apply_effects(&mut app, fx, &mut w);
+        drop(w);
+        assert_eq!(sink.0, vec![OperatorIntent::Drive { speed_m_s: 0.05 }]);
+        assert_eq!(logged, vec!["drive +0.05 m/s".to_string()]);
+        assert_eq!(
+            app.events[0].text,
+            "refused drive +0.05 m/s: press is clamped"
+        );
+        assert_eq!(app.events[0].kind, EventKind::Refused);
+    }
+
+    #[test]
+    fn latency_summary_gives_median_p95_and_max() {
+        let s = LoopStats {
+            key_to_screen_ms: (1..=100).map(f64::from).collect(),
+            ..LoopStats::default()
+        };
+        assert_eq!(s.latency_summary(), Some((51.0, 95.0, 100.0)));
+        assert_eq!(LoopStats::default().latency_summary(), None);
+    }
+}
