@@ -110,6 +110,9 @@ impl OperatorIntent {
 pub trait IntentSink: Send {
     /// Hand over one intent. An `Err` is the gate refusing at once, in crew words.
     fn send(&mut self, intent: OperatorIntent) -> Result<(), String>;
+    /// "The operator is still there", called by the UI loop several times a second; a gate
+    /// with an operator watchdog halts motion when these stop (a frozen or killed console).
+    fn heartbeat(&mut self) {}
 }
 
 /// A sink for replay: the robot is not there, so every intent is refused with that reason.

@@ -10,6 +10,7 @@ pub mod draw;
 pub mod intent;
 pub mod keys;
 pub mod replay;
+pub mod robot_link;
 pub mod runner;
 pub mod survey;
 pub mod theme;

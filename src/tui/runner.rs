@@ -239,6 +239,9 @@ const FRAME_INTERVAL: Duration = Duration::from_millis(33);
 /// A new camera picture is taken at most this often; the newest one waits meanwhile. Each
 /// picture rewrites most of its cells, so this bounds what goes down an SSH link.
 pub const PICTURE_INTERVAL: Duration = Duration::from_millis(100);
+/// How often the UI loop tells the gate the operator is there (the hardware's default
+/// operator timeout is 500 ms).
+pub const HEARTBEAT_INTERVAL: Duration = Duration::from_millis(100);
 
 fn event_loop(
     app: &mut App,
@@ -253,6 +256,7 @@ fn event_loop(
     let mut pending_keys: Vec<Instant> = Vec::new();
     let mut hung_up = false;
     let mut pending_picture: Option<AppEvent> = None;
+    let mut last_heartbeat = Instant::now();
     let mut last_picture = Instant::now() - PICTURE_INTERVAL;
     loop {
         let first = match rx.recv_timeout(FRAME_INTERVAL) {
@@ -299,6 +303,12 @@ fn event_loop(
         }
         if app.should_quit {
             return Ok(());
+        }
+        // The loop wakes at least every FRAME_INTERVAL, so the watchdog is fed ~10 times a
+        // second for as long as the console runs.
+        if last_heartbeat.elapsed() >= HEARTBEAT_INTERVAL {
+            wiring.sink.heartbeat();
+            last_heartbeat = Instant::now();
         }
         let due = !pending_keys.is_empty() || last_draw.elapsed() >= FRAME_INTERVAL;
         if dirty && due {
