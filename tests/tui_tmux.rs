@@ -145,7 +145,8 @@ fn demo_drives_stops_on_space_shows_help_and_quits_cleanly() {
         latency.as_secs_f64() * 1e3
     );
     assert!(latency < Duration::from_millis(500));
-    std::thread::sleep(Duration::from_millis(300));
+    // The drives ramp down for up to their programmed deceleration time.
+    std::thread::sleep(Duration::from_millis(1000));
     let c = robot_from_upstream_m(&s.screen()).expect("robot position");
     std::thread::sleep(Duration::from_millis(1000));
     let d = robot_from_upstream_m(&s.screen()).expect("robot position");
@@ -190,6 +191,20 @@ fn a_hangup_stops_the_robot_and_closes_the_log() {
             t0.elapsed() < Duration::from_secs(5),
             "no quit record after SIGHUP:\n{}",
             log_text(&log)
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    // The stop went through the safety gate (the hardware layer logs what it accepted).
+    let t0 = Instant::now();
+    loop {
+        let text = log_text(&log);
+        let after_quit = &text[text.find("quit (SIGHUP").unwrap_or(0)..];
+        if after_quit.contains(r#"\"cmd\":\"stop\""#) {
+            break;
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(5),
+            "no stop command through the gate after SIGHUP:\n{text}"
         );
         std::thread::sleep(Duration::from_millis(20));
     }

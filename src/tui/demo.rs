@@ -6,12 +6,14 @@
 //! (joints, chainage, and manholes when a model is given). Defects come from the scene
 //! (a stand-in for the defect detector, which the pipeline does not have yet).
 
-use super::app::{App, AppEvent, Mode, PipeInfo};
+use super::app::{App, AppEvent, EventKind, Mode, PipeInfo};
 use super::intent::{CleaningStep, IntentSink, OperatorIntent};
 use super::keys::KeyConfig;
+use super::robot_link::{spawn_state_forwarder, HwGate};
 use super::runner::{self, LoopStats, Wiring};
 use super::survey::{log_record, SharedLog, VisionStep, PICTURE_WIDTH};
 use super::view::{CameraFrame, Circle, CutterState, DefectBox, RobotView, Tool};
+use crate::hw::Robot;
 use crate::perception::model::Model;
 use crate::profile::{Profile, DEFECT_CLASSES};
 use crate::source::Frame;
@@ -176,6 +178,9 @@ pub struct DemoOptions {
     pub full_speed: bool,
     /// A trained model (manhole recognition, keypoint joints), as `pipescout train` writes.
     pub model: Option<Model>,
+    /// Drive the hardware layer's simulated robot (real gate, drivers and bytes over pty
+    /// pairs) rather than the console's light stand-in.
+    pub simulated_hardware: bool,
 }
 
 impl Default for DemoOptions {
@@ -185,6 +190,7 @@ impl Default for DemoOptions {
             log: None,
             full_speed: false,
             model: None,
+            simulated_hardware: true,
         }
     }
 }
@@ -351,6 +357,7 @@ pub fn spawn_feed(
     profile: Profile,
     model: Option<Model>,
     robot: SimRobot,
+    hw_robot: Option<Arc<Robot>>,
     tx: Sender<AppEvent>,
     log: Option<SharedLog>,
     fps: f64,
@@ -383,7 +390,13 @@ pub fn spawn_feed(
             let mut buf = Vec::new();
             while !stop.load(Ordering::Relaxed) {
                 let tick_start = Instant::now();
-                let (view, tilt) = {
+                let (view, tilt) = if let Some(r) = &hw_robot {
+                    // The hardware layer's simulated robot: the camera is where its wheels
+                    // say; its state reaches the console through the state forwarder.
+                    odo = r.odometry_m();
+                    z = (world.start_m + odo).clamp(world.start_m, world.end_m);
+                    (None, 0.0)
+                } else {
                     let mut s = lock(&robot.state);
                     let target = if s.view.estop_engaged {
                         0.0
@@ -418,11 +431,11 @@ pub fn spawn_feed(
                     if hot && running {
                         s.view.cutter = CutterState::Armed;
                     }
-                    (s.view.clone(), s.view.gimbal_tilt_deg)
+                    let dz = s.view.speed_m_s * dt;
+                    z = (z + dz).clamp(world.start_m, world.end_m);
+                    odo += dz * (1.0 + ODOMETRY_SCALE_ERROR);
+                    (Some(s.view.clone()), s.view.gimbal_tilt_deg)
                 };
-                let dz = view.speed_m_s * dt;
-                z = (z + dz).clamp(world.start_m, world.end_m);
-                odo += dz * (1.0 + ODOMETRY_SCALE_ERROR);
                 t += dt;
                 let mut ok = true;
                 // The simulated defect detector: report each defect once, 0.8–1.6 m ahead.
@@ -470,7 +483,9 @@ pub fn spawn_feed(
                     Err(()) => return,
                 }
                 ok &= tx.send(AppEvent::Camera(pic)).is_ok();
-                ok &= tx.send(AppEvent::Robot(view)).is_ok();
+                if let Some(v) = view {
+                    ok &= tx.send(AppEvent::Robot(v)).is_ok();
+                }
                 if !ok {
                     return;
                 }
@@ -521,6 +536,42 @@ pub fn run_demo(
     let (tx, rx) = runner::channel();
     let robot = SimRobot::default();
     let stop = Arc::new(AtomicBool::new(false));
+    let rt = tokio::runtime::Runtime::new()?;
+    let hw_robot = if opts.simulated_hardware {
+        match rt.block_on(Robot::start_simulated(profile, log.clone())) {
+            Ok(r) => {
+                r.install_panic_estop();
+                Some(Arc::new(r))
+            }
+            Err(e) => {
+                app.note(
+                    EventKind::Fault,
+                    format!("simulated hardware did not start ({e}); using the light simulator"),
+                );
+                None
+            }
+        }
+    } else {
+        None
+    };
+    let gate = hw_robot
+        .as_ref()
+        .map(|r| HwGate::new(r.clone(), profile.hardware.clone()));
+    let forwarder = match &gate {
+        Some(g) => Some(spawn_state_forwarder(
+            g.robot.clone(),
+            profile.hardware.clone(),
+            // The gate and the view share the tool the console selected.
+            g.tool.clone(),
+            tx.clone(),
+            stop.clone(),
+        )?),
+        None => None,
+    };
+    let mut sink: Box<dyn IntentSink> = match gate {
+        Some(g) => Box::new(g),
+        None => Box::new(robot.clone()),
+    };
     let fps = profile.synth.as_ref().map_or(10.0, |s| s.fps);
     let world = DemoWorld::new(profile, opts.seed, profile.camera.width as usize);
     let feed = spawn_feed(
@@ -528,20 +579,20 @@ pub fn run_demo(
         profile.clone(),
         opts.model.clone(),
         robot.clone(),
+        hw_robot.clone(),
         tx.clone(),
         log.clone(),
         fps,
         opts.full_speed,
         stop.clone(),
     )?;
-    let mut sink = robot;
     let op_log = log.clone();
     let result = runner::run_tui(
         app,
         tx,
         rx,
         Wiring {
-            sink: &mut sink,
+            sink: sink.as_mut(),
             replay: None,
             log_operator: Box::new(move |t_s, words| {
                 if let Some(l) = &op_log {
@@ -558,6 +609,13 @@ pub fn run_demo(
     );
     stop.store(true, Ordering::Relaxed);
     let _ = feed.join();
+    if let Some(f) = forwarder {
+        let _ = f.join();
+    }
+    // Dropping the last handle stops the control loop and sends stops; give them a moment.
+    drop(sink);
+    drop(hw_robot);
+    rt.block_on(async { tokio::time::sleep(Duration::from_millis(200)).await });
     if let Some(l) = &log {
         lock_log(l).sync()?;
     }
