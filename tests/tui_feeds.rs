@@ -39,6 +39,7 @@ fn vision_thread_sends_records_and_pictures_through_one_channel_and_logs_them() 
             log: Some(log),
             recorder: None,
             pace: false,
+            robot: None,
         },
         tx,
         Arc::new(AtomicBool::new(false)),

@@ -68,7 +68,49 @@ pub struct LoopStats {
     pub draw_ms_total: f64,
 }
 
+/// The terminal's stderr while the console diverts it (-1 when not diverted).
+static SAVED_STDERR: std::sync::atomic::AtomicI32 = std::sync::atomic::AtomicI32::new(-1);
+
+/// While the console owns the terminal, anything written to stderr (tracing warnings from
+/// the hardware layer, the pipeline) would scribble over the screen: send it to a file
+/// instead. Returns the file, named to the operator after the console closes.
+fn divert_stderr() -> Option<std::path::PathBuf> {
+    use std::os::fd::AsRawFd;
+    if !std::io::stderr().is_terminal() {
+        return None;
+    }
+    let path = std::env::temp_dir().join(format!("pipescout-console-{}.log", std::process::id()));
+    let file = std::fs::File::create(&path).ok()?;
+    // SAFETY: dup/dup2/close on the process's own fd 2 and a file we just opened; no Rust
+    // object owns fd 2, and `file` stays open until dup2 has copied it.
+    unsafe {
+        let saved = libc::dup(2);
+        if saved < 0 {
+            return None;
+        }
+        if libc::dup2(file.as_raw_fd(), 2) < 0 {
+            libc::close(saved);
+            return None;
+        }
+        SAVED_STDERR.store(saved, Ordering::SeqCst);
+    }
+    Some(path)
+}
+
+/// Put the terminal's stderr back (idempotent; the panic hook calls it too).
+fn restore_stderr() {
+    let saved = SAVED_STDERR.swap(-1, Ordering::SeqCst);
+    if saved >= 0 {
+        // SAFETY: `saved` is the dup of the original fd 2 made by `divert_stderr`.
+        unsafe {
+            libc::dup2(saved, 2);
+            libc::close(saved);
+        }
+    }
+}
+
 fn restore_terminal() {
+    restore_stderr();
     // Best effort: the terminal may already be gone (SSH drop); nothing useful to do on error.
     let _ = disable_raw_mode();
     let _ = execute!(std::io::stdout(), LeaveAlternateScreen, cursor::Show);
@@ -213,6 +255,7 @@ pub fn run_tui(
         return Err(TuiError::NoTerminal);
     }
     let guard = TerminalGuard::enter()?;
+    let diverted = divert_stderr();
     let stop = Arc::new(AtomicBool::new(false));
     spawn_inputs(&tx, &stop)?;
     drop(tx);
@@ -228,6 +271,13 @@ pub fn run_tui(
     stop.store(true, Ordering::Relaxed);
     drop(terminal);
     drop(guard);
+    if let Some(p) = diverted {
+        if std::fs::metadata(&p).is_ok_and(|m| m.len() > 0) {
+            eprintln!("messages logged while the console ran: {}", p.display());
+        } else {
+            let _ = std::fs::remove_file(&p);
+        }
+    }
     match result {
         Ok(r) => r.map(|()| (app, stats)),
         Err(panic) => std::panic::resume_unwind(panic),

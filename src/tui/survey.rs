@@ -7,8 +7,10 @@
 use super::app::{App, AppEvent, Mode, PipeInfo};
 use super::intent::IntentSink;
 use super::keys::KeyConfig;
+use super::robot_link::{spawn_state_forwarder, HwGate};
 use super::runner::{self, LoopStats, Wiring};
 use super::view::{CameraFrame, Circle};
+use crate::hw::Robot;
 use crate::perception::model::Model;
 use crate::profile::{DetectorKind, Profile};
 use crate::source::{Frame, FrameSource, RunRecorder};
@@ -183,6 +185,9 @@ pub struct SurveyConsole {
     pub keys: KeyConfig,
     /// Play a recorded source at its own pace (`t_s`) rather than as fast as it decodes.
     pub pace: bool,
+    /// The running robot (`Robot::start` / `start_simulated`), or `None` for a camera-only
+    /// survey (every intent but stop and e-stop is then refused, saying why).
+    pub robot: Option<Arc<Robot>>,
 }
 
 /// Everything the vision thread owns.
@@ -195,6 +200,8 @@ pub struct VisionFeed {
     pub recorder: Option<RunRecorder>,
     /// Play a recorded source at its own pace.
     pub pace: bool,
+    /// The robot, to stamp live frames with its wheel odometry when the source has none.
+    pub robot: Option<Arc<Robot>>,
 }
 
 /// Spawn the vision thread: source → pipeline → log + console, until the source ends,
@@ -212,6 +219,7 @@ pub fn spawn_vision(
         log,
         mut recorder,
         pace,
+        robot,
     } = feed;
     std::thread::Builder::new()
         .name("survey-vision".into())
@@ -247,7 +255,7 @@ pub fn spawn_vision(
                 let Some(next) = source.next_frame() else {
                     break;
                 };
-                let frame = match next {
+                let mut frame = match next {
                     Ok(f) => f,
                     Err(e) => {
                         note(&tx, last_t, format!("frame source: {e}"));
@@ -255,6 +263,9 @@ pub fn spawn_vision(
                     }
                 };
                 last_t = frame.t_s;
+                if let Some(r) = &robot {
+                    r.stamp_frame(&mut frame);
+                }
                 if pace {
                     let due = Duration::from_secs_f64(frame.t_s.max(0.0));
                     if let Some(wait) = due.checked_sub(t0.elapsed()) {
@@ -283,9 +294,10 @@ pub fn spawn_vision(
         })
 }
 
-/// `pipescout survey` with the console: vision on its own thread, intents to `gate`.
+/// `pipescout survey` with the console: vision on its own thread; intents to the robot's
+/// safety gate (its state on the drives screen, its heartbeat fed by the UI loop).
 /// Returns the loop's measurements; the survey log is complete when it returns.
-pub fn run_survey(args: SurveyConsole, gate: &mut dyn IntentSink) -> anyhow::Result<LoopStats> {
+pub fn run_survey(args: SurveyConsole) -> anyhow::Result<LoopStats> {
     let mut app = App::new(
         Mode::Live,
         PipeInfo::from_profile(&args.profile),
@@ -296,6 +308,22 @@ pub fn run_survey(args: SurveyConsole, gate: &mut dyn IntentSink) -> anyhow::Res
     let log: SharedLog = Arc::new(Mutex::new(args.log));
     let (tx, rx) = runner::channel();
     let stop = Arc::new(AtomicBool::new(false));
+    let hw = args.profile.hardware.clone();
+    let gate = args.robot.clone().map(|r| HwGate::new(r, hw.clone()));
+    let forwarder = match &gate {
+        Some(g) => Some(spawn_state_forwarder(
+            g.robot.clone(),
+            hw,
+            g.tool.clone(),
+            tx.clone(),
+            stop.clone(),
+        )?),
+        None => None,
+    };
+    let mut gate: Box<dyn IntentSink> = match gate {
+        Some(g) => Box::new(g),
+        None => Box::new(NoHardware),
+    };
     let vision = spawn_vision(
         VisionFeed {
             profile: args.profile,
@@ -305,6 +333,7 @@ pub fn run_survey(args: SurveyConsole, gate: &mut dyn IntentSink) -> anyhow::Res
             log: Some(log.clone()),
             recorder: args.recorder,
             pace: args.pace,
+            robot: args.robot,
         },
         tx.clone(),
         stop.clone(),
@@ -315,7 +344,7 @@ pub fn run_survey(args: SurveyConsole, gate: &mut dyn IntentSink) -> anyhow::Res
         tx,
         rx,
         Wiring {
-            sink: gate,
+            sink: gate.as_mut(),
             replay: None,
             log_operator: Box::new(move |t_s, words| {
                 log_record(
@@ -330,6 +359,9 @@ pub fn run_survey(args: SurveyConsole, gate: &mut dyn IntentSink) -> anyhow::Res
     );
     stop.store(true, Ordering::Relaxed);
     let _ = vision.join();
+    if let Some(f) = forwarder {
+        let _ = f.join();
+    }
     lock_log(&log).sync()?;
     Ok(result?.1)
 }
