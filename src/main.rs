@@ -154,6 +154,22 @@ enum Command {
         /// Where the rendered demo run goes (default: a temporary directory).
         #[arg(long)]
         run_dir: Option<PathBuf>,
+        /// Survey log to write (console demo).
+        #[arg(long)]
+        log: Option<PathBuf>,
+        /// Console demo: run the vision flat out instead of at the profile's frame rate.
+        #[arg(long)]
+        full_speed: bool,
+    },
+    /// Play a survey log back in the operator's console (pause, step, speed, seek).
+    Replay {
+        /// The survey log (JSON Lines).
+        log: PathBuf,
+        /// The recorded run directory the log came from, for the pictures.
+        #[arg(long)]
+        run: Option<PathBuf>,
+        #[arg(long)]
+        profile: Option<PathBuf>,
     },
 }
 
@@ -240,7 +256,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
         Command::Survey {
-            headless: _,
+            headless,
             profile,
             model,
             source,
@@ -249,6 +265,45 @@ fn run(cli: Cli) -> Result<ExitCode> {
             record,
         } => {
             let profile = cmd::load_profile(Some(&profile))?;
+            if !headless && pipescout::tui::runner::have_terminal() {
+                let model = match &model {
+                    Some(p) => Some((
+                        pipescout::perception::model::Model::load(p)?,
+                        p.display().to_string(),
+                    )),
+                    None => None,
+                };
+                let log = log.unwrap_or_else(|| {
+                    pipescout::surveylog::default_log_path(
+                        std::path::Path::new("logs"),
+                        &profile.pipe.name,
+                        chrono::Utc::now(),
+                    )
+                });
+                let recorder = match &record {
+                    Some(d) => Some(pipescout::source::RunRecorder::create(d)?),
+                    None => None,
+                };
+                let console = pipescout::tui::survey::SurveyConsole {
+                    detector: detector
+                        .map(Into::into)
+                        .unwrap_or(profile.detection.detector),
+                    source: pipescout::source::open_source(&source)?,
+                    log: pipescout::surveylog::SurveyLogWriter::create(&log)?,
+                    recorder,
+                    keys: pipescout::tui::KeyConfig::from_user_config()?,
+                    pace: true,
+                    // A camera-only survey; with hardware: Some(Arc::new(Robot::start(..)))
+                    // started on a tokio runtime that outlives this call.
+                    robot: None,
+                    model,
+                    profile,
+                };
+                let stats = pipescout::tui::survey::run_survey(console)?;
+                pipescout::tui::runner::report_latency(&stats);
+                eprintln!("log: {}", log.display());
+                return Ok(ExitCode::SUCCESS);
+            }
             let (summary, log) = cmd::survey::run(cmd::survey::SurveyArgs {
                 profile: &profile,
                 model: model.as_deref(),
@@ -406,10 +461,38 @@ fn run(cli: Cli) -> Result<ExitCode> {
             })
         }
         Command::Demo {
-            headless: _,
+            headless,
             run_dir,
+            log,
+            full_speed,
         } => {
-            cmd::demo::run(run_dir)?;
+            if headless || !pipescout::tui::runner::have_terminal() {
+                cmd::demo::run(run_dir)?;
+                return Ok(ExitCode::SUCCESS);
+            }
+            let profile = pipescout::profile::Profile::demo();
+            let keys = pipescout::tui::KeyConfig::from_user_config()?;
+            let log = log.unwrap_or_else(|| {
+                pipescout::surveylog::default_log_path(
+                    std::path::Path::new("logs"),
+                    &profile.pipe.name,
+                    chrono::Utc::now(),
+                )
+            });
+            let opts = pipescout::tui::demo::DemoOptions {
+                log: Some(log.clone()),
+                full_speed,
+                ..Default::default()
+            };
+            let stats = pipescout::tui::demo::run_demo(&profile, keys, &opts)?;
+            pipescout::tui::runner::report_latency(&stats);
+            eprintln!("log: {}", log.display());
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Replay { log, run, profile } => {
+            let profile = cmd::load_profile(profile.as_deref())?;
+            let keys = pipescout::tui::KeyConfig::from_user_config()?;
+            pipescout::tui::replay::run_replay(&log, run.as_deref(), &profile, keys)?;
             Ok(ExitCode::SUCCESS)
         }
     }
