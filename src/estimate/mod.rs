@@ -65,6 +65,9 @@ pub struct Estimator {
     learned_l: Option<f64>,
     odo_intervals: Vec<f64>,
     last_manhole: Option<usize>,
+    /// Ring events still to be taken for the chamber's mouth, not a joint (vision only: a
+    /// survey that starts in a chamber sees the pipe's mouth as a ring before joint 1).
+    mouth_rings: u32,
     /// Distance ahead at which a ring enters the counting band (f·R / r_lo).
     band_far_m: f64,
     band_near_m: f64,
@@ -99,6 +102,7 @@ impl Estimator {
             learned_l: None,
             odo_intervals: Vec::new(),
             last_manhole: None,
+            mouth_rings: 0,
             band_far_m: profile.camera.fy * r / (band[0] * half_h),
             band_near_m: profile.camera.fy * r / (band[1] * half_h),
         }
@@ -158,6 +162,15 @@ impl Estimator {
         }
         let l = self.spacing();
         let odo_x = self.odo_position(ob.odometry_m);
+        // In the first second, a ring seen well short of where joint 1 lies is the mouth of
+        // the pipe at the start chamber.
+        if ob.odometry_m.is_none() && ob.t_s < 1.0 && self.count == 0 && !ob.ring_in_band {
+            if let (Some(d), Some(l)) = (ob.ring_distance_m, l) {
+                if self.x + d < self.seg_start_m + 0.6 * l {
+                    self.mouth_rings = 1;
+                }
+            }
+        }
 
         // Manholes first: a recognised chamber resets the segment and its joint count. Its
         // plausibility is judged at where odometry says the robot is now.
@@ -343,6 +356,21 @@ impl Estimator {
                         let c = self.joint_ahead(1, l).ok_or_else(|| {
                             "a joint here would pass the last manhole".to_string()
                         })?;
+                        if self.mouth_rings > 0 {
+                            self.mouth_rings -= 1;
+                            // At the recent speed, has the robot had time to reach joint 1?
+                            // If not, this ring is the chamber's pipe mouth. With no speed
+                            // known (the start), it is the mouth.
+                            let early = match (self.speed_m_s, self.last_joint_cam) {
+                                (Some(v), Some((t0, x0))) => {
+                                    v * (ob.t_s - t0) < 0.6 * (c.2 - delta - x0)
+                                }
+                                _ => true,
+                            };
+                            if early {
+                                return Err("the ring is the mouth of the pipe at a manhole chamber, not a joint".into());
+                            }
+                        }
                         // Vision only: the robot cannot have gone further than its top speed
                         // allows since the last fix.
                         if let Some((t0, x0)) = self.last_joint_cam {
@@ -483,6 +511,7 @@ impl Estimator {
             self.last_joint_odo = Some(o);
         }
         self.last_joint_cam = Some((ob.t_s, target));
+
         Some(Record::Manhole {
             frame: ob.frame,
             t_s: ob.t_s,
