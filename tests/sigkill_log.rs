@@ -31,7 +31,7 @@ fn demo_profile() -> PathBuf {
 /// How long an uninterrupted survey of the stretched run should take (see
 /// [`stretched_run`]): long enough that most kills come more than a second in, short enough
 /// to kill it 25 times; and the least it may take for the test to mean anything.
-const FULL_SURVEY_S: f64 = 2.5;
+const FULL_SURVEY_S: f64 = 2.0;
 const MIN_FULL_SURVEY_S: f64 = 1.5;
 
 fn synth(out: &Path) {
