@@ -51,10 +51,10 @@ fn rendered_run() -> &'static Path {
     })
 }
 
-/// glibc fills every fresh allocation with this byte, so that memory the survey reads
-/// without writing holds the same bytes in every run. Without it the logs here differ now
-/// and then (heap layout varies with the paths given); that bug is pinned separately by
-/// `survey_log_does_not_depend_on_uninitialised_memory`.
+/// glibc fills every fresh allocation with this byte, so that memory the survey might read
+/// without writing holds the same bytes in every run, and these tests fail only for what they
+/// are about. Reading unwritten memory (the ring detector once did, through warp_polar's
+/// untouched outliers) is pinned by `survey_log_does_not_depend_on_uninitialised_memory`.
 const ALLOCATION_PATTERN: &str = "85";
 
 fn survey(source: &Path, log: &Path, extra: &[&std::ffi::OsStr]) {
@@ -225,7 +225,6 @@ fn recorded_survey_replays_to_the_same_log() {
 }
 
 #[test]
-#[ignore = "needs src/perception/ring.rs to pass WARP_FILL_OUTLIERS to warp_polar: the ring detector reads polar pixels warp_polar never wrote (see report)"]
 fn survey_log_does_not_depend_on_uninitialised_memory() {
     // glibc's MALLOC_PERTURB_ fills fresh allocations with a byte pattern: a log that changes
     // with it was computed from memory nobody wrote, and replays only by luck.

@@ -96,8 +96,8 @@ fn stretched_run(rendered: &Path, out: &Path, repeat: usize) {
 fn spawn_survey(run: &Path, log: &Path) -> Child {
     let stderr = std::fs::File::create(log.with_extension("stderr")).unwrap();
     Command::new(BIN)
-        // Fresh allocations hold a fixed byte, so that the known read of unwritten memory
-        // (see replay_identical.rs) cannot make the killed logs differ from the full one.
+        // Fresh allocations hold a fixed byte, so that a read of unwritten memory (pinned in
+        // replay_identical.rs) cannot make the killed logs differ from the full one.
         .env("MALLOC_PERTURB_", "85")
         .args(["survey", "--headless", "--profile"])
         .arg(demo_profile())
