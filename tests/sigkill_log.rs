@@ -31,7 +31,7 @@ fn demo_profile() -> PathBuf {
 /// How long an uninterrupted survey of the stretched run should take (see
 /// [`stretched_run`]): long enough that most kills come more than a second in, short enough
 /// to kill it 25 times; and the least it may take for the test to mean anything.
-const FULL_SURVEY_S: f64 = 2.5;
+const FULL_SURVEY_S: f64 = 2.0;
 const MIN_FULL_SURVEY_S: f64 = 1.5;
 
 fn synth(out: &Path) {
@@ -96,8 +96,8 @@ fn stretched_run(rendered: &Path, out: &Path, repeat: usize) {
 fn spawn_survey(run: &Path, log: &Path) -> Child {
     let stderr = std::fs::File::create(log.with_extension("stderr")).unwrap();
     Command::new(BIN)
-        // Fresh allocations hold a fixed byte, so that the known read of unwritten memory
-        // (see replay_identical.rs) cannot make the killed logs differ from the full one.
+        // Fresh allocations hold a fixed byte, so that a read of unwritten memory (pinned in
+        // replay_identical.rs) cannot make the killed logs differ from the full one.
         .env("MALLOC_PERTURB_", "85")
         .args(["survey", "--headless", "--profile"])
         .arg(demo_profile())
