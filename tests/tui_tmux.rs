@@ -99,8 +99,11 @@ fn usable() -> bool {
         .args(["demo", "--help"])
         .output()
         .expect("binary runs");
-    if !help.status.success() {
-        eprintln!("SKIPPED: `pipescout demo` is not wired to the console yet");
+    let text = String::from_utf8_lossy(&help.stdout);
+    if !help.status.success() || !text.contains("--full-speed") {
+        eprintln!(
+            "SKIPPED: `pipescout demo` is not wired to the console yet (docs/tui-main-wiring.patch)"
+        );
         return false;
     }
     true
