@@ -239,6 +239,8 @@ fn estop_is_shown_in_red_and_blocks_motion_keys() {
     );
     let b = render(&a, 80, 24);
     insta::assert_snapshot!("estop_engaged_80x24", text(&b));
+    // Styles too: the buffer's debug form lists every style run.
+    insta::assert_debug_snapshot!("estop_engaged_80x24_styles", b);
     let c = cell_at(&b, "E-STOP ENGAGED");
     assert_eq!((c.fg, c.bg), (Color::White, Color::Red));
     assert!(c.modifier.contains(Modifier::BOLD));
@@ -315,6 +317,7 @@ fn drives_screen_shows_a_device_fault_and_a_lost_link_in_red() {
     key(&mut a, KeyCode::Char('4'));
     let b = render(&a, 80, 24);
     insta::assert_snapshot!("drives_fault_80x24", text(&b));
+    insta::assert_debug_snapshot!("drives_fault_80x24_styles", b);
     assert_eq!(cell_at(&b, "over temperature").fg, Color::Red);
     assert_eq!(cell_at(&b, "LOST").fg, Color::Red);
     assert_eq!(cell_at(&b, "degraded").fg, Color::Yellow);
