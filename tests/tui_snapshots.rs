@@ -506,3 +506,29 @@ fn drive_keys_step_the_speed_and_each_press_is_one_event() {
     assert_eq!(a.events.len(), 4);
     assert_eq!(a.events[0].text, "E-STOP pressed");
 }
+
+#[test]
+fn robot_faults_lost_links_and_a_gate_estop_appear_in_events_once() {
+    let mut a = surveying();
+    let before = a.events.len();
+    a.handle(AppEvent::Robot(faulty_robot()));
+    let mut r = faulty_robot();
+    r.estop_engaged = true;
+    a.handle(AppEvent::Robot(r.clone()));
+    a.handle(AppEvent::Robot(r));
+    let new: Vec<&str> = a
+        .events
+        .iter()
+        .take(a.events.len() - before)
+        .map(|e| e.text.as_str())
+        .collect();
+    assert_eq!(
+        new,
+        vec![
+            "E-STOP latched by the robot",
+            "FAULT roll: over temperature",
+            "LINK LOST: hub-left (rs485 #1)",
+        ]
+    );
+    assert!(a.estop, "the console shows the robot's e-stop");
+}

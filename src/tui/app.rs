@@ -360,6 +360,36 @@ impl App {
         self.push_event(self.t_s, kind, text);
     }
 
+    /// New faults, lost links and an e-stop the robot latched itself go to the events panel.
+    fn note_robot_changes(&mut self, r: &RobotView) {
+        use super::view::LinkHealth;
+        let before = self.robot.take();
+        for d in &r.devices {
+            let old = before
+                .as_ref()
+                .and_then(|b| b.devices.iter().find(|o| o.name == d.name));
+            for f in &d.faults {
+                if !old.is_some_and(|o| o.faults.contains(f)) {
+                    self.note(EventKind::Fault, format!("FAULT {}: {f}", d.name));
+                }
+            }
+            let was_lost = old.is_some_and(|o| o.link == LinkHealth::Lost);
+            if d.link == LinkHealth::Lost && !was_lost {
+                self.note(
+                    EventKind::Fault,
+                    format!("LINK LOST: {} ({})", d.name, d.bus),
+                );
+            } else if d.link == LinkHealth::Ok && was_lost {
+                self.note(EventKind::Info, format!("link back: {}", d.name));
+            }
+        }
+        let was = before.as_ref().is_some_and(|b| b.estop_engaged);
+        if r.estop_engaged && !was && !self.estop {
+            self.note(EventKind::Fault, "E-STOP latched by the robot".into());
+        }
+        self.robot = before;
+    }
+
     /// Forget the survey's progress (chainage, joints, events, defects, cleaning).
     fn reset_survey(&mut self) {
         self.chainage_m = None;
@@ -396,6 +426,7 @@ impl App {
             AppEvent::Record(r) => self.record(r),
             AppEvent::Camera(c) => self.camera = Some(c),
             AppEvent::Robot(r) => {
+                self.note_robot_changes(&r);
                 self.estop = r.estop_engaged || (self.estop && self.robot.is_none());
                 self.tool = r.tool;
                 self.robot = Some(r);
