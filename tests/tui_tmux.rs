@@ -212,3 +212,64 @@ fn a_hangup_stops_the_robot_and_closes_the_log() {
         std::thread::sleep(Duration::from_millis(20));
     }
 }
+
+#[test]
+fn replay_plays_pauses_seeks_and_quits() {
+    if !usable() {
+        return;
+    }
+    let dir = tempfile::tempdir().expect("tempdir");
+    let log = dir.path().join("survey.jsonl");
+    let mut text = String::from(
+        r#"{"type":"header","tool":"pipescout","version":"0","profile":"Demo pipe","started_at":"2026-12-14T10:00:00Z"}"#,
+    );
+    text.push('\n');
+    for i in 0..=600 {
+        let t = i as f64 * 0.1;
+        text.push_str(&format!(
+            "{{\"type\":\"pose\",\"frame\":{i},\"t_s\":{t:.1},\"chainage_m\":{:.3}}}\n",
+            t * 0.3
+        ));
+        if i > 0 && i % 67 == 0 {
+            text.push_str(&format!(
+                "{{\"type\":\"joint\",\"frame\":{i},\"t_s\":{t:.1},\"chainage_m\":{:.3},\"count\":{}}}\n",
+                t * 0.3,
+                i / 67
+            ));
+        }
+    }
+    std::fs::write(&log, text).expect("write log");
+    let cmd = format!("{BIN} replay {}; echo EXITED $?; sleep 30", log.display());
+    let s = Session::start(&format!("pipescout-replay-{}", std::process::id()), &cmd);
+    s.wait_for("REPLAY", Duration::from_secs(20));
+    s.wait_for("playing", Duration::from_secs(5));
+    s.wait_for("joint 1 at", Duration::from_secs(10));
+    s.keys(&["p"]);
+    s.wait_for("paused", Duration::from_secs(2));
+    let at = |screen: &str| -> f64 {
+        let i = screen.find("paused ×1 ").expect("paused status");
+        screen[i + "paused ×1 ".len()..]
+            .split('/')
+            .next()
+            .and_then(|v| v.parse().ok())
+            .expect("position")
+    };
+    let p0 = at(&s.screen());
+    s.keys(&["Right"]);
+    let t0 = Instant::now();
+    while at(&s.screen()) < p0 + 9.0 {
+        assert!(t0.elapsed() < Duration::from_secs(3), "seek forward shown");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    // Seeking back replays the log up to the new position: the events are as they were then.
+    s.keys(&["Left", "Left"]);
+    let t0 = Instant::now();
+    while at(&s.screen()) > p0 - 5.0 {
+        assert!(t0.elapsed() < Duration::from_secs(3), "seek back shown");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    s.keys(&["Space"]);
+    s.wait_for("E-STOP ENGAGED", Duration::from_secs(2));
+    s.keys(&["q"]);
+    s.wait_for("EXITED 0", Duration::from_secs(5));
+}
