@@ -239,6 +239,8 @@ fn estop_is_shown_in_red_and_blocks_motion_keys() {
     );
     let b = render(&a, 80, 24);
     insta::assert_snapshot!("estop_engaged_80x24", text(&b));
+    // Styles too: the buffer's debug form lists every style run.
+    insta::assert_debug_snapshot!("estop_engaged_80x24_styles", b);
     let c = cell_at(&b, "E-STOP ENGAGED");
     assert_eq!((c.fg, c.bg), (Color::White, Color::Red));
     assert!(c.modifier.contains(Modifier::BOLD));
@@ -315,6 +317,7 @@ fn drives_screen_shows_a_device_fault_and_a_lost_link_in_red() {
     key(&mut a, KeyCode::Char('4'));
     let b = render(&a, 80, 24);
     insta::assert_snapshot!("drives_fault_80x24", text(&b));
+    insta::assert_debug_snapshot!("drives_fault_80x24_styles", b);
     assert_eq!(cell_at(&b, "over temperature").fg, Color::Red);
     assert_eq!(cell_at(&b, "LOST").fg, Color::Red);
     assert_eq!(cell_at(&b, "degraded").fg, Color::Yellow);
@@ -502,4 +505,30 @@ fn drive_keys_step_the_speed_and_each_press_is_one_event() {
     key(&mut a, KeyCode::Char(' '));
     assert_eq!(a.events.len(), 4);
     assert_eq!(a.events[0].text, "E-STOP pressed");
+}
+
+#[test]
+fn robot_faults_lost_links_and_a_gate_estop_appear_in_events_once() {
+    let mut a = surveying();
+    let before = a.events.len();
+    a.handle(AppEvent::Robot(faulty_robot()));
+    let mut r = faulty_robot();
+    r.estop_engaged = true;
+    a.handle(AppEvent::Robot(r.clone()));
+    a.handle(AppEvent::Robot(r));
+    let new: Vec<&str> = a
+        .events
+        .iter()
+        .take(a.events.len() - before)
+        .map(|e| e.text.as_str())
+        .collect();
+    assert_eq!(
+        new,
+        vec![
+            "E-STOP latched by the robot",
+            "FAULT roll: over temperature",
+            "LINK LOST: hub-left (rs485 #1)",
+        ]
+    );
+    assert!(a.estop, "the console shows the robot's e-stop");
 }
