@@ -350,7 +350,6 @@ fn runs_with_unreadable_frames_survey_to_the_end_logging_the_skips() {
 }
 
 #[test]
-#[ignore = "needs the key named in serde type errors, a line:col for non-UTF-8 profiles and the column in CSV type errors (see expected.tsv, pending column)"]
 fn pending_messages_name_the_key() {
     let mut problems = Vec::new();
     for case in cases().iter().filter(|c| !c.pending.is_empty()) {

@@ -11,8 +11,13 @@ pub enum ProfileError {
         #[source]
         source: std::io::Error,
     },
-    #[error("{file}: profile is not UTF-8 text (bad byte at offset {byte})")]
-    NotUtf8 { file: String, byte: usize },
+    #[error("{file}:{line}:{col}: profile is not UTF-8 text (bad byte at offset {byte}); save it as UTF-8")]
+    NotUtf8 {
+        file: String,
+        line: usize,
+        col: usize,
+        byte: usize,
+    },
     #[error("{file}:{line}:{col}: {message}")]
     Parse {
         file: String,
@@ -70,6 +75,11 @@ pub(crate) fn from_toml_error(e: toml::de::Error, text: &str, origin: &str) -> P
     let mut message = e.message().trim().to_string();
     if let Some(hint) = did_you_mean(&message) {
         message.push_str(&hint);
+    } else if let Some(key) = e.span().and_then(|s| key_at(text, s.start)) {
+        // Type and range errors from serde say what was wrong but not where in the schema.
+        if !message.contains(&format!("`{}`", key.rsplit('.').next().unwrap_or(&key))) {
+            message = format!("{key}: {message}");
+        }
     }
     ProfileError::Parse {
         file: origin.to_string(),
@@ -77,6 +87,30 @@ pub(crate) fn from_toml_error(e: toml::de::Error, text: &str, origin: &str) -> P
         col,
         message,
     }
+}
+
+/// The dotted key (`camera.width`, `manholes.chainage_m`) whose `key = value` line holds
+/// `offset`: the key before `=` on that line, under the nearest `[table]` header above it.
+/// Textual, so it also works when the document does not parse (an overflowing number).
+fn key_at(text: &str, offset: usize) -> Option<String> {
+    let (line_no, _) = line_col(text, offset);
+    let lines: Vec<&str> = text.lines().collect();
+    let line = lines.get(line_no - 1)?;
+    let (key, _) = line.split_once('=')?;
+    let key = key.trim();
+    if key.is_empty() || key.starts_with('[') || key.starts_with('#') || key.contains('{') {
+        return None;
+    }
+    let table = lines[..line_no - 1].iter().rev().find_map(|l| {
+        let l = l.trim();
+        l.strip_prefix('[')
+            .and_then(|r| r.split(']').next())
+            .map(|t| t.trim_start_matches('[').trim().to_string())
+    });
+    Some(match table {
+        Some(t) if !t.is_empty() => format!("{t}.{key}"),
+        _ => key.to_string(),
+    })
 }
 
 /// serde says "unknown field `x`, expected one of `a`, `b`": add the nearest known key.

@@ -22,9 +22,17 @@ impl Profile {
             file: path.display().to_string(),
             source,
         })?;
-        let text = String::from_utf8(bytes).map_err(|e| ProfileError::NotUtf8 {
-            file: path.display().to_string(),
-            byte: e.utf8_error().valid_up_to(),
+        let text = String::from_utf8(bytes).map_err(|e| {
+            let byte = e.utf8_error().valid_up_to();
+            // The bytes before `valid_up_to` are valid UTF-8 by definition.
+            let good = std::str::from_utf8(&e.as_bytes()[..byte]).unwrap_or_default();
+            let (line, col) = error::line_col(good, byte);
+            ProfileError::NotUtf8 {
+                file: path.display().to_string(),
+                line,
+                col,
+                byte,
+            }
         })?;
         Profile::from_toml_str(&text, &path.display().to_string())
     }

@@ -65,7 +65,8 @@ fn read_csv<T: for<'de> Deserialize<'de>>(
         .from_reader(bytes.as_slice());
     let header = rdr
         .headers()
-        .map_err(|e| csv_err(path, 1, format!("unreadable header: {e}")))?;
+        .map_err(|e| csv_err(path, 1, format!("unreadable header: {e}")))?
+        .clone();
     let got: Vec<&str> = header.iter().collect();
     if got.len() < expected_header.len() || got[..expected_header.len()] != *expected_header {
         return Err(csv_err(
@@ -79,9 +80,25 @@ fn read_csv<T: for<'de> Deserialize<'de>>(
         ));
     }
     let mut rows = Vec::new();
-    for (i, rec) in rdr.deserialize::<T>().enumerate() {
+    for (i, rec) in rdr.records().enumerate() {
         let line = i as u64 + 2;
-        let row = rec.map_err(|e| csv_err(path, line, e.to_string()))?;
+        let rec = rec.map_err(|e| csv_err(path, line, e.to_string()))?;
+        let row: T = rec.deserialize(Some(&header)).map_err(|e| {
+            // Name the column and quote the text: "t_s: cannot read "abc": invalid float literal".
+            let named = match e.kind() {
+                csv::ErrorKind::Deserialize { err, .. } => err.field().and_then(|f| {
+                    let f = f as usize;
+                    Some(format!(
+                        "{}: cannot read {:?}: {}",
+                        header.get(f)?,
+                        rec.get(f)?,
+                        err.kind()
+                    ))
+                }),
+                _ => None,
+            };
+            csv_err(path, line, named.unwrap_or_else(|| e.to_string()))
+        })?;
         let f = frame_of(&row);
         if f != i as u64 {
             return Err(csv_err(

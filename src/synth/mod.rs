@@ -257,7 +257,15 @@ pub fn synthesize(profile: &Profile, out: &Path, opts: &SynthOptions) -> Result<
         };
         odo += match odo_mode.as_str() {
             "exact" => dz,
-            _ => dz * scale_err + extra + rng.gen_range(-0.002..0.002) * dz.signum().abs(),
+            _ => {
+                dz * scale_err
+                    + extra
+                    + if dz > 0.0 {
+                        rng.gen_range(-0.002..0.002) * dz
+                    } else {
+                        0.0
+                    }
+            }
         };
         let lim = radius * 0.15;
         ox = (ox + rng.gen_range(-0.004..0.004) * radius).clamp(-lim, lim);
