@@ -284,6 +284,8 @@ fn run(cli: Cli) -> Result<ExitCode> {
                     Some(d) => Some(pipescout::source::RunRecorder::create(d)?),
                     None => None,
                 };
+                // The robot's runtime lives until the console returns.
+                let (_runtime, robot) = cmd::survey::start_robot(&profile)?;
                 let console = pipescout::tui::survey::SurveyConsole {
                     detector: detector
                         .map(Into::into)
@@ -293,9 +295,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
                     recorder,
                     keys: pipescout::tui::KeyConfig::from_user_config()?,
                     pace: true,
-                    // A camera-only survey; with hardware: Some(Arc::new(Robot::start(..)))
-                    // started on a tokio runtime that outlives this call.
-                    robot: None,
+                    robot: Some(robot),
                     model,
                     profile,
                 };

@@ -60,3 +60,19 @@ pub fn print_summary(s: &SurveySummary, log: &Path) {
         log.display()
     );
 }
+
+/// Start the robot the profile's `[hardware]` section describes (the simulated robot when it
+/// says `simulated = true`) on a runtime that the caller keeps alive for the survey.
+pub fn start_robot(
+    profile: &Profile,
+) -> anyhow::Result<(tokio::runtime::Runtime, std::sync::Arc<crate::hw::Robot>)> {
+    let rt = tokio::runtime::Runtime::new()?;
+    let robot = if profile.hardware.simulated {
+        rt.block_on(crate::hw::Robot::start_simulated(profile, None))
+    } else {
+        rt.block_on(crate::hw::Robot::start(&profile.hardware, None))
+    }
+    .context("starting the robot's devices (set [hardware] simulated = true to survey with the simulated robot)")?;
+    robot.install_panic_estop();
+    Ok((rt, std::sync::Arc::new(robot)))
+}
