@@ -117,6 +117,9 @@ pub struct Perceiver {
     undistort: Option<(Mat, Mat)>,
     centre_mask_frac: f64,
     min_coherence: f64,
+    manhole_every: u32,
+    frame_counter: u64,
+    last_manhole_score: Option<f64>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -193,6 +196,9 @@ impl Perceiver {
             undistort,
             centre_mask_frac: d.features.centre_mask_frac,
             min_coherence: d.ring.min_coherence,
+            manhole_every: d.manhole.every_n_frames,
+            frame_counter: 0,
+            last_manhole_score: None,
         })
     }
 
@@ -238,7 +244,19 @@ impl Perceiver {
 
     pub fn perceive(&mut self, image: &Mat) -> Result<FramePerception, PerceptionError> {
         self.prepare(image)?;
-        let feats = self.features()?;
+        // A chamber fills many frames and its window spans ten: classifying every n-th frame
+        // (and carrying the score between) halves the cost of features at n = 2. The paper's
+        // keypoint detector needs features every frame.
+        self.frame_counter += 1;
+        let every = u64::from(self.manhole_every.max(1));
+        let manhole_due = self.frame_counter % every == 1 || every == 1;
+        let feats = if self.detector == DetectorKind::Keypoints
+            || (self.manhole.is_some() && manhole_due)
+        {
+            self.features()?
+        } else {
+            None
+        };
         let mut out = FramePerception::default();
         if let Some(f) = &feats {
             out.features_total = f.len();
@@ -275,8 +293,13 @@ impl Perceiver {
                 out.ring_distance_m = Some(self.geometry.fy * self.geometry.radius_m / c.r);
             }
         }
-        if let (Some(m), Some(f)) = (&self.manhole, &feats) {
-            out.manhole_score = Some(m.score(f, &self.grey)?);
+        if let Some(m) = &self.manhole {
+            if manhole_due {
+                if let Some(f) = &feats {
+                    self.last_manhole_score = Some(m.score(f, &self.grey)?);
+                }
+            }
+            out.manhole_score = self.last_manhole_score;
         }
         Ok(out)
     }

@@ -302,6 +302,8 @@ pub struct ManholeParams {
     pub svm_c: f64,
     /// How far before a manhole's chainage the camera is when its chamber is recognised.
     pub lead_m: f64,
+    /// Classify every n-th frame (the score carries over between).
+    pub every_n_frames: u32,
 }
 impl Default for ManholeParams {
     fn default() -> Self {
@@ -313,6 +315,7 @@ impl Default for ManholeParams {
             snap_tolerance_m: 2.5,
             svm_c: 1.0,
             lead_m: 0.7,
+            every_n_frames: 1,
         }
     }
 }
@@ -679,6 +682,12 @@ impl Profile {
         );
         finite_positive("detection.manhole.svm_c", m.svm_c, &mut e);
         in_range("detection.manhole.lead_m", m.lead_m, 0.0, 5.0, &mut e);
+        if m.every_n_frames == 0 || m.every_n_frames > m.n_w {
+            e.push(invalid(
+                "detection.manhole.every_n_frames",
+                "detection.manhole.every_n_frames must be 1..=n_w",
+            ));
+        }
         let h = &d.hough;
         finite_positive("detection.hough.param1", h.param1, &mut e);
         finite_positive("detection.hough.param2", h.param2, &mut e);
