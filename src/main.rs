@@ -284,14 +284,18 @@ fn run(cli: Cli) -> Result<ExitCode> {
                     Some(d) => Some(pipescout::source::RunRecorder::create(d)?),
                     None => None,
                 };
+                let shared_log = std::sync::Arc::new(std::sync::Mutex::new(
+                    pipescout::surveylog::SurveyLogWriter::create(&log)?,
+                ));
                 // The robot's runtime lives until the console returns.
-                let (_runtime, robot) = cmd::survey::start_robot(&profile)?;
+                let (_runtime, robot) =
+                    cmd::survey::start_robot(&profile, Some(shared_log.clone()))?;
                 let console = pipescout::tui::survey::SurveyConsole {
                     detector: detector
                         .map(Into::into)
                         .unwrap_or(profile.detection.detector),
                     source: pipescout::source::open_source(&source)?,
-                    log: pipescout::surveylog::SurveyLogWriter::create(&log)?,
+                    log: shared_log,
                     recorder,
                     keys: pipescout::tui::KeyConfig::from_user_config()?,
                     pace: true,

@@ -65,12 +65,13 @@ pub fn print_summary(s: &SurveySummary, log: &Path) {
 /// says `simulated = true`) on a runtime that the caller keeps alive for the survey.
 pub fn start_robot(
     profile: &Profile,
+    log: Option<crate::hw::SharedLog>,
 ) -> anyhow::Result<(tokio::runtime::Runtime, std::sync::Arc<crate::hw::Robot>)> {
     let rt = tokio::runtime::Runtime::new()?;
     let robot = if profile.hardware.simulated {
-        rt.block_on(crate::hw::Robot::start_simulated(profile, None))
+        rt.block_on(crate::hw::Robot::start_simulated(profile, log))
     } else {
-        rt.block_on(crate::hw::Robot::start(&profile.hardware, None))
+        rt.block_on(crate::hw::Robot::start(&profile.hardware, log))
     }
     .context("starting the robot's devices (set [hardware] simulated = true to survey with the simulated robot)")?;
     robot.install_panic_estop();

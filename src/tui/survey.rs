@@ -180,7 +180,8 @@ pub struct SurveyConsole {
     pub model: Option<(Model, String)>,
     pub detector: DetectorKind,
     pub source: Box<dyn FrameSource>,
-    pub log: SurveyLogWriter,
+    /// The survey log, shared with the robot so its commands, refusals and faults land in it.
+    pub log: SharedLog,
     pub recorder: Option<RunRecorder>,
     pub keys: KeyConfig,
     /// Play a recorded source at its own pace (`t_s`) rather than as fast as it decodes.
@@ -304,8 +305,12 @@ pub fn run_survey(args: SurveyConsole) -> anyhow::Result<LoopStats> {
         args.keys,
         runner::no_color_from_env(),
     )?;
-    app.log_file = args.log.path().map(|p| p.display().to_string());
-    let log: SharedLog = Arc::new(Mutex::new(args.log));
+    app.log_file = args
+        .log
+        .lock()
+        .ok()
+        .and_then(|l| l.path().map(|p| p.display().to_string()));
+    let log: SharedLog = args.log;
     let (tx, rx) = runner::channel();
     let stop = Arc::new(AtomicBool::new(false));
     let hw = args.profile.hardware.clone();
