@@ -162,11 +162,11 @@ impl Estimator {
         }
         let l = self.spacing();
         let odo_x = self.odo_position(ob.odometry_m);
-        // In the first second, a ring seen well short of where joint 1 lies is the mouth of
-        // the pipe at the start chamber.
+        // In the first second, a ring seen less than L/2 ahead cannot be joint 1 (which lies
+        // L from the manhole): it is the mouth of the pipe at the start chamber.
         if ob.odometry_m.is_none() && ob.t_s < 1.0 && self.count == 0 && !ob.ring_in_band {
             if let (Some(d), Some(l)) = (ob.ring_distance_m, l) {
-                if self.x + d < self.seg_start_m + 0.6 * l {
+                if self.x + d < self.seg_start_m + 0.5 * l {
                     self.mouth_rings = 1;
                 }
             }
