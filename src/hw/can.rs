@@ -108,6 +108,10 @@ pub fn slcan_decode(line: &[u8]) -> Option<CanFrame> {
         _ => return None,
     };
     let id = u32::from_str_radix(text.get(1..1 + id_len)?, 16).ok()?;
+    // An 11-bit standard or 29-bit extended id, nothing wider (found by fuzzing: `t823…`).
+    if id > if extended { 0x1FFF_FFFF } else { 0x7FF } {
+        return None;
+    }
     let len = text.get(1 + id_len..2 + id_len)?.parse::<u8>().ok()?;
     if len > 8 {
         return None;

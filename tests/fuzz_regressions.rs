@@ -1,0 +1,41 @@
+//! Regression tests from fuzzing (issue 6). Each test replays one input a fuzz target found
+//! (named for the input) through the same property the target checks: the check functions
+//! are shared with the libFuzzer targets (`fuzz/fuzz_targets/checks.rs`). How to fuzz and
+//! what was found: docs/reliability.md.
+
+#[path = "../fuzz/fuzz_targets/checks.rs"]
+mod checks;
+
+/// The seed shapes of every target pass their property (a smoke test of the harness).
+#[test]
+fn seeds_pass_their_checks() {
+    for f in std::fs::read_dir("profiles").unwrap() {
+        checks::profile(&std::fs::read(f.unwrap().path()).unwrap());
+    }
+    for f in std::fs::read_dir("tests/bad_inputs/profiles").unwrap() {
+        checks::profile(&std::fs::read(f.unwrap().path()).unwrap());
+    }
+    checks::run_csv(b"\x00frame,t_s,odometry_m\n0,0.0,0.0\n1,0.1,\n");
+    checks::run_csv(b"\x01frame,joint,manhole\n0,1,\n");
+    checks::run_csv(b"\x02frame,chainage_m\n0,0.0\n");
+    for f in std::fs::read_dir("fuzz/seeds/surveylog").unwrap() {
+        checks::surveylog(&std::fs::read(f.unwrap().path()).unwrap());
+    }
+    checks::slcan(b"t1418A400640028230000");
+    checks::slcan(b"T1234567F80102030405060708");
+    checks::modbus(b"\x01\x03\x00\x10\x00\x02");
+}
+
+/// slcan crash-80324564dc15a97b6e05a6e043a2f8ed69d819bc: `t823…` decoded as a *standard*
+/// frame with id 0x823, wider than 11 bits, which re-encodes as `t023…` (a different frame).
+/// Fixed in `slcan_decode`: ids wider than 11 (`t`) / 29 (`T`) bits are rejected.
+#[test]
+fn slcan_t823_standard_id_wider_than_11_bits() {
+    let input = b"t8231418A4\0\0\0\x150028230000";
+    checks::slcan(input);
+    assert_eq!(pipescout::hw::can::slcan_decode(input), None);
+    assert_eq!(pipescout::hw::can::slcan_decode(b"t8000"), None);
+    assert_eq!(pipescout::hw::can::slcan_decode(b"TFFFFFFFF0"), None);
+    assert!(pipescout::hw::can::slcan_decode(b"t7FF0").is_some());
+    assert!(pipescout::hw::can::slcan_decode(b"T1FFFFFFF0").is_some());
+}
