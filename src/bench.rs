@@ -196,9 +196,8 @@ pub fn run(profile: &Profile, model: Option<&Model>, frames_per_size: usize) -> 
                 Ok(())
             })?;
             let _ = writeln!(report, "| {size} | **whole pipeline: ring + {} BoW/SVM manholes (default)** | {ms:.3} | **{:.0}** |", m.extractor.name(), 1000.0 / ms);
-            if let Some(mh) = &m.manhole {
+            if m.manhole.is_some() {
                 let mut perceiver = Perceiver::new(&pm, Some(m), DetectorKind::Ring)?;
-                let _ = mh;
                 row(
                     &mut report,
                     &size,

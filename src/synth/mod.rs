@@ -142,7 +142,7 @@ pub fn synthesize(profile: &Profile, out: &Path, opts: &SynthOptions) -> Result<
         truth,
         "frame,chainage_m,speed_m_s,in_chamber,cam_x_m,cam_y_m"
     )?;
-    write_truth_extras(profile, &params, &joint_z, radius, out)?;
+    write_truth_extras(&params, &joint_z, radius, out)?;
 
     let cam = &profile.camera;
     let k = Intrinsics {
@@ -326,13 +326,7 @@ fn finish_image(
 }
 
 /// Ground truth that is not per frame: joints and defects with their 3D positions.
-fn write_truth_extras(
-    profile: &Profile,
-    params: &SynthParams,
-    joints: &[f64],
-    radius: f64,
-    out: &Path,
-) -> Result<()> {
+fn write_truth_extras(params: &SynthParams, joints: &[f64], radius: f64, out: &Path) -> Result<()> {
     let mut j = std::io::BufWriter::new(std::fs::File::create(out.join("truth_joints.csv"))?);
     writeln!(j, "joint,chainage_m")?;
     for (i, z) in joints.iter().enumerate() {
@@ -358,6 +352,5 @@ fn write_truth_extras(
             df.size
         )?;
     }
-    let _ = profile;
     Ok(())
 }
