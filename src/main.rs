@@ -297,7 +297,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
                     source: pipescout::source::open_source(&source)?,
                     log: shared_log,
                     recorder,
-                    keys: pipescout::tui::KeyConfig::from_user_config()?,
+                    keys: profile.keys.with_user_config()?,
                     pace: true,
                     robot: Some(robot),
                     model,
@@ -475,7 +475,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 return Ok(ExitCode::SUCCESS);
             }
             let profile = pipescout::profile::Profile::demo();
-            let keys = pipescout::tui::KeyConfig::from_user_config()?;
+            let keys = profile.keys.with_user_config()?;
             let log = log.unwrap_or_else(|| {
                 pipescout::surveylog::default_log_path(
                     std::path::Path::new("logs"),
@@ -495,7 +495,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
         }
         Command::Replay { log, run, profile } => {
             let profile = cmd::load_profile(profile.as_deref())?;
-            let keys = pipescout::tui::KeyConfig::from_user_config()?;
+            let keys = profile.keys.with_user_config()?;
             pipescout::tui::replay::run_replay(&log, run.as_deref(), &profile, keys)?;
             Ok(ExitCode::SUCCESS)
         }

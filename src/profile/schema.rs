@@ -35,6 +35,10 @@ pub struct Profile {
     pub synth: Option<SynthParams>,
     #[serde(default)]
     pub hardware: HardwareConfig,
+    /// Console key bindings (docs/tui.md): only the keys named change. A plain config
+    /// struct of the console's, parsed and checked for clashes here with the rest.
+    #[serde(default, skip_serializing_if = "crate::tui::KeyConfig::is_default")]
+    pub keys: crate::tui::KeyConfig,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -765,6 +769,9 @@ impl Profile {
             }
         }
         e.extend(self.hardware.validate());
+        if let Err(k) = self.keys.keymap() {
+            e.push(invalid(self.keys.error_key(&k), k.to_string()));
+        }
         if e.is_empty() {
             Ok(())
         } else {

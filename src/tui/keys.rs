@@ -486,48 +486,85 @@ impl KeyConfig {
         }
     }
 
-    /// Load `[keys]` from a TOML file that holds only key names (or a `[keys]` table).
+    /// Load `[keys]` from a TOML file that holds only key names (or a `[keys]` table), over
+    /// the defaults.
     pub fn load(path: &Path) -> Result<KeyConfig, KeyError> {
+        KeyConfig::default().load_over(path)
+    }
+
+    /// The keys a file names, over `self` (the profile's `[keys]`, say). The file is first
+    /// read on its own so its errors carry its line numbers; then only the names it holds
+    /// replace those of `self`.
+    pub fn load_over(&self, path: &Path) -> Result<KeyConfig, KeyError> {
         let file = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|e| KeyError::File {
+        let bad = |message: String| KeyError::File {
             file: file.clone(),
-            message: e.to_string(),
-        })?;
+            message,
+        };
+        let text = std::fs::read_to_string(path).map_err(|e| bad(e.to_string()))?;
         #[derive(Deserialize)]
         struct Wrapped {
+            // Parsed only for its errors.
+            #[allow(dead_code)]
             keys: KeyConfig,
         }
-        let bad = |e: toml::de::Error| KeyError::File {
-            file: file.clone(),
-            message: e.to_string(),
+        let mut table: toml::Table = toml::from_str(&text).map_err(|e| bad(e.to_string()))?;
+        // Either a whole `[keys]` table (as in a profile) or just its keys. Parsed as keys
+        // first so a wrong name is reported with its line.
+        let named = match table.remove("keys") {
+            Some(toml::Value::Table(keys)) => {
+                toml::from_str::<Wrapped>(&text).map_err(|e| bad(e.to_string()))?;
+                keys
+            }
+            _ => {
+                toml::from_str::<KeyConfig>(&text).map_err(|e| bad(e.to_string()))?;
+                table
+            }
         };
-        // Either a whole `[keys]` table (as in a profile) or just its keys.
-        let table: toml::Table = toml::from_str(&text).map_err(bad)?;
-        let parsed = if table.contains_key("keys") {
-            toml::from_str::<Wrapped>(&text)
-                .map(|w| w.keys)
-                .map_err(bad)?
-        } else {
-            toml::from_str::<KeyConfig>(&text).map_err(bad)?
-        };
-        parsed.keymap().map_err(|e| KeyError::File {
-            file,
-            message: e.to_string(),
-        })?;
-        Ok(parsed)
+        let mut merged = toml::Table::try_from(self).map_err(|e| bad(e.to_string()))?;
+        merged.extend(named);
+        let keys: KeyConfig = merged.try_into().map_err(|e| bad(e.to_string()))?;
+        keys.keymap().map_err(|e| bad(e.to_string()))?;
+        Ok(keys)
     }
 
     /// `~/.config/pipescout/keys.toml` when it exists, else the defaults.
     pub fn from_user_config() -> Result<KeyConfig, KeyError> {
+        KeyConfig::default().with_user_config()
+    }
+
+    /// `self` (a profile's `[keys]`) with `~/.config/pipescout/keys.toml` over it when that
+    /// file exists: the crew's profile sets the keys, an operator's own file changes some.
+    pub fn with_user_config(&self) -> Result<KeyConfig, KeyError> {
         let Some(home) = std::env::var_os("HOME") else {
-            return Ok(KeyConfig::default());
+            return Ok(self.clone());
         };
         let path = Path::new(&home).join(".config/pipescout/keys.toml");
         if path.exists() {
-            KeyConfig::load(&path)
+            self.load_over(&path)
         } else {
-            Ok(KeyConfig::default())
+            Ok(self.clone())
         }
+    }
+
+    /// The profile key an error of [`KeyConfig::keymap`] is about (`keys.quit`), for
+    /// located profile errors: of two clashing keys, the one that was changed.
+    pub fn error_key(&self, err: &KeyError) -> String {
+        match err {
+            KeyError::BadName { field, .. } => format!("keys.{field}"),
+            KeyError::Clash { a, b, .. } => {
+                let default = KeyConfig::default();
+                let changed = |f: &str| self.name_of(f) != default.name_of(f);
+                let f = if changed(a) && !changed(b) { a } else { b };
+                format!("keys.{f}")
+            }
+            KeyError::File { .. } => "keys".into(),
+        }
+    }
+
+    /// True when every key is the default one (a profile then writes no `[keys]` table).
+    pub fn is_default(&self) -> bool {
+        *self == KeyConfig::default()
     }
 
     /// Parse every name and check for clashes.
@@ -639,5 +676,36 @@ mod tests {
             .unwrap_err()
             .to_string()
             .contains("stpo"));
+    }
+
+    #[test]
+    fn user_file_changes_only_its_keys_over_the_profile() {
+        let profile_text = format!(
+            "{}\n[keys]\nquit = \"Q\"\nstop = \"S\"\n",
+            crate::profile::DEMO_PROFILE_TOML
+        );
+        let profile = crate::profile::Profile::from_toml_str(&profile_text, "p.toml").unwrap();
+        assert_eq!(profile.keys.quit, "Q");
+        assert!(!profile.keys.is_default());
+        // the profile round-trips its keys, and a profile without keys writes none
+        assert!(profile.to_toml_string().contains("[keys]"));
+        assert!(!crate::profile::Profile::demo()
+            .to_toml_string()
+            .contains("[keys]"));
+
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("keys.toml");
+        std::fs::write(&p, "stop = \"ctrl-s\"\n").unwrap();
+        let cfg = profile.keys.load_over(&p).unwrap();
+        assert_eq!(cfg.quit, "Q", "the profile's key stays");
+        assert_eq!(cfg.stop, "ctrl-s", "the user's file wins where it speaks");
+        assert_eq!(cfg.estop, "space");
+        // a user file that clashes with the profile's keys is refused, naming the file
+        std::fs::write(&p, "help = \"Q\"\n").unwrap();
+        let err = profile.keys.load_over(&p).unwrap_err().to_string();
+        assert!(
+            err.contains("keys.toml") && err.contains("both \"Q\""),
+            "{err}"
+        );
     }
 }
