@@ -59,6 +59,7 @@ fn state(screen: Screen) -> App {
         segment: None,
         from_upstream_m: None,
         odometry_m: None,
+        ring: None,
     }));
     a.handle(AppEvent::Robot(RobotView::at_rest()));
     let world = DemoWorld::new(&profile, 1, 160);

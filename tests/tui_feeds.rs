@@ -72,6 +72,50 @@ fn vision_thread_sends_records_and_pictures_through_one_channel_and_logs_them() 
         .filter(|r| matches!(r, Record::Pose { .. }))
         .count();
     assert_eq!(logged_poses, poses, "every pose shown is in the log");
+
+    // Replaying that log over its run draws each frame with the ring its pose line carries.
+    let rings: std::collections::HashMap<u64, pipescout::surveylog::RingSeen> = logged
+        .iter()
+        .filter_map(|r| match r {
+            Record::Pose {
+                frame,
+                ring: Some(c),
+                ..
+            } => Some((*frame, *c)),
+            _ => None,
+        })
+        .collect();
+    assert!(!rings.is_empty(), "a 3 m demo run passes joints");
+    let (tx, rx) = std::sync::mpsc::channel();
+    let (ctx, crx) = std::sync::mpsc::channel();
+    let h = pipescout::tui::replay::spawn_feed(logged, Some(run.clone()), tx, crx).unwrap();
+    ctx.send(ReplayControl::Speed(64.0)).unwrap();
+    let (mut drawn, mut plain) = (0, 0);
+    while let Ok(ev) = rx.recv_timeout(Duration::from_secs(10)) {
+        match ev {
+            AppEvent::Camera(c) => match (c.circle, rings.get(&c.frame)) {
+                (Some(shown), Some(logged)) => {
+                    // 320 px frames shown 160 px across: half scale.
+                    assert!(
+                        (shown.r * 2.0 - logged.r).abs() < 1e-9,
+                        "{shown:?} {logged:?}"
+                    );
+                    assert!((shown.cx * 2.0 - logged.cx).abs() < 1e-9);
+                    drawn += 1;
+                }
+                (None, None) => plain += 1,
+                (shown, logged) => panic!("frame {}: shown {shown:?}, logged {logged:?}", c.frame),
+            },
+            AppEvent::SourceEnded => break,
+            _ => {}
+        }
+    }
+    drop(ctx);
+    h.join().unwrap();
+    assert!(
+        drawn > 0 && plain > 0,
+        "{drawn} frames with a ring, {plain} without"
+    );
 }
 
 fn pose(t: f64) -> Record {
@@ -83,6 +127,7 @@ fn pose(t: f64) -> Record {
         segment: None,
         from_upstream_m: None,
         odometry_m: None,
+        ring: None,
     }
 }
 

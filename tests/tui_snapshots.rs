@@ -46,6 +46,7 @@ fn pose(a: &mut App, frame: u64, t_s: f64, chainage_m: f64, ev: Evidence) {
         segment: None,
         from_upstream_m: None,
         odometry_m: None,
+        ring: None,
     }));
 }
 

@@ -4,7 +4,7 @@
 //! progress, reports) only consume what it returns.
 
 use crate::estimate::window::{WindowedJointDetector, WindowedManholeDetector};
-use crate::estimate::{round3, Estimate, Estimator, Observation};
+use crate::estimate::{round1, round3, Estimate, Estimator, Observation};
 use crate::perception::model::Model;
 use crate::perception::{Circle, FramePerception, Perceiver, PerceptionError};
 use crate::profile::{DetectorKind, Profile};
@@ -124,6 +124,11 @@ impl Pipeline {
             segment: Some(format!("{}-{}", estimate.upstream, estimate.downstream)),
             from_upstream_m: Some(round3(estimate.from_upstream_m)),
             odometry_m,
+            ring: det.map(|c| crate::surveylog::RingSeen {
+                cx: round1(c.cx),
+                cy: round1(c.cy),
+                r: round1(c.r),
+            }),
         });
         self.frames += 1;
         self.last_chainage_m = estimate.chainage_m;

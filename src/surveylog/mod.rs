@@ -30,6 +30,14 @@ pub enum Evidence {
 }
 
 /// One line of the log. `type` is the tag; unknown types read back as [`Record::Other`].
+/// A joint ring in image pixels, as a pose line carries it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct RingSeen {
+    pub cx: f64,
+    pub cy: f64,
+    pub r: f64,
+}
+
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "type", rename_all = "snake_case")]
 pub enum Record {
@@ -57,6 +65,9 @@ pub enum Record {
         from_upstream_m: Option<f64>,
         #[serde(default, skip_serializing_if = "Option::is_none")]
         odometry_m: Option<f64>,
+        /// The joint ring seen in this frame (J_k), image pixels: replay draws it.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        ring: Option<RingSeen>,
     },
     Joint {
         frame: u64,

@@ -8,9 +8,9 @@ use super::app::{App, AppEvent, Mode, PipeInfo, ReplayControl, ReplayStatus};
 use super::intent::NoRobot;
 use super::keys::KeyConfig;
 use super::runner::{self, LoopStats, Wiring};
-use super::view::CameraFrame;
+use super::view::{CameraFrame, Circle};
 use crate::profile::Profile;
-use crate::surveylog::{read_log, Record};
+use crate::surveylog::{read_log, Record, RingSeen};
 use std::path::{Path, PathBuf};
 use std::sync::mpsc::{Receiver, RecvTimeoutError, Sender};
 use std::time::{Duration, Instant};
@@ -143,7 +143,8 @@ fn list_frames(run: &Path) -> Vec<PathBuf> {
     v
 }
 
-fn picture(frames: &[PathBuf], index: u64) -> Option<CameraFrame> {
+/// Frame `index` of the run with the joint ring its pose line carries.
+fn picture(frames: &[PathBuf], index: u64, ring: Option<RingSeen>) -> Option<CameraFrame> {
     use opencv::prelude::*;
     let path = frames.get(index as usize)?;
     let bytes = std::fs::read(path).ok()?;
@@ -155,7 +156,11 @@ fn picture(frames: &[PathBuf], index: u64) -> Option<CameraFrame> {
         w,
         h,
         160,
-        None,
+        ring.map(|c| Circle {
+            cx: c.cx,
+            cy: c.cy,
+            r: c.r,
+        }),
         Vec::new(),
         index,
     ))
@@ -179,14 +184,14 @@ pub fn spawn_feed(
             let send = |range: std::ops::Range<usize>, clock: &ReplayClock| -> bool {
                 let mut last_pose = None;
                 for r in &records[range] {
-                    if let Record::Pose { frame, .. } = r {
-                        last_pose = Some(*frame);
+                    if let Record::Pose { frame, ring, .. } = r {
+                        last_pose = Some((*frame, *ring));
                     }
                     if tx.send(AppEvent::Record(r.clone())).is_err() {
                         return false;
                     }
                 }
-                if let Some(pic) = last_pose.and_then(|f| picture(&frames, f)) {
+                if let Some(pic) = last_pose.and_then(|(f, ring)| picture(&frames, f, ring)) {
                     if tx.send(AppEvent::Camera(pic)).is_err() {
                         return false;
                     }
@@ -300,6 +305,7 @@ mod tests {
             segment: None,
             from_upstream_m: None,
             odometry_m: None,
+            ring: None,
         }
     }
 
