@@ -12,7 +12,7 @@ root="$PWD"
 export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$root/target}"
 export RUSTC_BOOTSTRAP=1
 # FUZZ_TARGETS="slcan modbus" scripts/fuzz.sh 60 runs only those.
-read -r -a targets <<<"${FUZZ_TARGETS:-profile run_csv surveylog slcan modbus}"
+read -r -a targets <<<"${FUZZ_TARGETS:-profile run_csv surveylog slcan modbus modbus_rtu}"
 
 seed() {
     local t="$1" d="fuzz/corpus/$1"
@@ -39,10 +39,18 @@ seed() {
     modbus)
         printf '\x01\x03\x00\x10\x00\x02' >"$d/read"
         printf '\x01\x03\x04\x00\x0A\x01\x02\x01\x00\x02\x00\x04\x00' >"$d/answer" ;;
+    modbus_rtu)
+        # byte 0: driver (0 hub, 1 press, 2 gimbal) + 3 x shape (0 raw, 1 CRC added, 2 well-formed)
+        local k
+        for k in 0 1 2 3 4 5 6 7 8; do
+            { printf "\\x0$k"; head -c 16 /dev/zero | tr '\0' '\021'; } >"$d/shape$k"
+        done
+        printf '\x01\x01\x83\x02' >"$d/exception" ;;
     esac
 }
 
-summary=fuzz/last-run.txt
+# CI points the summary elsewhere so a short run does not overwrite the committed record.
+summary="${FUZZ_SUMMARY:-fuzz/last-run.txt}"
 : >"$summary"
 status=0
 for t in "${targets[@]}"; do

@@ -39,3 +39,44 @@ fn slcan_t823_standard_id_wider_than_11_bits() {
     assert!(pipescout::hw::can::slcan_decode(b"t7FF0").is_some());
     assert!(pipescout::hw::can::slcan_decode(b"T1FFFFFFF0").is_some());
 }
+
+/// The RTU-answer check on hand-made answers: good answers decode and re-encode exactly;
+/// a wrong CRC, a wrong slave, a short answer and an exception all fail the poll cleanly.
+#[test]
+fn modbus_rtu_answers_decode_and_reencode() {
+    // selector 6/7/8: well-formed answer for hub / press / gimbal, words from the input.
+    for driver in 0u8..3 {
+        let mut input = vec![6 + driver];
+        input.extend((0u8..16).map(|i| i.wrapping_mul(37) ^ 0x80));
+        assert!(
+            checks::modbus_rtu(&input),
+            "driver {driver}: a good answer failed"
+        );
+        // all-ones words: negative speeds, i32::MIN-ish encoders, every fault bit
+        let mut ones = vec![6 + driver];
+        ones.extend([0xFF; 16]);
+        assert!(
+            checks::modbus_rtu(&ones),
+            "driver {driver}: all-ones answer failed"
+        );
+    }
+    // raw garbage, a CRC-correct frame from the wrong slave, an exception answer
+    assert!(!checks::modbus_rtu(b"\x00\x01\x03\x10garbage"));
+    assert!(!checks::modbus_rtu(b"\x03\x09\x03\x10\x00\x01\x00\x02"));
+    assert!(!checks::modbus_rtu(b"\x03\x01\x83\x02"));
+    assert!(!checks::modbus_rtu(b""));
+    // a good answer with one bit flipped: the CRC catches it
+    let mut flipped = vec![6u8];
+    flipped.extend([0x11; 16]);
+    assert!(checks::modbus_rtu(&flipped));
+    let hub_slave = pipescout::profile::Profile::demo().hardware.hubs[0].slave;
+    let mut frame = vec![hub_slave, 0x03, 16];
+    frame.extend([0x11; 16]);
+    let crc = pipescout::hw::sim::modbus_crc(&frame);
+    frame.extend(crc.to_le_bytes());
+    let mut raw = vec![0u8];
+    raw.extend(&frame);
+    assert!(checks::modbus_rtu(&raw), "the same answer as raw bytes");
+    raw[6] ^= 0x04;
+    assert!(!checks::modbus_rtu(&raw), "a corrupted answer was accepted");
+}

@@ -145,3 +145,242 @@ pub fn modbus(data: &[u8]) {
         assert!(s.angle_deg.is_finite() && s.speed_dps.is_finite() && s.current_a.is_finite());
     }
 }
+
+/// Modbus RTU answers on the real read path: a driver's `poll` runs through `Rs485Handle`
+/// (our scheduler on tokio-modbus's RTU client) over an in-memory stream whose peer answers
+/// with bytes built from the input. Byte 0 picks the driver (hub, press actuator, gimbal)
+/// and the answer's shape: raw bytes, bytes with a correct CRC appended, or a well-formed
+/// answer carrying input words. Properties: never a panic or a hang; a poll that succeeds
+/// came from a well-formed answer (our slave, function 3, the byte count asked for, a good
+/// CRC); and the decoded state re-encodes to exactly the register words on the wire.
+/// Returns whether the poll succeeded.
+pub fn modbus_rtu(data: &[u8]) -> bool {
+    use pipescout::hw::devices::{ActuatorDriver, GimbalDriver, HubDriver};
+    use pipescout::hw::rs485::{PortSpec, Rs485Handle, Rs485Settings};
+    use std::time::Duration;
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
+
+    let Some((&sel, rest)) = data.split_first() else {
+        return false;
+    };
+    let hw = hardware();
+    let driver = sel % 3;
+    let (slave, addrs) = match driver {
+        0 => (hw.hubs[0].slave, hub_addrs(&hw.hubs[0].registers)),
+        1 => (hw.press.slave, actuator_addrs(&hw.press.registers)),
+        _ => (
+            hw.gimbal.slave,
+            vec![hw.gimbal.reg_actual, hw.gimbal.reg_fault],
+        ),
+    };
+    let first_addr = *addrs.iter().min().expect("registers");
+    let count = *addrs.iter().max().expect("registers") - first_addr + 1;
+    let answer: Vec<u8> = match (sel / 3) % 3 {
+        0 => rest.to_vec(),
+        1 => with_crc(rest.to_vec()),
+        _ => {
+            let mut a = vec![slave, 0x03, (count * 2) as u8];
+            let mut words = rest.to_vec();
+            words.resize(count as usize * 2, 0);
+            a.extend(words);
+            with_crc(a)
+        }
+    };
+
+    runtime().block_on(async {
+        let (client, mut peer) = tokio::io::duplex(1024);
+        let bus = Rs485Handle::spawn(
+            Rs485Settings {
+                name: "fuzz".into(),
+                timeout: Duration::from_millis(20),
+                retries: 0,
+                gap: Duration::ZERO,
+            },
+            PortSpec::Stream(Box::new(client)),
+        );
+        let reply = answer.clone();
+        let peer_task = tokio::spawn(async move {
+            let mut request = [0u8; 256];
+            let _ = peer.read(&mut request).await;
+            let _ = peer.write_all(&reply).await;
+            // Stay open: a short answer must end in the bus's timeout, not in EOF.
+            tokio::time::sleep(Duration::from_secs(1)).await;
+        });
+        let name: std::sync::Arc<str> = "fuzz-device".into();
+        // (address, word) pairs the decoded state re-encodes to, when the poll succeeded.
+        let reencoded: Option<Vec<(u16, u16)>> = match driver {
+            0 => {
+                let d = HubDriver {
+                    name,
+                    cfg: hw.hubs[0].clone(),
+                    bus,
+                };
+                d.poll().await.ok().map(|s| encode_hub(&d.cfg, &s))
+            }
+            1 => {
+                let d = ActuatorDriver {
+                    name,
+                    cfg: hw.press.clone(),
+                    bus,
+                };
+                d.poll().await.ok().map(|s| encode_actuator(&d.cfg.registers, &s))
+            }
+            _ => {
+                let d = GimbalDriver {
+                    name,
+                    cfg: hw.gimbal.clone(),
+                    bus,
+                };
+                d.poll().await.ok().map(|s| encode_gimbal(&d.cfg, &s))
+            }
+        };
+        peer_task.abort();
+        let Some(pairs) = reencoded else {
+            return false;
+        };
+        let n = 3 + count as usize * 2;
+        assert!(
+            answer.len() >= n + 2
+                && answer[0] == slave
+                && answer[1] == 0x03
+                && answer[2] as u16 == count * 2
+                && modbus_crc(&answer[..n + 2]) == 0,
+            "a poll succeeded on a malformed answer {answer:02X?}"
+        );
+        for (addr, w) in pairs {
+            let i = 3 + 2 * (addr - first_addr) as usize;
+            let wire = u16::from_be_bytes([answer[i], answer[i + 1]]);
+            assert_eq!(
+                w, wire,
+                "register 0x{addr:04X}: decoded state re-encodes to 0x{w:04X}, the wire had 0x{wire:04X} ({answer:02X?})"
+            );
+        }
+        true
+    })
+}
+
+fn hardware() -> &'static pipescout::profile::hardware::HardwareConfig {
+    static HW: std::sync::OnceLock<pipescout::profile::hardware::HardwareConfig> =
+        std::sync::OnceLock::new();
+    HW.get_or_init(|| Profile::demo().hardware)
+}
+
+/// A fresh runtime per input: dropping it ends every task the bus spawned (a shared one
+/// would keep the tasks of earlier inputs alive, unpolled).
+fn runtime() -> tokio::runtime::Runtime {
+    // Paused time: the bus's timeouts pass instantly once every task waits.
+    tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .start_paused(true)
+        .build()
+        .expect("tokio runtime")
+}
+
+fn with_crc(mut frame: Vec<u8>) -> Vec<u8> {
+    let crc = modbus_crc(&frame);
+    frame.extend(crc.to_le_bytes());
+    frame
+}
+
+fn hub_addrs(r: &pipescout::profile::hardware::HubRegisters) -> Vec<u16> {
+    vec![
+        r.actual_speed_left,
+        r.actual_speed_right,
+        r.fault_left,
+        r.fault_right,
+        r.encoder_left_hi,
+        r.encoder_left_hi + 1,
+        r.encoder_right_hi,
+        r.encoder_right_hi + 1,
+    ]
+}
+
+fn actuator_addrs(r: &pipescout::profile::hardware::ActuatorRegisters) -> Vec<u16> {
+    vec![
+        r.actual_position_hi,
+        r.actual_position_hi + 1,
+        r.fault,
+        r.current,
+    ]
+}
+
+/// The status word a list of decoded faults came from (named bits, plus the unknown bits
+/// the decoder reports in hex).
+fn encode_faults(faults: &[pipescout::hw::devices::NamedFault], bits: &[FaultBit]) -> u16 {
+    faults.iter().fold(0, |word, f| {
+        word | match f.name.strip_prefix("unknown fault bits 0x") {
+            Some(hex) => u16::from_str_radix(hex, 16).expect("hex unknown bits"),
+            None => bits
+                .iter()
+                .filter(|b| b.name == f.name)
+                .fold(0, |m, b| m | b.mask),
+        }
+    })
+}
+
+// Register words from decoded values, written from the register map, not from the driver:
+// counts = value / unit, rounded, wrapped to the register's width.
+fn counts16(value: f64, unit: f64) -> u16 {
+    (value / unit).round() as i64 as u16
+}
+
+fn encode_hub(
+    cfg: &pipescout::profile::hardware::HubConfig,
+    s: &pipescout::hw::devices::HubState,
+) -> Vec<(u16, u16)> {
+    let r = &cfg.registers;
+    let mut out = Vec::new();
+    for (w, invert, speed, fault, hi) in [
+        (
+            &s.left,
+            cfg.invert_left,
+            r.actual_speed_left,
+            r.fault_left,
+            r.encoder_left_hi,
+        ),
+        (
+            &s.right,
+            cfg.invert_right,
+            r.actual_speed_right,
+            r.fault_right,
+            r.encoder_right_hi,
+        ),
+    ] {
+        let sign = if invert { -1.0 } else { 1.0 };
+        out.push((speed, counts16(w.speed_rpm * sign, r.actual_speed_unit_rpm)));
+        out.push((fault, encode_faults(&w.faults, &r.fault_bits)));
+        let counts = (w.encoder_counts * sign as i64) as i32 as u32;
+        out.push((hi, (counts >> 16) as u16));
+        out.push((hi + 1, counts as u16));
+    }
+    out
+}
+
+fn encode_actuator(
+    r: &pipescout::profile::hardware::ActuatorRegisters,
+    s: &pipescout::hw::devices::ActuatorState,
+) -> Vec<(u16, u16)> {
+    let counts = (s.stroke_mm / r.position_unit_mm).round() as i64 as u32;
+    vec![
+        (r.actual_position_hi, (counts >> 16) as u16),
+        (r.actual_position_hi + 1, counts as u16),
+        (r.fault, encode_faults(&s.faults, &r.fault_bits)),
+        (r.current, counts16(s.current_a, r.current_unit_a)),
+    ]
+}
+
+fn encode_gimbal(
+    c: &pipescout::profile::hardware::GimbalConfig,
+    s: &pipescout::hw::devices::GimbalState,
+) -> Vec<(u16, u16)> {
+    let fault = s.faults.iter().fold(0, |w, f| {
+        w | f
+            .name
+            .strip_prefix("gimbal fault 0x")
+            .map_or(0, |h| u16::from_str_radix(h, 16).expect("hex gimbal fault"))
+    });
+    vec![
+        (c.reg_actual, counts16(s.tilt_deg, c.angle_unit_deg)),
+        (c.reg_fault, fault),
+    ]
+}
