@@ -10,6 +10,13 @@ pub mod window;
 use crate::profile::Profile;
 use crate::surveylog::{Evidence, Record};
 
+/// A ring event taken: a joint counted (with any inserted before it), or a chamber's
+/// pipe mouth used as a fix.
+enum Placed {
+    Joint(Vec<Record>),
+    Mouth(Record),
+}
+
 /// What the estimator is told about one frame.
 #[derive(Debug, Clone, Default)]
 pub struct Observation {
@@ -68,6 +75,9 @@ pub struct Estimator {
     /// Ring events still to be taken for the chamber's mouth, not a joint (vision only: a
     /// survey that starts in a chamber sees the pipe's mouth as a ring before joint 1).
     mouth_rings: u32,
+    /// Vision only: the chamber being crossed (manhole index) and whether its near-side
+    /// mouth was seen; until the segment's first joint, a ring may be one of its mouths.
+    chamber: Option<(usize, bool)>,
     /// Distance ahead at which a ring enters the counting band (f·R / r_lo).
     band_far_m: f64,
     band_near_m: f64,
@@ -103,6 +113,7 @@ impl Estimator {
             odo_intervals: Vec::new(),
             last_manhole: None,
             mouth_rings: 0,
+            chamber: None,
             band_far_m: profile.camera.fy * r / (band[0] * half_h),
             band_near_m: profile.camera.fy * r / (band[1] * half_h),
         }
@@ -163,10 +174,12 @@ impl Estimator {
         let l = self.spacing();
         let odo_x = self.odo_position(ob.odometry_m);
         // In the first second, a ring seen less than L/2 ahead cannot be joint 1 (which lies
-        // L from the manhole): it is the mouth of the pipe at the start chamber.
+        // L from the manhole): it is the mouth of the pipe at the start chamber. Only a mouth
+        // still beyond the counting band will cross it and raise a joint edge; one already
+        // nearer never will, and the first edge is then joint 1.
         if ob.odometry_m.is_none() && ob.t_s < 1.0 && self.count == 0 && !ob.ring_in_band {
             if let (Some(d), Some(l)) = (ob.ring_distance_m, l) {
-                if self.x + d < self.seg_start_m + 0.5 * l {
+                if self.x + d < self.seg_start_m + 0.5 * l && d > self.band_far_m {
                     self.mouth_rings = 1;
                 }
             }
@@ -187,6 +200,12 @@ impl Estimator {
         let mut joint_placed = false;
         if ob.joint_edge && evidence != Evidence::Manhole {
             if ob.manhole_flag {
+                // A ring while the chamber is in view is one of its mouths: near, then far.
+                self.chamber = match self.chamber {
+                    Some((mh, false)) if mh == self.seg => Some((mh, true)),
+                    Some((mh, true)) if mh == self.seg => None,
+                    other => other,
+                };
                 records.push(Record::JointRejected {
                     frame: ob.frame,
                     t_s: ob.t_s,
@@ -194,9 +213,14 @@ impl Estimator {
                 });
             } else {
                 match self.place_joint(ob, l, odo_x) {
-                    Ok(rec) => {
+                    Ok(Placed::Joint(rec)) => {
                         records.extend(rec);
                         evidence = Evidence::Joint;
+                        joint_placed = true;
+                    }
+                    Ok(Placed::Mouth(rec)) => {
+                        records.push(rec);
+                        evidence = Evidence::ChamberMouth;
                         joint_placed = true;
                     }
                     Err(reason) => records.push(Record::JointRejected {
@@ -302,7 +326,7 @@ impl Estimator {
         ob: &Observation,
         l: Option<f64>,
         odo_x: Option<f64>,
-    ) -> Result<Vec<Record>, String> {
+    ) -> Result<Placed, String> {
         let mut out = Vec::new();
         let delta = ob
             .ring_distance_m
@@ -356,6 +380,9 @@ impl Estimator {
                         let c = self.joint_ahead(1, l).ok_or_else(|| {
                             "a joint here would pass the last manhole".to_string()
                         })?;
+                        if let Some(m) = self.chamber_mouth(ob, c, delta, l) {
+                            return Ok(Placed::Mouth(m));
+                        }
                         if self.mouth_rings > 0 {
                             self.mouth_rings -= 1;
                             // At the recent speed, has the robot had time to reach joint 1?
@@ -433,6 +460,7 @@ impl Estimator {
         self.seg_joints += 1;
         self.count += 1;
         self.x = cam;
+        self.chamber = None;
         if let Some(o) = ob.odometry_m {
             self.anchor = Some((cam, o));
             self.last_joint_odo = Some(o);
@@ -452,7 +480,76 @@ impl Estimator {
                 how: Some("detected".into()),
             },
         );
-        Ok(out)
+        Ok(Placed::Joint(out))
+    }
+
+    /// Vision only: is this ring a pipe mouth at a chamber rather than joint `next`
+    /// (segment, joints in it, chainage)? Approaching a chamber, once the segment's joints
+    /// are all counted (the next would lie past it), the ring is the mouth on its near side.
+    /// Crossing one (its near mouth seen or the manhole recognised), until the segment's
+    /// first joint, the ring is whichever of the near mouth (if not yet seen), the far
+    /// mouth and that joint lies nearest where the ring is seen. A mouth is a fix: the
+    /// camera is put `delta` before it, and no joint is counted.
+    fn chamber_mouth(
+        &mut self,
+        ob: &Observation,
+        next: (usize, u32, f64),
+        delta: f64,
+        l: f64,
+    ) -> Option<Record> {
+        let half = self.profile.estimator.chamber_half_m;
+        let seen = self.x + delta;
+        let (mh, near) = if next.0 != self.seg {
+            (self.seg + 1, true)
+        } else {
+            let (mh, near_seen) = self.chamber.filter(|c| c.0 == self.seg && next.1 == 1)?;
+            let at = self.mh.chainage[mh];
+            let mut best = (next.2, None);
+            let mut consider = |x: f64, near: bool| {
+                if (seen - x).abs() < (seen - best.0).abs() {
+                    best = (x, Some(near));
+                }
+            };
+            if !near_seen {
+                consider(at - half, true);
+            }
+            consider(at + half, false);
+            let near = best.1?;
+            (mh, near)
+        };
+        let at = self.mh.chainage[mh];
+        let cam = if near { at - half } else { at + half } - delta;
+        // The same reach bound as for a joint: a mouth beyond it is a ring seen too early.
+        if let Some((t0, x0)) = self.last_joint_cam {
+            let reach = x0
+                + self.profile.estimator.max_speed_m_s * (ob.t_s - t0)
+                + self.profile.estimator.joint_agreement_frac * l;
+            if cam > reach {
+                return None;
+            }
+        }
+        if near {
+            // Into the chamber: the next segment starts here, whether or not the manhole
+            // is recognised (its snap, if it comes, confirms this).
+            self.seg = mh.min(self.mh.chainage.len().saturating_sub(2));
+            self.seg_start_m = self.mh.chainage[self.seg];
+            self.seg_joints = 0;
+            self.chamber = Some((self.seg, true));
+        } else {
+            self.chamber = None;
+        }
+        self.x = cam.max(self.x - 0.5 * l);
+        self.last_joint_cam = Some((ob.t_s, self.x));
+        Some(Record::JointRejected {
+            frame: ob.frame,
+            t_s: ob.t_s,
+            reason: format!(
+                "the ring is the pipe's mouth on the {} side of {}'s chamber, not a joint: camera put at {:.2} m",
+                if near { "near" } else { "far" },
+                self.mh.ids[mh],
+                self.x
+            ),
+        })
     }
 
     /// Vision only: follow the ring in view; else coast at the last speed, never past the
@@ -467,12 +564,20 @@ impl Estimator {
         let j_n = self.seg_start_m + self.seg_joints as f64 * l;
         let j_next = j_n + l;
         let cap = j_next - self.band_far_m;
+        // Crossing a chamber, the ring ahead is its next mouth, not the first joint.
+        let half = self.profile.estimator.chamber_half_m;
+        let ring_ahead = match self.chamber {
+            Some((mh, near_seen)) if mh == self.seg && self.seg_joints == 0 => {
+                self.mh.chainage[mh] + if near_seen { half } else { -half }
+            }
+            _ => j_next,
+        };
         if self.profile.estimator.ring_interpolation {
             if let Some(d) = ob.ring_distance_m {
                 let target = if ob.ring_in_band && ob.joint_flag {
                     j_n - d
                 } else {
-                    j_next - d
+                    ring_ahead - d
                 };
                 if (target - self.x).abs() < 0.5 * l && target <= cap + 0.05 * l {
                     let x = self.x + 0.5 * (target - self.x);
@@ -506,6 +611,9 @@ impl Estimator {
         self.seg = idx.min(self.mh.chainage.len().saturating_sub(2));
         self.seg_start_m = self.mh.chainage[self.seg];
         self.seg_joints = 0;
+        // Crossing this chamber: its near mouth is behind if that ring was already taken.
+        let near_seen = self.chamber.is_some_and(|c| c == (self.seg, true));
+        self.chamber = Some((self.seg, near_seen));
         if let Some(o) = ob.odometry_m {
             self.anchor = Some((target, o));
             self.last_joint_odo = Some(o);

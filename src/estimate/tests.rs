@@ -194,3 +194,83 @@ fn vision_only_follows_the_ring_between_joints() {
     }
     assert!((last - (x0 + 0.45)).abs() < 0.1, "ended at {last}");
 }
+
+/// Vision only through MH2's chamber (20 m), unrecognised: its two pipe mouths (at 20 m ∓
+/// the chamber's half-length) are seen as rings like joints. Neither is counted; each is
+/// a fix, and the joints after the chamber keep their chainages.
+#[test]
+fn vision_only_chamber_mouths_are_fixes_not_joints() {
+    let p = demo();
+    let half = p.estimator.chamber_half_m;
+    let bf = Estimator::new(&p).band_far_m;
+    let mouths = [20.0 - half - bf, 20.0 + half - bf];
+    let (track, recs) = drive(&p, 30.0, None, &[], &mouths);
+    let joints = joints_in(&recs);
+    let want: Vec<f64> = [2, 4, 6, 8, 10, 12, 14, 16, 18, 22, 24, 26, 28, 30]
+        .iter()
+        .map(|j| *j as f64)
+        .collect();
+    let got: Vec<f64> = joints.iter().map(|j| j.0).collect();
+    assert_eq!(got, want, "{recs:#?}");
+    let mouth_fixes: Vec<&String> = recs
+        .iter()
+        .filter_map(|r| match r {
+            Record::JointRejected { reason, .. } if reason.contains("mouth") => Some(reason),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(mouth_fixes.len(), 2, "{mouth_fixes:?}");
+    assert!(mouth_fixes[0].contains("near side of MH2"));
+    assert!(mouth_fixes[1].contains("far side of MH2"));
+    let worst = track
+        .iter()
+        .filter(|(x, _)| *x > 2.0)
+        .map(|(t, e)| (t - e).abs())
+        .fold(0.0, f64::max);
+    assert!(worst < 1.0, "worst error {worst:.2} m");
+}
+
+/// Vision only, MH2 recognised before its chamber: rings while the chamber is in view are
+/// its mouths (rejected), and the segment's first joint after it is counted, not mistaken
+/// for a mouth still to come.
+#[test]
+fn vision_only_mouths_seen_while_the_manhole_is_in_view_are_not_expected_again() {
+    let p = demo();
+    let mut d = Drive::new(&p);
+    let half = p.estimator.chamber_half_m;
+    let bf = d.band_far;
+    let lead = p.detection.manhole.lead_m;
+    let mut recs = Vec::new();
+    let mut x: f64 = 0.0;
+    let mut last = None;
+    while x < 25.0 {
+        let near = |target: f64| (target - x).abs() < 0.015;
+        let joint = (1..13).any(|k| k != 10 && near(2.0 * k as f64 - bf));
+        let mouth = near(20.0 - half - bf) || near(20.0 + half - bf);
+        let in_view = x > 20.0 - lead - 0.1 && x < 20.0 + half;
+        let ob = Observation {
+            frame: d.frame,
+            t_s: d.frame as f64 * 0.1,
+            joint_edge: joint || mouth,
+            joint_flag: joint || mouth,
+            ring_distance_m: (joint || mouth).then_some(bf),
+            ring_in_band: joint || mouth,
+            manhole_edge: near(20.0 - lead - 0.1),
+            manhole_flag: in_view,
+            ..Observation::default()
+        };
+        d.frame += 1;
+        let (e, r) = d.est.update(&ob);
+        recs.extend(r);
+        last = Some((x, e.chainage_m));
+        x += 0.03;
+    }
+    let got: Vec<f64> = joints_in(&recs).iter().map(|j| j.0).collect();
+    assert_eq!(got.last(), Some(&24.0), "{got:?}");
+    assert!(got.contains(&22.0), "{got:?}");
+    assert!(recs
+        .iter()
+        .any(|r| matches!(r, Record::Manhole { id, .. } if id == "MH2")));
+    let (x, e) = last.unwrap();
+    assert!((x - e).abs() < 1.0, "at {x:.2} the estimate is {e:.2}");
+}

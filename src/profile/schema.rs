@@ -359,6 +359,10 @@ pub struct EstimatorParams {
     pub joint_agreement_frac: f64,
     /// Top speed of the robot: bounds how far it can have gone between fixes (vision only).
     pub max_speed_m_s: f64,
+    /// Half the length of a manhole chamber along the pipe (m): the pipe's mouths, which a
+    /// camera sees as rings, lie this far either side of the manhole's chainage. A typical
+    /// 1.2 m chamber; set it from the manhole survey where chambers differ.
+    pub chamber_half_m: f64,
 }
 impl Default for EstimatorParams {
     fn default() -> Self {
@@ -368,6 +372,7 @@ impl Default for EstimatorParams {
             ring_interpolation: true,
             joint_agreement_frac: 0.45,
             max_speed_m_s: 0.6,
+            chamber_half_m: 0.6,
         }
     }
 }
@@ -709,6 +714,13 @@ impl Profile {
             est.missed_joint_frac,
             1.05,
             10.0,
+            &mut e,
+        );
+        in_range(
+            "estimator.chamber_half_m",
+            est.chamber_half_m,
+            0.0,
+            5.0,
             &mut e,
         );
         if let Some(s) = &self.synth {

@@ -27,6 +27,9 @@ pub enum Evidence {
     Hold,
     /// A recognised manhole snapped the estimate to its profile chainage.
     Manhole,
+    /// The ring seen was the pipe's mouth at a manhole chamber (vision only): the camera
+    /// is put where that mouth lies, by the profile's manhole chainage.
+    ChamberMouth,
 }
 
 /// One line of the log. `type` is the tag; unknown types read back as [`Record::Other`].
