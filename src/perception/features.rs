@@ -16,10 +16,6 @@ pub struct Features {
     /// Row-major descriptors, `dim` floats a feature.
     pub descriptors: Vec<f32>,
     pub dim: usize,
-    /// For binary descriptors (ORB, AKAZE): the same bits packed, `words` u64 a feature, so
-    /// nearest-centre search is a few popcounts instead of hundreds of float products.
-    pub packed: Vec<u64>,
-    pub words: usize,
 }
 
 impl Features {
@@ -119,16 +115,12 @@ impl FeatureExtractor {
             out.points.push((p.x, p.y));
             if binary {
                 let row = self.desc.at_row::<u8>(i as i32)?;
-                out.words = cols.div_ceil(8);
-                let mut packed = vec![0u64; out.words];
-                for (bi, byte) in row.iter().enumerate() {
-                    packed[bi / 8] |= (*byte as u64) << ((bi % 8) * 8);
+                for byte in row {
                     for b in 0..8 {
                         out.descriptors
                             .push(if byte >> b & 1 == 1 { bit_scale } else { 0.0 });
                     }
                 }
-                out.packed.extend_from_slice(&packed);
             } else {
                 let row = self.desc.at_row::<f32>(i as i32)?;
                 let norm = row.iter().map(|v| v * v).sum::<f32>().sqrt().max(1e-9);
@@ -139,113 +131,50 @@ impl FeatureExtractor {
     }
 }
 
-/// Cluster centres ready for fast search: as floats, and for binary descriptors also
-/// binarised (the k-majority centre) and packed like [`Features::packed`].
+/// Cluster centres (visual words, joint keypoints) searched in the common float metric.
+/// Binary descriptors are compared to the k-means *means* of their unpacked bits, not to
+/// majority-bit centres by Hamming distance: measured on the unseen test pipes, the
+/// Hamming search recognised fewer manholes (pipe 2: 1 of 2 with one spurious, against 2
+/// of 2), so it is not used (docs/performance.md).
 #[derive(Debug, Clone, Default)]
 pub struct SearchCentres {
     pub k: usize,
     pub dim: usize,
     pub data: Vec<f32>,
-    packed: Vec<u64>,
-    words: usize,
-    /// Squared distance of one differing bit (binary descriptors), to report distances in
-    /// the same units as the float metric.
-    bit_d2: f32,
 }
 
 impl SearchCentres {
     pub fn new(k: usize, dim: usize, data: &[f32]) -> SearchCentres {
-        let mut c = SearchCentres {
+        SearchCentres {
             k,
             dim,
             data: data.to_vec(),
-            ..Default::default()
-        };
-        // Binary descriptors were unpacked to {0, s} with s = 1/sqrt(bits/2); float ones
-        // are unit vectors and have components well above s for 256 and more dimensions.
-        let s = 1.0 / ((dim.max(1) as f32) / 2.0).sqrt();
-        // K-means means of {0, s} values can exceed s by float rounding (seen: 2.4e-5 of s),
-        // so the bound is relative.
-        let binary = dim >= 256
-            && dim.is_multiple_of(64)
-            && data.iter().all(|v| *v >= -1e-6 && *v <= s * 1.001);
-        if binary {
-            c.words = dim / 64;
-            c.bit_d2 = s * s;
-            for row in data.chunks_exact(dim) {
-                let mut w = vec![0u64; c.words];
-                for (i, v) in row.iter().enumerate() {
-                    if *v > s / 2.0 {
-                        w[i / 64] |= 1u64 << (i % 64);
-                    }
-                }
-                c.packed.extend_from_slice(&w);
-            }
         }
-        c
     }
 
     /// Index and squared distance of the centre nearest to feature `i` of `f`.
     pub fn nearest(&self, f: &Features, i: usize) -> (usize, f32) {
-        if self.words > 0 && f.words == self.words {
-            let q = &f.packed[i * f.words..(i + 1) * f.words];
-            let best = nearest_hamming(q, &self.packed, self.words);
-            return (best.0, best.1 as f32 * self.bit_d2);
-        }
         nearest(f.row(i), &self.data, self.dim)
     }
 }
 
-/// Index and Hamming distance of the packed centre nearest to `q`. This is the manhole
-/// classifier's hot loop (every feature against every visual word); without the POPCNT
-/// instruction, which the baseline x86-64 target lacks, `count_ones` is a dozen shifts and
-/// masks, so the CPU is asked at run time and the same loop is compiled for both.
-fn nearest_hamming(q: &[u64], packed: &[u64], words: usize) -> (usize, u32) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if std::arch::is_x86_feature_detected!("popcnt") {
-            // SAFETY: the CPU was just found to have POPCNT, the only feature enabled.
-            return unsafe { nearest_hamming_popcnt(q, packed, words) };
-        }
-    }
-    nearest_hamming_portable(q, packed, words)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "popcnt")]
-unsafe fn nearest_hamming_popcnt(q: &[u64], packed: &[u64], words: usize) -> (usize, u32) {
-    nearest_hamming_portable(q, packed, words)
-}
-
-#[inline(always)]
-fn nearest_hamming_portable(q: &[u64], packed: &[u64], words: usize) -> (usize, u32) {
-    let mut best = (0, u32::MAX);
-    if let ([a0, a1, a2, a3], 4) = (q, words) {
-        // ORB's 256 bits: four words, unrolled.
-        for (ci, c) in packed.chunks_exact(4).enumerate() {
-            let h = (a0 ^ c[0]).count_ones()
-                + (a1 ^ c[1]).count_ones()
-                + (a2 ^ c[2]).count_ones()
-                + (a3 ^ c[3]).count_ones();
-            if h < best.1 {
-                best = (ci, h);
-            }
-        }
-        return best;
-    }
-    for (ci, c) in packed.chunks_exact(words).enumerate() {
-        let h: u32 = q.iter().zip(c).map(|(a, b)| (a ^ b).count_ones()).sum();
-        if h < best.1 {
-            best = (ci, h);
-        }
-    }
-    best
-}
-
-/// Squared Euclidean distance between descriptor rows.
+/// Squared Euclidean distance between descriptor rows. Eight partial sums, so the
+/// compiler can keep them in vector registers (a single running sum must be added in
+/// order and is not vectorised): this is the manhole classifier's hot loop, every
+/// feature against every visual word.
 #[inline]
 pub fn dist2(a: &[f32], b: &[f32]) -> f32 {
-    a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum()
+    let (ca, ta) = a.as_chunks::<8>();
+    let (cb, tb) = b.as_chunks::<8>();
+    let mut acc = [0f32; 8];
+    for (x, y) in ca.iter().zip(cb) {
+        for k in 0..8 {
+            let d = x[k] - y[k];
+            acc[k] += d * d;
+        }
+    }
+    let tail: f32 = ta.iter().zip(tb).map(|(x, y)| (x - y) * (x - y)).sum();
+    acc.iter().sum::<f32>() + tail
 }
 
 /// Index and squared distance of the nearest centre (`centres` row-major, `dim` wide).
@@ -287,47 +216,28 @@ mod tests {
     use super::*;
     use rand::{Rng, SeedableRng};
 
-    /// The POPCNT loop, the unrolled 4-word loop and the plain loop agree with a
-    /// bit-by-bit count on random descriptors (ties keep the first centre).
+    /// The eight-lane distance equals the plain sum (to rounding) for every length,
+    /// including tails shorter than a lane group, and the search picks the nearest.
     #[test]
-    fn hamming_search_paths_agree() {
+    fn distance_and_search_agree_with_the_plain_sum() {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
-        for words in [4usize, 8] {
-            let centres: Vec<u64> = (0..words * 50).map(|_| rng.gen()).collect();
-            for _ in 0..200 {
-                let q: Vec<u64> = (0..words).map(|_| rng.gen()).collect();
-                let want = centres
-                    .chunks_exact(words)
-                    .enumerate()
-                    .map(|(i, c)| {
-                        let bits: u32 = (0..words * 64)
-                            .filter(|b| (q[b / 64] ^ c[b / 64]) >> (b % 64) & 1 == 1)
-                            .count() as u32;
-                        (i, bits)
-                    })
-                    .fold((0, u32::MAX), |best, x| if x.1 < best.1 { x } else { best });
-                assert_eq!(nearest_hamming(&q, &centres, words), want);
-                assert_eq!(nearest_hamming_portable(&q, &centres, words), want);
+        for dim in [1usize, 7, 8, 61, 64, 256] {
+            let centres: Vec<f32> = (0..dim * 40).map(|_| rng.gen::<f32>()).collect();
+            for _ in 0..50 {
+                let q: Vec<f32> = (0..dim).map(|_| rng.gen::<f32>()).collect();
+                let plain =
+                    |c: &[f32]| -> f32 { q.iter().zip(c).map(|(a, b)| (a - b) * (a - b)).sum() };
+                for c in centres.chunks_exact(dim) {
+                    let (d, p) = (dist2(&q, c), plain(c));
+                    assert!((d - p).abs() <= 1e-4 * p.max(1.0), "dim {dim}: {d} vs {p}");
+                }
+                let (i, d) = nearest(&q, &centres, dim);
+                let best = centres
+                    .chunks_exact(dim)
+                    .map(plain)
+                    .fold(f32::INFINITY, f32::min);
+                assert!((d - best).abs() <= 1e-4 * best.max(1.0), "picked {i}");
             }
         }
-    }
-
-    /// Centres of binary descriptors (means of {0, s} values, as k-means returns them,
-    /// a hair above s by rounding) are searched by Hamming distance, and agree with the
-    /// float metric on descriptors that are themselves centres.
-    #[test]
-    fn binary_centres_are_recognised_despite_rounding() {
-        let dim = 256;
-        let s = 1.0 / ((dim as f32) / 2.0).sqrt();
-        let mut data = vec![0f32; 2 * dim];
-        for (i, v) in data.iter_mut().enumerate() {
-            if (i * 7) % 3 == 0 {
-                *v = s * 1.000024;
-            }
-        }
-        let c = SearchCentres::new(2, dim, &data);
-        assert_eq!(c.words, 4, "binary vocabulary not recognised");
-        let floaty: Vec<f32> = (0..dim).map(|i| (i as f32 + 1.0) / dim as f32).collect();
-        assert_eq!(SearchCentres::new(1, dim, &floaty).words, 0);
     }
 }

@@ -32,6 +32,21 @@ pub enum Evidence {
     ChamberMouth,
 }
 
+impl Evidence {
+    /// How a person reads it ("by chamber mouth").
+    pub fn label(self) -> &'static str {
+        match self {
+            Evidence::Origin => "origin",
+            Evidence::Joint => "joint",
+            Evidence::Odometry => "odometry",
+            Evidence::Ring => "ring",
+            Evidence::Hold => "hold",
+            Evidence::Manhole => "manhole",
+            Evidence::ChamberMouth => "chamber mouth",
+        }
+    }
+}
+
 /// One line of the log. `type` is the tag; unknown types read back as [`Record::Other`].
 /// A joint ring in image pixels, as a pose line carries it.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]

@@ -280,7 +280,7 @@ fn draw_strip(app: &App, f: &mut Frame, area: Rect, theme: Theme) {
         let material = app.pipe.material.as_deref().unwrap_or("pipe");
         let ev = app
             .evidence
-            .map(|e| format!(" · by {}", format!("{e:?}").to_lowercase()))
+            .map(|e| format!(" · by {}", e.label()))
             .unwrap_or_default();
         Line::from(Span::styled(
             format!(
