@@ -3,6 +3,10 @@
 //! joint, joints too soon rejected and plainly missed ones inserted, smooth interpolation
 //! between joints (odometry, or the ring's f·R/r when there is none), L learned when the
 //! profile lacks it, and snapping to a manhole only when the estimate makes it plausible.
+//! Vision only, a manhole chamber's two pipe mouths are seen as rings like joints; they are
+//! used as fixes at the manhole's chainage ∓ `estimator.chamber_half_m` (this assumes the
+//! mouths are visible, as a pipe's end at the benching wall nearly always is; a chamber
+//! whose mouths show no ring is crossed on coasting and the manhole snap alone).
 //! It never touches a camera, a bus or a file: records come back for the caller to log.
 
 pub mod window;
