@@ -166,8 +166,14 @@ pub fn modbus_rtu(data: &[u8]) -> bool {
     let hw = hardware();
     let driver = sel % 3;
     let (slave, addrs) = match driver {
-        0 => (hw.hubs[0].slave, hub_addrs(&hw.hubs[0].registers)),
-        1 => (hw.press.slave, actuator_addrs(&hw.press.registers)),
+        0 => (
+            hw.hubs[0].slave,
+            HubDriver::poll_registers(&hw.hubs[0].registers).to_vec(),
+        ),
+        1 => (
+            hw.press.slave,
+            ActuatorDriver::poll_registers(&hw.press.registers).to_vec(),
+        ),
         _ => (
             hw.gimbal.slave,
             vec![hw.gimbal.reg_actual, hw.gimbal.reg_fault],
@@ -280,28 +286,6 @@ fn with_crc(mut frame: Vec<u8>) -> Vec<u8> {
     let crc = modbus_crc(&frame);
     frame.extend(crc.to_le_bytes());
     frame
-}
-
-fn hub_addrs(r: &pipescout::profile::hardware::HubRegisters) -> Vec<u16> {
-    vec![
-        r.actual_speed_left,
-        r.actual_speed_right,
-        r.fault_left,
-        r.fault_right,
-        r.encoder_left_hi,
-        r.encoder_left_hi + 1,
-        r.encoder_right_hi,
-        r.encoder_right_hi + 1,
-    ]
-}
-
-fn actuator_addrs(r: &pipescout::profile::hardware::ActuatorRegisters) -> Vec<u16> {
-    vec![
-        r.actual_position_hi,
-        r.actual_position_hi + 1,
-        r.fault,
-        r.current,
-    ]
 }
 
 /// The status word a list of decoded faults came from (named bits, plus the unknown bits

@@ -12,7 +12,8 @@ use tokio::sync::{mpsc, oneshot};
 use super::can::{CanBus, CanFrame};
 use super::rs485::{BusError, BusErrorKind, ModbusOp, Priority, Rs485Handle};
 use crate::profile::hardware::{
-    ActuatorConfig, CutterConfig, FaultBit, GimbalConfig, HubConfig, RollConfig,
+    ActuatorConfig, ActuatorRegisters, CutterConfig, FaultBit, GimbalConfig, HubConfig,
+    HubRegisters, RollConfig,
 };
 
 /// A fault decoded from a status word or frame.
@@ -249,9 +250,9 @@ impl HubDriver {
             .await
     }
 
-    pub async fn poll(&self) -> Result<HubState, BusError> {
-        let r = &self.cfg.registers;
-        let addrs = [
+    /// The registers [`HubDriver::poll`] reads.
+    pub fn poll_registers(r: &HubRegisters) -> [u16; 8] {
+        [
             r.actual_speed_left,
             r.actual_speed_right,
             r.fault_left,
@@ -260,7 +261,12 @@ impl HubDriver {
             r.encoder_left_hi + 1,
             r.encoder_right_hi,
             r.encoder_right_hi + 1,
-        ];
+        ]
+    }
+
+    pub async fn poll(&self) -> Result<HubState, BusError> {
+        let r = &self.cfg.registers;
+        let addrs = HubDriver::poll_registers(r);
         let set = read_set(&self.bus, &self.name, self.cfg.slave, &addrs).await?;
         let u = r.actual_speed_unit_rpm;
         let wheel = |speed: u16, fault: u16, hi: u16, sign: f64| WheelState {
@@ -360,14 +366,19 @@ impl ActuatorDriver {
         .await
     }
 
-    pub async fn poll(&self) -> Result<ActuatorState, BusError> {
-        let r = &self.cfg.registers;
-        let addrs = [
+    /// The registers [`ActuatorDriver::poll`] reads.
+    pub fn poll_registers(r: &ActuatorRegisters) -> [u16; 4] {
+        [
             r.actual_position_hi,
             r.actual_position_hi + 1,
             r.fault,
             r.current,
-        ];
+        ]
+    }
+
+    pub async fn poll(&self) -> Result<ActuatorState, BusError> {
+        let r = &self.cfg.registers;
+        let addrs = ActuatorDriver::poll_registers(r);
         let set = read_set(&self.bus, &self.name, self.cfg.slave, &addrs).await?;
         let counts = words_i32(
             word(&set, r.actual_position_hi),
