@@ -39,7 +39,7 @@ fn per_frame_ms<T>(frames: &[T], mut f: impl FnMut(&T) -> Result<()>) -> Result<
     Ok(t.elapsed().as_secs_f64() * 1000.0 / frames.len().max(1) as f64)
 }
 
-pub fn run(profile: &Profile, model: Option<&Model>, frames_per_size: usize) -> Result<String> {
+pub fn run(profile: &Profile, models: &[Model], frames_per_size: usize) -> Result<String> {
     opencv::core::set_num_threads(1)?;
     let mut report = String::new();
     let _ = writeln!(report, "one core (OpenCV threads = 1), {frames_per_size} synthetic frames per size, times per frame\n");
@@ -179,7 +179,7 @@ pub fn run(profile: &Profile, model: Option<&Model>, frames_per_size: usize) -> 
             Ok(())
         };
         whole(&mut report, "ring, no model", DetectorKind::Ring, None)?;
-        if let Some(m) = model {
+        for m in models {
             let mut pm = p.clone();
             pm.detection.features.extractor = m.extractor;
             let mut pipe = Pipeline::new(&pm, Some(m), DetectorKind::Ring)?;
@@ -195,13 +195,18 @@ pub fn run(profile: &Profile, model: Option<&Model>, frames_per_size: usize) -> 
                 })?;
                 Ok(())
             })?;
-            let _ = writeln!(report, "| {size} | **whole pipeline: ring + {} BoW/SVM manholes (default)** | {ms:.3} | **{:.0}** |", m.extractor.name(), 1000.0 / ms);
+            let default = if m.extractor == crate::profile::Extractor::Orb {
+                " (default)"
+            } else {
+                ""
+            };
+            let _ = writeln!(report, "| {size} | **whole pipeline: ring + {} BoW/SVM manholes{default}** | {ms:.3} | **{:.0}** |", m.extractor.name(), 1000.0 / ms);
             if m.manhole.is_some() {
                 let mut perceiver = Perceiver::new(&pm, Some(m), DetectorKind::Ring)?;
                 row(
                     &mut report,
                     &size,
-                    "perception incl. features + BoW/SVM",
+                    &format!("perception incl. {} features + BoW/SVM", m.extractor.name()),
                     per_frame_ms(&decoded, |d| Ok(perceiver.perceive(d).map(|_| ())?))?,
                 );
             }

@@ -99,9 +99,10 @@ enum Command {
     Bench {
         #[arg(long)]
         profile: Option<PathBuf>,
-        /// A trained model, to time the default pipeline with manhole recognition.
+        /// A trained model, to time the default pipeline with manhole recognition; again
+        /// for more (one per extractor: the whole pipeline is timed with each).
         #[arg(long)]
-        model: Option<PathBuf>,
+        model: Vec<PathBuf>,
         #[arg(long, default_value_t = 200)]
         frames: usize,
     },
@@ -380,13 +381,11 @@ fn run(cli: Cli) -> Result<ExitCode> {
             frames,
         } => {
             let profile = cmd::load_profile(profile.as_deref())?;
-            let model = model
-                .map(|m| pipescout::perception::model::Model::load(&m))
-                .transpose()?;
-            print!(
-                "{}",
-                pipescout::bench::run(&profile, model.as_ref(), frames)?
-            );
+            let models = model
+                .iter()
+                .map(|m| pipescout::perception::model::Model::load(m))
+                .collect::<Result<Vec<_>, _>>()?;
+            print!("{}", pipescout::bench::run(&profile, &models, frames)?);
             Ok(ExitCode::SUCCESS)
         }
         Command::DetectEval {
