@@ -40,6 +40,7 @@ seed() {
         printf '\x01\x03\x00\x10\x00\x02' >"$d/read"
         printf '\x01\x03\x04\x00\x0A\x01\x02\x01\x00\x02\x00\x04\x00' >"$d/answer" ;;
     modbus_rtu)
+        cp fuzz/seeds/modbus_rtu/* "$d"/
         # byte 0: driver (0 hub, 1 press, 2 gimbal) + 3 x shape (0 raw, 1 CRC added, 2 well-formed)
         local k
         for k in 0 1 2 3 4 5 6 7 8; do

@@ -80,3 +80,21 @@ fn modbus_rtu_answers_decode_and_reencode() {
     raw[6] ^= 0x04;
     assert!(!checks::modbus_rtu(&raw), "a corrupted answer was accepted");
 }
+
+/// modbus_rtu crash-2b3404b8e9a5082b5af3c151aa59177a4142eb30: the press actuator asked for 4
+/// registers and got a well-framed answer (good CRC) carrying 1. tokio-modbus's
+/// `read_holding_registers` checks the count with a `debug_assert_eq!`, so with debug
+/// assertions on (fuzz and debug builds) the bus task panicked and the bus died; in release
+/// the assertion is compiled out and our own count check refused the answer. Fixed in
+/// `hw::rs485`: reads go through `Client::call` and the count is checked by us only. The
+/// input is also a seed of the fuzz target (fuzz/seeds/modbus_rtu/), so CI's fuzz run,
+/// built with debug assertions, replays it.
+#[test]
+fn modbus_rtu_answer_with_fewer_words_than_asked_fails_the_poll() {
+    let input = std::fs::read(
+        "fuzz/seeds/modbus_rtu/crash-2b3404b8e9a5082b5af3c151aa59177a4142eb30",
+    )
+    .unwrap();
+    assert_eq!(input, [58, 3, 3, 2, 0, 0]);
+    assert!(!checks::modbus_rtu(&input), "a 1-word answer to a 4-word read was taken");
+}
