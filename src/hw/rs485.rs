@@ -14,9 +14,9 @@ use std::time::{Duration, Instant};
 
 use tokio::io::{AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt, ReadBuf};
 use tokio::sync::{mpsc, oneshot};
-use tokio_modbus::client::{Reader, Writer};
+use tokio_modbus::client::Client;
 use tokio_modbus::prelude::SlaveContext;
-use tokio_modbus::Slave;
+use tokio_modbus::{Request, Response, Slave};
 
 /// Anything the bus can talk over: a serial port, a pty end, an in-memory duplex.
 pub trait ByteStream: AsyncRead + AsyncWrite + Send + Unpin + 'static {}
@@ -368,32 +368,30 @@ impl Scheduler {
             return Err(TryError::Link("not connected".into()));
         };
         ctx.set_slave(Slave(t.slave));
+        // Through `Client::call`, not tokio-modbus's `Reader`/`Writer` helpers: those check
+        // the answer (word count, echoed address and value) with `debug_assert!` only, which
+        // panics the bus task in debug builds and lets a wrong answer through in release
+        // (found by fuzzing: docs/reliability.md). Every answer is checked here instead.
         let fut = async {
             match &t.op {
-                ModbusOp::Read { addr, count } => ctx.read_holding_registers(*addr, *count).await,
-                ModbusOp::WriteOne { addr, value } => ctx
-                    .write_single_register(*addr, *value)
+                ModbusOp::Read { addr, count } => {
+                    ctx.call(Request::ReadHoldingRegisters(*addr, *count)).await
+                }
+                ModbusOp::WriteOne { addr, value } => {
+                    ctx.call(Request::WriteSingleRegister(*addr, *value)).await
+                }
+                ModbusOp::WriteMany { addr, values } => {
+                    ctx.call(Request::WriteMultipleRegisters(
+                        *addr,
+                        std::borrow::Cow::Borrowed(values),
+                    ))
                     .await
-                    .map(|r| r.map(|()| Vec::new())),
-                ModbusOp::WriteMany { addr, values } => ctx
-                    .write_multiple_registers(*addr, values)
-                    .await
-                    .map(|r| r.map(|()| Vec::new())),
+                }
             }
         };
         match tokio::time::timeout(timeout, fut).await {
             Err(_) => Err(TryError::Timeout),
-            Ok(Ok(Ok(v))) => {
-                if let ModbusOp::Read { count, .. } = t.op {
-                    if v.len() != count as usize {
-                        return Err(TryError::Bad(format!(
-                            "{} words instead of {count}",
-                            v.len()
-                        )));
-                    }
-                }
-                Ok(v)
-            }
+            Ok(Ok(Ok(r))) => check_answer(&t.op, r).map_err(TryError::Bad),
             Ok(Ok(Err(exc))) => Err(TryError::Exception(format!("{exc:?}"))),
             Ok(Err(tokio_modbus::Error::Protocol(p))) => Err(TryError::Bad(p.to_string())),
             Ok(Err(tokio_modbus::Error::Transport(e))) => {
@@ -404,6 +402,40 @@ impl Scheduler {
                 }
             }
         }
+    }
+}
+
+/// The words of a read, or nothing for a write, when the answer is the one `op` asked for:
+/// as many words as asked; a write's echo naming the same address and value (or count).
+fn check_answer(op: &ModbusOp, answer: Response) -> Result<Vec<u16>, String> {
+    match (op, answer) {
+        (ModbusOp::Read { count, .. }, Response::ReadHoldingRegisters(words)) => {
+            if words.len() == *count as usize {
+                Ok(words)
+            } else {
+                Err(format!("{} words instead of {count}", words.len()))
+            }
+        }
+        (ModbusOp::WriteOne { addr, value }, Response::WriteSingleRegister(a, v)) => {
+            if (a, v) == (*addr, *value) {
+                Ok(Vec::new())
+            } else {
+                Err(format!(
+                    "write echoed register {a} = {v}, not {addr} = {value}"
+                ))
+            }
+        }
+        (ModbusOp::WriteMany { addr, values }, Response::WriteMultipleRegisters(a, n)) => {
+            if (a, n as usize) == (*addr, values.len()) {
+                Ok(Vec::new())
+            } else {
+                Err(format!(
+                    "write echoed {n} registers from {a}, not {} from {addr}",
+                    values.len()
+                ))
+            }
+        }
+        (_, other) => Err(format!("answer to another function: {other:?}")),
     }
 }
 
@@ -545,5 +577,40 @@ impl AsyncWrite for LinkTransport {
     }
     fn poll_shutdown(self: Pin<&mut Self>, _cx: &mut Context<'_>) -> Poll<std::io::Result<()>> {
         Poll::Ready(Ok(()))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn answers_are_checked_against_what_was_asked() {
+        let read = ModbusOp::Read { addr: 16, count: 4 };
+        assert_eq!(
+            check_answer(&read, Response::ReadHoldingRegisters(vec![1, 2, 3, 4])),
+            Ok(vec![1, 2, 3, 4])
+        );
+        assert_eq!(
+            check_answer(&read, Response::ReadHoldingRegisters(vec![0])),
+            Err("1 words instead of 4".into())
+        );
+        let one = ModbusOp::WriteOne { addr: 5, value: 9 };
+        assert_eq!(
+            check_answer(&one, Response::WriteSingleRegister(5, 9)),
+            Ok(vec![])
+        );
+        assert!(check_answer(&one, Response::WriteSingleRegister(5, 8)).is_err());
+        assert!(check_answer(&one, Response::WriteSingleRegister(6, 9)).is_err());
+        let many = ModbusOp::WriteMany {
+            addr: 7,
+            values: vec![1, 2],
+        };
+        assert_eq!(
+            check_answer(&many, Response::WriteMultipleRegisters(7, 2)),
+            Ok(vec![])
+        );
+        assert!(check_answer(&many, Response::WriteMultipleRegisters(7, 1)).is_err());
+        assert!(check_answer(&read, Response::WriteSingleRegister(16, 4)).is_err());
     }
 }
