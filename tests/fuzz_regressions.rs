@@ -91,10 +91,12 @@ fn modbus_rtu_answers_decode_and_reencode() {
 /// built with debug assertions, replays it.
 #[test]
 fn modbus_rtu_answer_with_fewer_words_than_asked_fails_the_poll() {
-    let input = std::fs::read(
-        "fuzz/seeds/modbus_rtu/crash-2b3404b8e9a5082b5af3c151aa59177a4142eb30",
-    )
-    .unwrap();
+    let input =
+        std::fs::read("fuzz/seeds/modbus_rtu/crash-2b3404b8e9a5082b5af3c151aa59177a4142eb30")
+            .unwrap();
     assert_eq!(input, [58, 3, 3, 2, 0, 0]);
-    assert!(!checks::modbus_rtu(&input), "a 1-word answer to a 4-word read was taken");
+    assert!(
+        !checks::modbus_rtu(&input),
+        "a 1-word answer to a 4-word read was taken"
+    );
 }
