@@ -721,26 +721,22 @@ impl RollDriver {
     }
 
     pub async fn stop(&self) -> Result<(), CanDeviceError> {
-        let f = rmd_simple_frame(self.cmd_id(), RMD_STOP);
-        self.bus
-            .call(
-                Priority::Urgent,
-                &self.name,
-                f,
-                Some((self.reply_id(), RMD_STOP)),
-            )
-            .await
-            .map(|_| ())
+        self.urgent_command(RMD_STOP).await
     }
 
     pub async fn off(&self) -> Result<(), CanDeviceError> {
-        let f = rmd_simple_frame(self.cmd_id(), RMD_MOTOR_OFF);
+        self.urgent_command(RMD_MOTOR_OFF).await
+    }
+
+    /// A one-byte command sent ahead of normal traffic, answered by the same command byte.
+    async fn urgent_command(&self, cmd: u8) -> Result<(), CanDeviceError> {
+        let f = rmd_simple_frame(self.cmd_id(), cmd);
         self.bus
             .call(
                 Priority::Urgent,
                 &self.name,
                 f,
-                Some((self.reply_id(), RMD_MOTOR_OFF)),
+                Some((self.reply_id(), cmd)),
             )
             .await
             .map(|_| ())
