@@ -210,6 +210,11 @@ impl Estimator {
                     Some((mh, true)) if mh == self.seg => None,
                     other => other,
                 };
+                // At the start chamber, that mouth is the ring the start token stands for:
+                // the first ring after the chamber leaves view may be joint 1.
+                if self.count == 0 && self.seg_joints == 0 {
+                    self.mouth_rings = 0;
+                }
                 records.push(Record::JointRejected {
                     frame: ob.frame,
                     t_s: ob.t_s,

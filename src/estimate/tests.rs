@@ -274,3 +274,59 @@ fn vision_only_mouths_seen_while_the_manhole_is_in_view_are_not_expected_again()
     let (x, e) = last.unwrap();
     assert!((x - e).abs() < 1.0, "at {x:.2} the estimate is {e:.2}");
 }
+
+/// Vision only, starting in MH1's chamber of a small pipe (its downstream mouth first seen
+/// beyond the counting band, so a ring is expected before joint 1). The robot pauses in the
+/// chamber, and the mouth's ring crosses the band while the chamber is still recognised:
+/// that ring was the mouth, so the first ring after the chamber is joint 1, not a mouth.
+#[test]
+fn vision_only_start_mouth_seen_while_in_the_chamber_is_not_expected_again() {
+    let path =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("profiles/pipe3-150mm-30m.toml");
+    let p = Profile::load(&path).unwrap();
+    let l = p.pipe.joint_spacing_m.unwrap();
+    let half = p.estimator.chamber_half_m;
+    let mut d = Drive::new(&p);
+    let bf = d.band_far;
+    assert!(
+        half > bf && half < 0.5 * l,
+        "the set-up needs the mouth beyond the band"
+    );
+    let mut recs = Vec::new();
+    let mut x: f64 = 0.0;
+    let mut last = None;
+    let mut frame = 0u64;
+    while x < 5.0 {
+        let near = |target: f64| (target - x).abs() < 0.011;
+        // Ring in view: the mouth until the camera is past it, then the next joint.
+        let ring_at = if x < half {
+            half
+        } else {
+            (x / l).floor() * l + l
+        };
+        let edge = near(half - bf) || (1..4).any(|k| near(k as f64 * l - bf));
+        let ob = Observation {
+            frame,
+            t_s: frame as f64 * 0.1,
+            joint_edge: edge,
+            joint_flag: ring_at - x <= bf,
+            ring_distance_m: Some(ring_at - x),
+            ring_in_band: ring_at - x <= bf,
+            manhole_edge: frame == 0,
+            manhole_flag: x < half + 0.1,
+            ..Observation::default()
+        };
+        let (e, r) = d.est.update(&ob);
+        recs.extend(r);
+        last = Some((x, e.chainage_m));
+        frame += 1;
+        // A 3 s pause in the chamber, then 2 cm a frame.
+        if !(20..50).contains(&frame) {
+            x += 0.02;
+        }
+    }
+    let got: Vec<f64> = joints_in(&recs).iter().map(|j| j.0).collect();
+    assert_eq!(got, vec![l, 2.0 * l, 3.0 * l], "{recs:?}");
+    let (x, e) = last.unwrap();
+    assert!((x - e).abs() < 0.5 * l, "at {x:.2} the estimate is {e:.2}");
+}
