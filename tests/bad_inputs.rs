@@ -23,7 +23,6 @@ struct Case {
     path: PathBuf,
     ok: bool,
     fragments: Vec<String>,
-    pending: Vec<String>,
 }
 
 impl Case {
@@ -50,8 +49,8 @@ fn cases() -> Vec<Case> {
         }
         let cols: Vec<&str> = line.split('\t').collect();
         assert!(
-            (3..=5).contains(&cols.len()),
-            "{}:{}: expected 3 to 5 tab-separated columns, found {}",
+            (3..=4).contains(&cols.len()),
+            "{}:{}: expected 3 or 4 tab-separated columns, found {}",
             table.display(),
             i + 1,
             cols.len()
@@ -77,7 +76,6 @@ fn cases() -> Vec<Case> {
             path,
             ok: outcome == "ok",
             fragments: split_fragments(cols.get(3).copied().unwrap_or("")),
-            pending: split_fragments(cols.get(4).copied().unwrap_or("")),
         });
     }
     out
@@ -347,26 +345,4 @@ fn runs_with_unreadable_frames_survey_to_the_end_logging_the_skips() {
             assert!(reason.contains(&name), "reason {reason:?} lacks {name}");
         }
     }
-}
-
-#[test]
-fn pending_messages_name_the_key() {
-    let mut problems = Vec::new();
-    for case in cases().iter().filter(|c| !c.pending.is_empty()) {
-        if case.kind == "profile" {
-            let out = check_profile(case);
-            problems.extend(failures_of(case, &out, &case.pending));
-        } else {
-            let msg = match pipescout::source::RunDirSource::open(&case.path) {
-                Ok(_) => "opened".to_string(),
-                Err(e) => e.to_string(),
-            };
-            for f in &case.pending {
-                if !msg.contains(&case.expand(f)) {
-                    problems.push(format!("expected.tsv:{}: lacks {f:?}: {msg}", case.line));
-                }
-            }
-        }
-    }
-    assert!(problems.is_empty(), "\n{}", problems.join("\n"));
 }
