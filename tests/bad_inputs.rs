@@ -3,17 +3,15 @@
 //! never with a panic. The cases and their expected messages are in
 //! `tests/bad_inputs/expected.tsv` (described in `tests/bad_inputs/README.md`).
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-const BIN: &str = env!("CARGO_BIN_EXE_pipescout");
+use common::{demo_profile, BIN};
 
 fn cases_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/bad_inputs")
-}
-
-fn demo_profile() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("profiles/demo.toml")
 }
 
 #[derive(Debug)]

@@ -2,6 +2,8 @@
 //! machine is noise); run with
 //! `cargo test --release --test hw_measure -- --ignored --nocapture --test-threads 1`.
 
+mod common;
+
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
@@ -21,17 +23,14 @@ fn stats(name: &str, mut v: Vec<f64>) {
     );
 }
 
+/// Measurements poll every 2 ms so that the waits add little to what they time.
 async fn heartbeat_until(
     robot: &Robot,
     what: &str,
     pred: impl Fn(&pipescout::hw::RobotState) -> bool,
 ) {
-    let t = Instant::now();
-    while !pred(&robot.state().borrow()) {
-        robot.send(OperatorCommand::Heartbeat);
-        assert!(t.elapsed() < Duration::from_secs(10), "timed out: {what}");
-        tokio::time::sleep(Duration::from_millis(2)).await;
-    }
+    let (timeout, poll) = (Duration::from_secs(10), Duration::from_millis(2));
+    common::heartbeat_until(robot, what, timeout, poll, pred).await
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

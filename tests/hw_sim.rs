@@ -1,6 +1,8 @@
 //! End-to-end tests of the hardware stack on the simulated robot: real drivers, real Modbus
 //! RTU and SLCAN bytes over pty pairs, simulated devices with injected faults.
 
+mod common;
+
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
@@ -41,20 +43,7 @@ impl Rig {
 
     /// Wait (feeding the operator heartbeat) until the state satisfies `pred`.
     async fn wait_for(&self, what: &str, timeout: Duration, pred: impl Fn(&RobotState) -> bool) {
-        let t = Instant::now();
-        loop {
-            self.robot.send(OperatorCommand::Heartbeat);
-            if pred(&self.robot.state().borrow()) {
-                return;
-            }
-            if t.elapsed() > timeout {
-                panic!(
-                    "timed out waiting for {what}; state: {:#?}",
-                    self.robot.state().borrow()
-                );
-            }
-            tokio::time::sleep(Duration::from_millis(10)).await;
-        }
+        common::heartbeat_until(&self.robot, what, timeout, Duration::from_millis(10), pred).await
     }
 
     async fn ready(&self) {

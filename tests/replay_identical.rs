@@ -2,14 +2,12 @@
 //! byte for byte apart from the header's `started_at`, and a survey's `--record` copy of what
 //! it received surveys to that log again. The logs also pass the shared contract checker.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-const BIN: &str = env!("CARGO_BIN_EXE_pipescout");
-
-fn demo_profile() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("profiles/demo.toml")
-}
+use common::{demo_profile, BIN};
 
 /// 8 m of the demo pipe at 5 frames a second (joints, the start chamber, a defect),
 /// rendered once per test process into the target's scratch directory and shared.
@@ -28,25 +26,7 @@ fn rendered_run() -> &'static Path {
         }
         let out = scratch.join(format!("replay_identical-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&out);
-        let res = Command::new(BIN)
-            .args([
-                "synth",
-                "--max-length",
-                "8",
-                "--seed",
-                "11",
-                "--fps",
-                "5",
-                "--out",
-            ])
-            .arg(&out)
-            .output()
-            .unwrap();
-        assert!(
-            res.status.success(),
-            "synth: {}",
-            String::from_utf8_lossy(&res.stderr)
-        );
+        common::synth_short_run(&out, 11);
         out
     })
 }

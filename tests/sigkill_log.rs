@@ -10,12 +10,14 @@
 //! survey of it takes a couple of seconds, or every kill would fall within its first second.
 //! Linux only (`/proc`), like the robot.
 
+mod common;
+
 use rand::{Rng, SeedableRng};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-const BIN: &str = env!("CARGO_BIN_EXE_pipescout");
+use common::{demo_profile, BIN};
 
 /// Kills per run of the test.
 const KILLS: usize = 25;
@@ -24,37 +26,11 @@ const KILL_THREADS: usize = 3;
 /// The loss a kill may cause, in seconds of processing.
 const MAX_LOSS_S: f64 = 1.0;
 
-fn demo_profile() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("profiles/demo.toml")
-}
-
 /// How long an uninterrupted survey of the stretched run should take (see
 /// [`stretched_run`]): long enough that most kills come more than a second in, short enough
 /// to kill it 25 times; and the least it may take for the test to mean anything.
 const FULL_SURVEY_S: f64 = 2.0;
 const MIN_FULL_SURVEY_S: f64 = 1.5;
-
-fn synth(out: &Path) {
-    let res = Command::new(BIN)
-        .args([
-            "synth",
-            "--max-length",
-            "8",
-            "--seed",
-            "5",
-            "--fps",
-            "5",
-            "--out",
-        ])
-        .arg(out)
-        .output()
-        .unwrap();
-    assert!(
-        res.status.success(),
-        "synth: {}",
-        String::from_utf8_lossy(&res.stderr)
-    );
-}
 
 /// The rendered run with every frame repeated `repeat` times (hard links; times and
 /// odometry interpolated), as a camera at `repeat` times the frame rate would see it. The
@@ -318,7 +294,7 @@ fn read_rchar(pid: u32) -> Option<u64> {
 fn log_survives_sigkill_at_random_moments() {
     let tmp = tempfile::tempdir().unwrap();
     let rendered = tmp.path().join("rendered");
-    synth(&rendered);
+    common::synth_short_run(&rendered, 5);
     let startup = startup_bytes(tmp.path());
     // Stretch the run until an uninterrupted survey of it takes about FULL_SURVEY_S here.
     let quick = full_survey(&rendered, &tmp.path().join("rendered.jsonl"), startup);

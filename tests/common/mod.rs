@@ -1,0 +1,59 @@
+//! Helpers shared by the integration tests: the binary and demo profile, a short rendered
+//! run, and waiting on the robot while keeping its operator heartbeat alive. Each test crate
+//! uses only some of them.
+#![allow(dead_code)]
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+use pipescout::hw::{OperatorCommand, Robot, RobotState};
+
+pub const BIN: &str = env!("CARGO_BIN_EXE_pipescout");
+
+pub fn demo_profile() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("profiles/demo.toml")
+}
+
+/// Render 8 m of the demo pipe at 5 frames a second into `out` (joints, the start
+/// chamber, a defect): a run short enough to survey many times in one test.
+pub fn synth_short_run(out: &Path, seed: u32) {
+    let res = Command::new(BIN)
+        .args(["synth", "--max-length", "8", "--fps", "5", "--seed"])
+        .arg(seed.to_string())
+        .arg("--out")
+        .arg(out)
+        .output()
+        .unwrap();
+    assert!(
+        res.status.success(),
+        "synth: {}",
+        String::from_utf8_lossy(&res.stderr)
+    );
+}
+
+/// Wait until the robot's state satisfies `pred`, sending the operator heartbeat every
+/// `poll` (without it the safety gate stops the motors); panics with the state after
+/// `timeout`.
+pub async fn heartbeat_until(
+    robot: &Robot,
+    what: &str,
+    timeout: Duration,
+    poll: Duration,
+    pred: impl Fn(&RobotState) -> bool,
+) {
+    let t = Instant::now();
+    loop {
+        robot.send(OperatorCommand::Heartbeat);
+        if pred(&robot.state().borrow()) {
+            return;
+        }
+        if t.elapsed() > timeout {
+            panic!(
+                "timed out waiting for {what}; state: {:#?}",
+                robot.state().borrow()
+            );
+        }
+        tokio::time::sleep(poll).await;
+    }
+}
