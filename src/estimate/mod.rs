@@ -203,7 +203,7 @@ impl Estimator {
 
         let mut joint_placed = false;
         if ob.joint_edge && evidence != Evidence::Manhole {
-            if ob.manhole_flag {
+            if ob.manhole_flag && self.ring_at_a_mouth(ob, l, odo_x) {
                 // A ring while the chamber is in view is one of its mouths: near, then far.
                 self.chamber = match self.chamber {
                     Some((mh, false)) if mh == self.seg => Some((mh, true)),
@@ -301,6 +301,19 @@ impl Estimator {
         (est, records)
     }
 
+    /// Is the ring in view near one of a chamber's pipe mouths (within L/2 of a manhole's
+    /// chainage ∓ `estimator.chamber_half_m`)? A chamber may be recognised metres before it,
+    /// and a ring seen then, well short of its mouth, is a joint.
+    fn ring_at_a_mouth(&self, ob: &Observation, l: Option<f64>, odo_x: Option<f64>) -> bool {
+        let Some(l) = l else { return true };
+        let half = self.profile.estimator.chamber_half_m;
+        let seen = odo_x.unwrap_or(self.x) + ob.ring_distance_m.unwrap_or(self.band_far_m);
+        self.mh
+            .chainage
+            .iter()
+            .any(|c| (seen - (c - half)).abs().min((seen - (c + half)).abs()) <= 0.5 * l)
+    }
+
     /// The joint after `k` more joints from the current count, rolling over into the next
     /// segment past a manhole: (segment, joints counted in it, chainage).
     fn joint_ahead(&self, k: u32, l: f64) -> Option<(usize, u32, f64)> {
@@ -366,6 +379,9 @@ impl Estimator {
                             }
                         }
                         let Some((k, c)) = pick else {
+                            if self.joint_ahead(1, l).is_none() {
+                                return Err("a joint here would pass the last manhole".into());
+                            }
                             return Err(format!(
                                 "a joint here would put the camera at {:.2} m, odometry says {xo:.2} m",
                                 self.joint_ahead(1, l).map_or(f64::NAN, |c| c.2 - delta)
@@ -613,29 +629,61 @@ impl Estimator {
                     .abs()
                     .total_cmp(&(self.mh.chainage[b] - self.x).abs())
             })?;
-        let target = self.mh.chainage[idx] - lead;
+        let at = self.mh.chainage[idx];
+        // A chamber is recognised anywhere from `lead_max_m` before it (a large, lit pipe
+        // shows it early) until the camera reaches it. An estimate inside that window
+        // stands: the joints placed it better than a recognition can. One outside it (the
+        // count or odometry wrong) is put where recognitions typically come, `lead_m`.
+        let lead_max = self.profile.detection.manhole.lead_max_m;
+        let stands = self.x >= at - lead_max && self.x <= at;
+        let target = if stands { self.x } else { at - lead };
         let correction = target - self.x;
         self.x = target;
         self.last_manhole = Some(idx);
-        self.seg = idx.min(self.mh.chainage.len().saturating_sub(2));
+        // Recognised early, with a joint of the segment still to come before the chamber:
+        // the count goes on as it is, and the chamber is entered at its near mouth or at
+        // the segment's end.
+        let joint_to_come = self.spacing().is_some_and(|l| {
+            let next = self.seg_start_m + (self.seg_joints + 1) as f64 * l;
+            self.seg + 1 == idx && next < at - 0.3 && next - self.band_far_m > self.x
+        });
+        if stands && joint_to_come {
+            return Some(self.manhole_record(ob, idx, target, correction));
+        }
+        let last = self.mh.chainage.len().saturating_sub(1);
+        self.seg = idx.min(last.saturating_sub(1));
         self.seg_start_m = self.mh.chainage[self.seg];
-        self.seg_joints = 0;
+        // At the last manhole the survey's pipe ends: the final segment's joints are all
+        // behind (none may be counted past it), not about to start again from its upstream end.
+        self.seg_joints = match self.spacing() {
+            Some(l) if idx == last && idx > 0 => {
+                ((at - 0.3 - self.seg_start_m) / l).floor().max(0.0) as u32
+            }
+            _ => 0,
+        };
         // Crossing this chamber: its near mouth is behind if that ring was already taken.
         let near_seen = self.chamber.is_some_and(|c| c == (self.seg, true));
-        self.chamber = Some((self.seg, near_seen));
+        self.chamber = (idx != last || idx == 0).then_some((self.seg, near_seen));
         if let Some(o) = ob.odometry_m {
             self.anchor = Some((target, o));
-            self.last_joint_odo = Some(o);
+            // The manhole stands for a joint at its chainage (the next lies L beyond it):
+            // odometry's count of travel since a joint starts where that one would have
+            // been seen entering the band (ahead of the camera, if it is not there yet).
+            let since = target - (at - self.band_far_m);
+            self.last_joint_odo = Some(o - since / self.scale);
         }
         self.last_joint_cam = Some((ob.t_s, target));
+        Some(self.manhole_record(ob, idx, target, correction))
+    }
 
-        Some(Record::Manhole {
+    fn manhole_record(&self, ob: &Observation, idx: usize, at_m: f64, correction: f64) -> Record {
+        Record::Manhole {
             frame: ob.frame,
             t_s: ob.t_s,
             id: self.mh.ids[idx].clone(),
-            chainage_m: round3(target),
+            chainage_m: round3(at_m),
             correction_m: Some(round3(correction)),
-        })
+        }
     }
 }
 

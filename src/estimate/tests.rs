@@ -128,25 +128,70 @@ fn plainly_missed_joint_is_inserted_from_odometry() {
 #[test]
 fn snaps_to_manhole_only_when_plausible() {
     let p = demo();
+    let lead = p.detection.manhole.lead_m;
     let mut d = Drive::new(&p);
     d.step(0.0, Some(0.0), false, false);
-    // At 8 m no manhole is within the 6 m tolerance: no snap.
+    // At 8 m no manhole is within the tolerance: no snap.
     let (e, r) = d.step(8.0, Some(8.0), false, true);
     assert!(
         r.iter().all(|r| !matches!(r, Record::Manhole { .. })),
         "{r:?}"
     );
     assert!((e.chainage_m - 8.0).abs() < 1e-9);
-    // At 18.6 m, MH2 (20 m) is plausible: snap to its recognition point.
+    // At 18.6 m, MH2 (20 m) is plausible and the estimate lies in the window where its
+    // chamber can be recognised: the segment changes, the estimate stands.
     let (e, r) = d.step(18.6, Some(18.6), false, true);
     let m = r.iter().find_map(|r| match r {
-        Record::Manhole { id, chainage_m, .. } => Some((id.clone(), *chainage_m)),
+        Record::Manhole {
+            id, correction_m, ..
+        } => Some((id.clone(), *correction_m)),
         _ => None,
     });
-    assert_eq!(m.as_ref().map(|m| m.0.as_str()), Some("MH2"));
-    assert!((e.chainage_m - (20.0 - p.detection.manhole.lead_m)).abs() < 1e-9);
+    assert_eq!(m, Some(("MH2".to_string(), Some(0.0))));
+    assert!((e.chainage_m - 18.6).abs() < 1e-9);
     assert_eq!(e.upstream, "MH2");
     assert_eq!(e.downstream, "MH3");
+    // Odometry over-reading puts the camera past MH2 before it is recognised: snapped back
+    // to where recognitions come.
+    let mut d = Drive::new(&p);
+    d.step(0.0, Some(0.0), false, false);
+    let (e, r) = d.step(19.0, Some(20.9), false, true);
+    assert!(r
+        .iter()
+        .any(|r| matches!(r, Record::Manhole { id, .. } if id == "MH2")));
+    assert!((e.chainage_m - (20.0 - lead)).abs() < 1e-9, "{e:?}");
+}
+
+/// Vision only, the survey ends at the last manhole (MH3, 40 m), recognised 2.5 m early:
+/// the estimate stays, and a ring seen after it (the chamber's mouth) is not taken for the final
+/// segment's first joint (which would put the camera back 18 m).
+#[test]
+fn the_last_manhole_ends_the_count() {
+    let p = demo();
+    let mut d = Drive::new(&p);
+    let mut x: f64 = 0.0;
+    let mut recs = Vec::new();
+    let mut worst: f64 = 0.0;
+    while x < 40.0 {
+        let joint = (1..20).any(|k| k != 10 && (2.0 * k as f64 - d.band_far - x).abs() < 0.015);
+        let mouth = [19.45, 20.55, 39.45]
+            .iter()
+            .any(|m| (m - d.band_far - x).abs() < 0.015);
+        let recognised = (x - 19.0).abs() < 0.015 || (x - 37.5).abs() < 0.015;
+        let (e, r) = d.step(x, None, joint || mouth, recognised);
+        recs.extend(r);
+        if x > 37.5 {
+            worst = worst.max((e.chainage_m - x).abs());
+        }
+        x += 0.03;
+    }
+    assert!(recs
+        .iter()
+        .any(|r| matches!(r, Record::Manhole { id, .. } if id == "MH3")));
+    let got: Vec<f64> = joints_in(&recs).iter().map(|j| j.0).collect();
+    assert_eq!(got.last(), Some(&38.0), "{got:?}");
+    // No fix follows the last joint: the estimate coasts to where the next ring would be.
+    assert!(worst < 0.5 * 2.0, "worst error after MH3 {worst:.2} m");
 }
 
 #[test]
@@ -329,4 +374,52 @@ fn vision_only_start_mouth_seen_while_in_the_chamber_is_not_expected_again() {
     assert_eq!(got, vec![l, 2.0 * l, 3.0 * l], "{recs:?}");
     let (x, e) = last.unwrap();
     assert!((x - e).abs() < 0.5 * l, "at {x:.2} the estimate is {e:.2}");
+}
+
+/// With odometry, the last chamber (MH3, 40 m) shows from 5 m away and is recognised 3 m
+/// early: the joints at 36 and 38 m, seen while it is in view but far short of its mouth,
+/// are still counted where they are, and nothing after them.
+#[test]
+fn joints_seen_while_a_far_chamber_is_in_view_are_counted() {
+    let p = demo();
+    let mut d = Drive::new(&p);
+    let bf = d.band_far;
+    let mut recs = Vec::new();
+    let mut x: f64 = 0.0;
+    while x < 40.0 {
+        let near = |target: f64| (target - x).abs() < 0.015;
+        let joint = (1..20).any(|k| k != 10 && near(2.0 * k as f64 - bf));
+        let mouth = [19.45, 20.55, 39.45].iter().any(|m| near(m - bf));
+        let in_view = (18.6..20.6).contains(&x) || x > 34.9;
+        let ob = Observation {
+            frame: d.frame,
+            t_s: d.frame as f64 * 0.1,
+            odometry_m: Some(x),
+            joint_edge: joint || mouth,
+            joint_flag: joint || mouth,
+            ring_distance_m: (joint || mouth).then_some(bf),
+            ring_in_band: joint || mouth,
+            manhole_edge: near(18.7) || near(37.0),
+            manhole_flag: in_view,
+        };
+        d.frame += 1;
+        recs.extend(d.est.update(&ob).1);
+        x += 0.03;
+    }
+    let got = joints_in(&recs);
+    let tail: Vec<(f64, &str)> = got
+        .iter()
+        .rev()
+        .take(3)
+        .rev()
+        .map(|(c, h)| (*c, h.as_str()))
+        .collect();
+    assert_eq!(
+        tail,
+        vec![(34.0, "detected"), (36.0, "detected"), (38.0, "detected")],
+        "{recs:?}"
+    );
+    assert!(recs
+        .iter()
+        .any(|r| matches!(r, Record::Manhole { id, correction_m: Some(c), .. } if id == "MH3" && c.abs() < 0.05)));
 }

@@ -304,8 +304,12 @@ pub struct ManholeParams {
     pub snap_tolerance_m: f64,
     /// SVM soft-margin C.
     pub svm_c: f64,
-    /// How far before a manhole's chainage the camera is when its chamber is recognised.
+    /// How far before a manhole's chainage the camera typically is when its chamber is
+    /// recognised.
     pub lead_m: f64,
+    /// The furthest before a manhole's chainage that its chamber may be recognised. An
+    /// estimate this close to the manhole is kept at the recognition, not snapped.
+    pub lead_max_m: f64,
     /// Classify every n-th frame (the score carries over between).
     pub every_n_frames: u32,
 }
@@ -319,6 +323,7 @@ impl Default for ManholeParams {
             snap_tolerance_m: 2.5,
             svm_c: 1.0,
             lead_m: 0.7,
+            lead_max_m: 3.5,
             every_n_frames: 1,
         }
     }
@@ -691,6 +696,19 @@ impl Profile {
         );
         finite_positive("detection.manhole.svm_c", m.svm_c, &mut e);
         in_range("detection.manhole.lead_m", m.lead_m, 0.0, 5.0, &mut e);
+        in_range(
+            "detection.manhole.lead_max_m",
+            m.lead_max_m,
+            0.0,
+            20.0,
+            &mut e,
+        );
+        if m.lead_max_m < m.lead_m {
+            e.push(invalid(
+                "detection.manhole.lead_max_m",
+                "detection.manhole.lead_max_m must be at least detection.manhole.lead_m",
+            ));
+        }
         if m.every_n_frames == 0 || m.every_n_frames > m.n_w {
             e.push(invalid(
                 "detection.manhole.every_n_frames",
