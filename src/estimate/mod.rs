@@ -402,9 +402,22 @@ impl Estimator {
                         c
                     }
                     None => {
-                        let c = self.joint_ahead(1, l).ok_or_else(|| {
-                            "a joint here would pass the last manhole".to_string()
-                        })?;
+                        let Some(c) = self.joint_ahead(1, l) else {
+                            // Past the survey's last joint: the ring may be the last
+                            // chamber's near mouth, a fix like any other mouth.
+                            let last = self.mh.chainage.len() - 1;
+                            let mouth =
+                                self.mh.chainage[last] - self.profile.estimator.chamber_half_m;
+                            if self.chamber != Some((last, true))
+                                && (self.x + delta - mouth).abs() <= 0.5 * l
+                            {
+                                let end = (last, 0, f64::INFINITY);
+                                if let Some(m) = self.chamber_mouth(ob, end, delta, l) {
+                                    return Ok(Placed::Mouth(m));
+                                }
+                            }
+                            return Err("a joint here would pass the last manhole".into());
+                        };
                         if let Some(m) = self.chamber_mouth(ob, c, delta, l) {
                             return Ok(Placed::Mouth(m));
                         }
@@ -553,7 +566,10 @@ impl Estimator {
                 return None;
             }
         }
-        if near {
+        if near && mh + 1 == self.mh.chainage.len() {
+            // The last chamber: no segment follows, and its mouth is taken once.
+            self.chamber = Some((mh, true));
+        } else if near {
             // Into the chamber: the next segment starts here, whether or not the manhole
             // is recognised (its snap, if it comes, confirms this).
             self.seg = mh.min(self.mh.chainage.len().saturating_sub(2));
@@ -588,9 +604,16 @@ impl Estimator {
         let l = l?;
         let j_n = self.seg_start_m + self.seg_joints as f64 * l;
         let j_next = j_n + l;
+        let half = self.profile.estimator.chamber_half_m;
+        let last = self.mh.chainage.len() - 1;
+        if self.chamber == Some((last, true)) {
+            // In the last chamber: no ring ahead to follow, coast to its far side at most.
+            let v = self.speed_m_s?;
+            let end = self.mh.chainage[last] + half;
+            return Some(((self.x + v * dt).min(end.max(self.x)), Evidence::Hold));
+        }
         let cap = j_next - self.band_far_m;
         // Crossing a chamber, the ring ahead is its next mouth, not the first joint.
-        let half = self.profile.estimator.chamber_half_m;
         let ring_ahead = match self.chamber {
             Some((mh, near_seen)) if mh == self.seg && self.seg_joints == 0 => {
                 self.mh.chainage[mh] + if near_seen { half } else { -half }

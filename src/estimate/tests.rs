@@ -190,8 +190,12 @@ fn the_last_manhole_ends_the_count() {
         .any(|r| matches!(r, Record::Manhole { id, .. } if id == "MH3")));
     let got: Vec<f64> = joints_in(&recs).iter().map(|j| j.0).collect();
     assert_eq!(got.last(), Some(&38.0), "{got:?}");
-    // No fix follows the last joint: the estimate coasts to where the next ring would be.
-    assert!(worst < 0.5 * 2.0, "worst error after MH3 {worst:.2} m");
+    // The chamber's mouth is the last fix: from it the estimate coasts at the last speed.
+    assert!(worst < 0.3, "worst error after MH3 {worst:.2} m");
+    assert!(recs
+        .iter()
+        .any(|r| matches!(r, Record::JointRejected { reason, .. }
+        if reason.contains("near side of MH3"))));
 }
 
 #[test]
