@@ -14,6 +14,9 @@ pub mod window;
 use crate::profile::Profile;
 use crate::surveylog::{Evidence, Record};
 
+/// A ring in the band this much further away than the last edge's ring came is another.
+const RING_MOVED_ON: f64 = 1.05;
+
 /// A ring event taken: a joint counted (with any inserted before it), or a chamber's
 /// pipe mouth used as a fix.
 enum Placed {
@@ -82,6 +85,11 @@ pub struct Estimator {
     /// Vision only: the chamber being crossed (manhole index) and whether its near-side
     /// mouth was seen; until the segment's first joint, a ring may be one of its mouths.
     chamber: Option<(usize, bool)>,
+    /// Vision only: the ring of the last joint edge, as the nearest it has been seen in the
+    /// band and whether it has been seen again since its edge, until a ring further away
+    /// shows in the band (`None`): a stopped robot's ring flickering at the band's edge
+    /// raises edges that are not new joints.
+    last_ring: Option<(f64, bool)>,
     /// Distance ahead at which a ring enters the counting band (f·R / r_lo).
     band_far_m: f64,
     band_near_m: f64,
@@ -118,6 +126,7 @@ impl Estimator {
             last_manhole: None,
             mouth_rings: 0,
             chamber: None,
+            last_ring: None,
             band_far_m: profile.camera.fy * r / (band[0] * half_h),
             band_near_m: profile.camera.fy * r / (band[1] * half_h),
         }
@@ -201,9 +210,26 @@ impl Estimator {
             }
         }
 
+        // Vision only, a new ring enters the band further away than the last one was last
+        // seen; an edge with no such ring since the last is that ring again.
+        let same_ring = match (ob.odometry_m, self.last_ring, ob.ring_distance_m) {
+            (None, Some((n, true)), Some(d)) => (d <= RING_MOVED_ON * n).then_some((d, n)),
+            _ => None,
+        };
         let mut joint_placed = false;
-        if ob.joint_edge && evidence != Evidence::Manhole {
-            if ob.manhole_flag && self.ring_at_a_mouth(ob, l, odo_x) {
+        if let (true, Some((d, n))) = (ob.joint_edge, same_ring) {
+            records.push(Record::JointRejected {
+                frame: ob.frame,
+                t_s: ob.t_s,
+                reason: format!(
+                    "the ring taken last, again: {d:.2} m ahead, no further than it came after it was taken ({n:.2} m)"
+                ),
+            });
+        } else if ob.joint_edge && evidence != Evidence::Manhole {
+            let crossing = self
+                .chamber
+                .is_some_and(|(mh, _)| mh == self.seg && self.seg_joints == 0);
+            if ob.manhole_flag && (crossing || self.ring_at_a_mouth(ob, l, odo_x)) {
                 // A ring while the chamber is in view is one of its mouths: near, then far.
                 self.chamber = match self.chamber {
                     Some((mh, false)) if mh == self.seg => Some((mh, true)),
@@ -281,6 +307,18 @@ impl Estimator {
                     }
                 }
             }
+        }
+        match (ob.ring_in_band, ob.ring_distance_m) {
+            (true, Some(d)) if ob.joint_edge && same_ring.is_none() => {
+                self.last_ring = Some((d, false));
+            }
+            (true, Some(d)) => {
+                self.last_ring = self
+                    .last_ring
+                    .filter(|(n, _)| d <= RING_MOVED_ON * n)
+                    .map(|(n, _)| (n.min(d), true));
+            }
+            _ => {}
         }
         let up = self.mh.ids.get(self.seg).cloned().unwrap_or_default();
         let down = self
@@ -612,7 +650,6 @@ impl Estimator {
             let end = self.mh.chainage[last] + half;
             return Some(((self.x + v * dt).min(end.max(self.x)), Evidence::Hold));
         }
-        let cap = j_next - self.band_far_m;
         // Crossing a chamber, the ring ahead is its next mouth, not the first joint.
         let ring_ahead = match self.chamber {
             Some((mh, near_seen)) if mh == self.seg && self.seg_joints == 0 => {
@@ -620,6 +657,9 @@ impl Estimator {
             }
             _ => j_next,
         };
+        // Coasting never passes the point where the next ring would be in the band: a robot
+        // that stopped unseen must not be carried past a ring it has yet to reach.
+        let cap = ring_ahead - self.band_far_m;
         if self.profile.estimator.ring_interpolation {
             if let Some(d) = ob.ring_distance_m {
                 let target = if ob.ring_in_band && ob.joint_flag {
