@@ -427,3 +427,92 @@ fn joints_seen_while_a_far_chamber_is_in_view_are_counted() {
         .iter()
         .any(|r| matches!(r, Record::Manhole { id, correction_m: Some(c), .. } if id == "MH3" && c.abs() < 0.05)));
 }
+
+/// Vision only, 3 cm a frame, stopping where `stops` says (frame ranges); rings are seen
+/// as perception sees them: in the band from `band_far` down to `band_near` ahead, and an
+/// edge when one enters it (plus the edges in `extra_edges`, frame numbers), and beyond
+/// the band only if `far_seen`. Returns the records and the worst error.
+fn drive_vision(
+    p: &Profile,
+    end: f64,
+    rings: &[f64],
+    stops: &[std::ops::Range<u64>],
+    extra_edges: &[u64],
+    far_seen: bool,
+    in_view: impl Fn(f64) -> bool,
+) -> (Vec<Record>, f64) {
+    let mut d = Drive::new(p);
+    let (bf, bn) = (d.band_far, d.est.band_near_m);
+    let (mut x, mut frame, mut worst) = (0.0f64, 0u64, 0.0f64);
+    let mut recs = Vec::new();
+    let mut last_in_band: Option<f64> = None;
+    while x < end {
+        let ahead = rings.iter().map(|r| r - x).find(|d| *d >= bn);
+        let in_band = ahead.filter(|d| *d <= bf);
+        let entered = in_band.is_some_and(|d| last_in_band.is_none_or(|l| d > l + 0.05));
+        last_in_band = in_band;
+        let ob = Observation {
+            frame,
+            t_s: frame as f64 * 0.1,
+            joint_edge: entered || extra_edges.contains(&frame),
+            joint_flag: in_band.is_some(),
+            ring_distance_m: ahead.filter(|d| *d < if far_seen { 2.0 * bf } else { bf }),
+            ring_in_band: in_band.is_some(),
+            manhole_edge: false,
+            manhole_flag: in_view(x),
+            ..Observation::default()
+        };
+        let (e, r) = d.est.update(&ob);
+        recs.extend(r);
+        worst = worst.max((e.chainage_m - x).abs());
+        frame += 1;
+        if !stops.iter().any(|s| s.contains(&frame)) {
+            x += 0.03;
+        }
+    }
+    (recs, worst)
+}
+
+/// The robot stops for 5 s with joint 3's ring just inside the band, and the ring's edge is
+/// raised a second time (the detector flickered): one joint, not two.
+#[test]
+fn vision_only_a_ring_raised_twice_while_stopped_is_one_joint() {
+    let p = demo();
+    let bf = Drive::new(&p).band_far;
+    let joints: Vec<f64> = (1..9).map(|k| 2.0 * k as f64).collect();
+    // Joint 3 (6 m) enters the band at x = 6 - bf: frame of that, then stop right after.
+    let enter = ((6.0 - bf) / 0.03).ceil() as u64;
+    let stop = enter + 1..enter + 51;
+    let (recs, worst) = drive_vision(&p, 12.0, &joints, &[stop], &[enter + 30], true, |_| false);
+    let got: Vec<f64> = joints_in(&recs).iter().map(|j| j.0).collect();
+    assert_eq!(got, vec![2.0, 4.0, 6.0, 8.0, 10.0, 12.0], "{recs:?}");
+    assert!(recs
+        .iter()
+        .any(|r| matches!(r, Record::JointRejected { reason, .. }
+        if reason.contains("the ring taken last, again"))));
+    assert!(worst < 1.0, "worst error {worst:.2} m");
+}
+
+/// The robot stops for 20 s just after MH2's near mouth (MH2 at 20 m, not recognised): the
+/// estimate may not coast past the far mouth, so the far mouth's ring is taken as the mouth
+/// and the joint after it as joint 22 m.
+#[test]
+fn vision_only_a_stop_in_a_chamber_does_not_carry_the_estimate_past_its_far_mouth() {
+    let p = demo();
+    let half = p.estimator.chamber_half_m;
+    let mut rings: Vec<f64> = (1..14)
+        .map(|k| 2.0 * k as f64)
+        .filter(|j| *j != 20.0)
+        .collect();
+    rings.extend([20.0 - half, 20.0 + half]);
+    rings.sort_by(f64::total_cmp);
+    // Between the near mouth leaving the band and the far one entering it: no ring seen.
+    let stop_at = (19.2 / 0.03) as u64;
+    // Nothing is seen beyond the band in the chamber: only coasting moves the estimate.
+    let stop = stop_at..stop_at + 200;
+    let (recs, _) = drive_vision(&p, 25.0, &rings, &[stop], &[], false, |_| false);
+    let got: Vec<f64> = joints_in(&recs).iter().map(|j| j.0).collect();
+    assert_eq!(got.last(), Some(&24.0), "{got:?}");
+    assert!(got.contains(&22.0), "{got:?}");
+    assert!(!got.contains(&26.0), "{got:?}");
+}
