@@ -3,7 +3,10 @@
 # three looks (concrete, clay, brick: never a test pipe, never plastic), test on the three
 # pipes modelled on Evans et al. (600/300/150 mm), with odometry and vision only, with the
 # ring detector (ours), the paper's keypoint detector (KAZE) and Hough circles.
-#   scripts/experiment.sh OUT_DIR      (about 40 min on 2 cores, most of it rendering and KAZE)
+# Then a held-out set: the same pipes with seeds never looked at while the estimator was
+# developed (pipe 3 twice), ring detector only.
+#   scripts/experiment.sh OUT_DIR      (about 50 min on 2 cores, most of it rendering and KAZE)
+# Renders already in OUT_DIR are reused: use a fresh OUT_DIR after changing the renderer.
 set -euo pipefail
 out=${1:-/tmp/pipescout-experiment}
 bin=${PIPESCOUT:-target/release/pipescout}
@@ -20,6 +23,12 @@ synth profiles/pipe2-300mm-50m.toml "$out/pipe2" --seed 31
 synth profiles/pipe3-150mm-30m.toml "$out/pipe3" --seed 41
 synth profiles/pipe1-600mm-90m.toml "$out/pipe1-vo" --seed 22 --odometry none
 synth profiles/pipe2-300mm-50m.toml "$out/pipe2-vo" --seed 32 --odometry none
+# Held out.
+synth profiles/pipe3-150mm-30m.toml "$out/pipe3-s42" --seed 42
+synth profiles/pipe3-150mm-30m.toml "$out/pipe3-s43" --seed 43
+synth profiles/pipe2-300mm-50m.toml "$out/pipe2-vo-s34" --seed 34 --odometry none
+synth profiles/pipe1-600mm-90m.toml "$out/pipe1-vo-s24" --seed 24 --odometry none
+synth profiles/pipe2-300mm-50m.toml "$out/pipe2-s35" --seed 35
 train_runs=(--run "$out/train-concrete" --run "$out/train-clay" --run "$out/train-brick")
 [ -f "$out/model-orb.json" ] || "$bin" train --profile profiles/demo.toml "${train_runs[@]}" --out "$out/model-orb.json" 2>"$out/train-orb.log"
 # The paper's detector with KAZE features (closest to its SURF).
@@ -39,6 +48,12 @@ for p in pipe1:profiles/pipe1-600mm-90m.toml pipe2:profiles/pipe2-300mm-50m.toml
   run "$n-ring" "$f" "$out/$n" ring "$out/model-orb.json"
   [ -d "$out/$n-vo" ] && run "$n-vo-ring" "$f" "$out/$n-vo" ring "$out/model-orb.json"
   run "$n-hough" "$f" "$out/$n" hough "$out/model-orb.json"
+done
+for p in pipe3-s42:profiles/pipe3-150mm-30m.toml pipe3-s43:profiles/pipe3-150mm-30m.toml \
+         pipe2-vo-s34:profiles/pipe2-300mm-50m.toml pipe1-vo-s24:profiles/pipe1-600mm-90m.toml \
+         pipe2-s35:profiles/pipe2-300mm-50m.toml; do
+  n=${p%%:*}; f=${p#*:}
+  run "$n-ring" "$f" "$out/$n" ring "$out/model-orb.json"
 done
 # The paper's detector with KAZE runs at about 5 frames/s: on pipes 2 and 3 only (the paper's
 # Table 1 used pipe 2).

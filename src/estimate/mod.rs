@@ -2,7 +2,9 @@
 //! a chainage, as Evans et al. (X = X₀ + N·L) and then better: odometry re-scaled at every
 //! joint, joints too soon rejected and plainly missed ones inserted, smooth interpolation
 //! between joints (odometry, or the ring's f·R/r when there is none), L learned when the
-//! profile lacks it, and snapping to a manhole only when the estimate makes it plausible.
+//! profile lacks it, and snapping to a manhole only when the estimate makes it plausible
+//! (and then only an estimate outside the stretch before it where its chamber can be
+//! recognised: the joints place the robot better than a recognition can).
 //! Vision only, a manhole chamber's two pipe mouths are seen as rings like joints; they are
 //! used as fixes at the manhole's chainage ∓ `estimator.chamber_half_m` (this assumes the
 //! mouths are visible, as a pipe's end at the benching wall nearly always is; a chamber
