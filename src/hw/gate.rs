@@ -460,7 +460,13 @@ impl SafetyGate {
         let wheel_in_out = out
             .iter()
             .any(|c| matches!(c, DeviceCommand::Wheels { .. }));
-        if next != self.wheel_out || (!wheel_in_out && self.wheel_target != (0.0, 0.0)) {
+        if wheel_in_out {
+            // A halt's stop is queued: it goes out as it is, and the ramp to whatever was
+            // commanded since starts from standstill at the next tick. Ramping now would
+            // replace the stop with a step from the old speed (a reversal, even).
+            return out;
+        }
+        if next != self.wheel_out || self.wheel_target != (0.0, 0.0) {
             self.wheel_out = next;
             out.retain(|c| !matches!(c, DeviceCommand::Wheels { .. }));
             out.push(DeviceCommand::Wheels {
@@ -499,6 +505,42 @@ mod tests {
             right_rpm: 0.0,
         });
         assert!(matches!(v, Verdict::Refused(r) if r.contains("outside")));
+    }
+
+    /// Found by tests/hw_gate_props.rs: driving back at -14 rpm, a halt, then forward. The
+    /// halt's stop used to be replaced, in the same tick, by a ramp step to +15 rpm.
+    #[test]
+    fn a_halt_sends_its_stop_and_the_next_drive_ramps_from_standstill() {
+        let mut g = gate();
+        g.tick(0.0);
+        let drive = |l: f64| OperatorCommand::Drive {
+            left_rpm: l,
+            right_rpm: 0.0,
+        };
+        assert!(g.check(&drive(-27.0)).is_accepted());
+        g.tick(0.07);
+        assert!(g.wheel_output().0 < -13.0);
+        g.halt("test");
+        assert!(g.check(&drive(15.0)).is_accepted());
+        let stop = DeviceCommand::Wheels {
+            left_rpm: 0.0,
+            right_rpm: 0.0,
+        };
+        let out = g.tick(0.17);
+        assert!(out.contains(&stop), "{out:?}");
+        assert!(
+            !out.iter()
+                .any(|c| matches!(c, DeviceCommand::Wheels { left_rpm, .. } if *left_rpm != 0.0)),
+            "{out:?}"
+        );
+        // 200 rpm/s × 0.05 s from standstill.
+        let out = g.tick(0.22);
+        assert!(
+            out.iter()
+                .any(|c| matches!(c, DeviceCommand::Wheels { left_rpm, .. }
+            if (*left_rpm - 10.0).abs() < 1e-9)),
+            "{out:?}"
+        );
     }
 
     #[test]
