@@ -19,6 +19,9 @@ use crate::surveylog::{Evidence, Record};
 /// A ring in the band this much further away than the last edge's ring came is another.
 const RING_MOVED_ON: f64 = 1.05;
 
+/// A joint is laid at least this far short of a manhole; one nearer is the chamber itself.
+const JOINT_CLEAR_OF_MANHOLE_M: f64 = 0.3;
+
 /// A ring event taken: a joint counted (with any inserted before it), or a chamber's
 /// pipe mouth used as a fix.
 enum Placed {
@@ -276,7 +279,7 @@ impl Estimator {
                 let next_j = self.seg_start_m + (self.seg_joints + 1) as f64 * l;
                 if travelled > self.profile.estimator.missed_joint_frac * l
                     && !ob.joint_flag
-                    && next_j < self.downstream_m() - 0.3
+                    && next_j < self.downstream_m() - JOINT_CLEAR_OF_MANHOLE_M
                 {
                     self.seg_joints += 1;
                     self.count += 1;
@@ -369,7 +372,7 @@ impl Estimator {
                 .get(seg + 1)
                 .copied()
                 .unwrap_or(f64::INFINITY);
-            if j > down - 0.3 {
+            if j > down - JOINT_CLEAR_OF_MANHOLE_M {
                 // Past the segment's last joint: through the chamber into the next segment.
                 if seg + 2 >= self.mh.chainage.len() {
                     return None;
@@ -419,12 +422,12 @@ impl Estimator {
                             }
                         }
                         let Some((k, c)) = pick else {
-                            if self.joint_ahead(1, l).is_none() {
+                            let Some(next) = self.joint_ahead(1, l) else {
                                 return Err("a joint here would pass the last manhole".into());
-                            }
+                            };
                             return Err(format!(
                                 "a joint here would put the camera at {:.2} m, odometry says {xo:.2} m",
-                                self.joint_ahead(1, l).map_or(f64::NAN, |c| c.2 - delta)
+                                next.2 - delta
                             ));
                         };
                         if k == 2 {
@@ -709,8 +712,10 @@ impl Estimator {
         // the count goes on as it is, and the chamber is entered at its near mouth or at
         // the segment's end.
         let joint_to_come = self.spacing().is_some_and(|l| {
-            let next = self.seg_start_m + (self.seg_joints + 1) as f64 * l;
-            self.seg + 1 == idx && next < at - 0.3 && next - self.band_far_m > self.x
+            self.seg + 1 == idx
+                && self
+                    .joint_ahead(1, l)
+                    .is_some_and(|(seg, _, j)| seg == self.seg && j - self.band_far_m > self.x)
         });
         if stands && joint_to_come {
             return Some(self.manhole_record(ob, idx, target, correction));
@@ -722,7 +727,9 @@ impl Estimator {
         // behind (none may be counted past it), not about to start again from its upstream end.
         self.seg_joints = match self.spacing() {
             Some(l) if idx == last && idx > 0 => {
-                ((at - 0.3 - self.seg_start_m) / l).floor().max(0.0) as u32
+                ((at - JOINT_CLEAR_OF_MANHOLE_M - self.seg_start_m) / l)
+                    .floor()
+                    .max(0.0) as u32
             }
             _ => 0,
         };

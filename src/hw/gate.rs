@@ -468,7 +468,6 @@ impl SafetyGate {
         }
         if next != self.wheel_out || self.wheel_target != (0.0, 0.0) {
             self.wheel_out = next;
-            out.retain(|c| !matches!(c, DeviceCommand::Wheels { .. }));
             out.push(DeviceCommand::Wheels {
                 left_rpm: next.0,
                 right_rpm: next.1,
