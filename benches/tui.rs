@@ -64,6 +64,8 @@ fn state(screen: Screen) -> App {
         from_upstream_m: None,
         odometry_m: None,
         ring: None,
+        sigma_m: None,
+        seen: None,
     }));
     a.handle(AppEvent::Robot(RobotView::at_rest()));
     // The simulated camera 6.1 m into the demo pipe, as the console would show it.

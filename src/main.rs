@@ -171,6 +171,19 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Re-estimate a finished survey with all its evidence (smoothing: each chainage uses
+    /// what was seen after it too) and write the result as a new log.
+    Relocalize {
+        /// The survey log (JSON Lines) to relocalize.
+        #[arg(long)]
+        log: PathBuf,
+        /// The new log to write (never overwritten).
+        #[arg(long)]
+        out: PathBuf,
+        /// Profile the survey used (default: the embedded demo).
+        #[arg(long)]
+        profile: Option<PathBuf>,
+    },
     /// Print one JSON line per image: joint, circle, features kept, manhole score.
     Inspect {
         /// Pipe profile (TOML).
@@ -504,6 +517,18 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 }
             }
             sc::run_sim_hw_with(&profile, &opts)?;
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Relocalize { log, out, profile } => {
+            let profile = pipescout::commands::load_profile(profile.as_deref())?;
+            let r = pipescout::commands::relocalize::relocalize(&profile, &log, &out)?;
+            println!(
+                "{}: {} poses smoothed, moved {:.3} m on average, at most {:.3} m",
+                out.display(),
+                r.frames,
+                r.mean_shift_m,
+                r.max_shift_m
+            );
             Ok(ExitCode::SUCCESS)
         }
         Command::Eval {

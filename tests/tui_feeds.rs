@@ -129,6 +129,8 @@ fn pose(t: f64) -> Record {
         from_upstream_m: None,
         odometry_m: None,
         ring: None,
+        sigma_m: None,
+        seen: None,
     }
 }
 

@@ -47,6 +47,8 @@ fn pose(a: &mut App, frame: u64, t_s: f64, chainage_m: f64, ev: Evidence) {
         from_upstream_m: None,
         odometry_m: None,
         ring: None,
+        sigma_m: None,
+        seen: None,
     }));
 }
 
@@ -193,6 +195,7 @@ fn a_manhole_correction_is_announced_and_logged_in_events() {
         id: "MH2".into(),
         chainage_m: 20.0,
         correction_m: Some(-0.42),
+        how: Some("recognised".into()),
     }));
     pose(&mut a, 690, 69.0, 20.0, Evidence::Manhole);
     let b = render(&a, 80, 24);

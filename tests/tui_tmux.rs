@@ -153,7 +153,11 @@ fn demo_drives_stops_on_space_shows_help_and_quits_cleanly() {
     let c = robot_from_upstream_m(&s.screen()).expect("robot position");
     std::thread::sleep(Duration::from_millis(1000));
     let d = robot_from_upstream_m(&s.screen()).expect("robot position");
-    assert_eq!(c, d, "the robot stays put after the e-stop");
+    // The position shown is the estimate: evidence still arriving may move it by a hair.
+    assert!(
+        (c - d).abs() <= 0.015,
+        "the robot stays put after the e-stop ({c} → {d})"
+    );
     // Driving is refused while latched, and says why.
     s.keys(&["Up"]);
     s.wait_for("e-stop is engaged", Duration::from_secs(2));

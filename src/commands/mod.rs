@@ -4,6 +4,7 @@
 pub mod demo;
 pub mod inspect;
 pub mod profile_check;
+pub mod relocalize;
 pub mod replay_headless;
 pub mod survey;
 

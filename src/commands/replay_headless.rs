@@ -187,6 +187,8 @@ mod tests {
             from_upstream_m: None,
             odometry_m: None,
             ring: None,
+            sigma_m: None,
+            seen: None,
         };
         assert!(describe(&pose).is_none());
         let j = Record::Joint {

@@ -95,6 +95,13 @@ pub struct Segment {
     pub material: Option<String>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub flow: Option<FlowDirection>,
+    /// Distance from the upstream manhole to the segment's first joint, m, when known
+    /// (the rocker pipe next to the chamber wall sets it); else the survey estimates it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub first_joint_m: Option<f64>,
+    /// Every joint's chainage, from an earlier survey of the segment.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub joints_m: Option<Vec<f64>>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -349,35 +356,73 @@ impl Default for HoughParams {
     }
 }
 
-/// How joints, odometry and manholes are fused into a chainage.
+/// The localization model (src/estimate): a particle filter over the pipe's landmarks.
+/// Each figure is a physical spread or rate, not a threshold tuned to one pipe.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct EstimatorParams {
-    /// A joint event sooner than this fraction of L after the last one (by odometry) is rejected.
-    pub min_joint_gap_frac: f64,
-    /// With odometry, a joint is inserted when this many L pass with no joint seen.
-    pub missed_joint_frac: f64,
-    /// Use the joint ring's image radius to interpolate between joints when there is no odometry.
-    pub ring_interpolation: bool,
-    /// A joint is accepted when the camera position it implies agrees with odometry
-    /// within this fraction of L.
-    pub joint_agreement_frac: f64,
-    /// Top speed of the robot: bounds how far it can have gone between fixes (vision only).
+    /// Hypotheses the filter keeps.
+    pub particles: u32,
+    /// Top speed of the robot, m/s (vision only: bounds the speed hypotheses).
     pub max_speed_m_s: f64,
+    /// How fast a steady speed wanders, m/s per √s.
+    pub speed_change_m_s: f64,
+    /// How often, per second, the robot changes to a new cruise speed (vision only).
+    pub speed_jump_rate: f64,
+    /// How often, per second, a moving robot stops; how often a stopped one goes on.
+    pub stop_rate: f64,
+    pub restart_rate: f64,
+    /// Odometry noise as a fraction of each increment.
+    pub odometry_noise_frac: f64,
+    /// Spread of the odometry's scale error at the start (a fraction: 0.05 = 5 %).
+    pub odometry_scale_sd: f64,
+    /// Chance per frame that the wheels slip (the robot moves less than they turn).
+    pub slip_prob: f64,
     /// Half the length of a manhole chamber along the pipe (m): the pipe's mouths, which a
-    /// camera sees as rings, lie this far either side of the manhole's chainage. A typical
-    /// 1.2 m chamber; set it from the manhole survey where chambers differ.
+    /// camera sees as rings, lie about this far either side of the manhole's chainage.
     pub chamber_half_m: f64,
+    /// How much chambers differ from that, m.
+    pub chamber_half_sd_m: f64,
+    /// Chance that a chamber's pipe mouth shows as a ring.
+    pub mouth_visible_prob: f64,
+    /// Error of a ring's image radius, px (its range f·R/r follows).
+    pub ring_radius_sd_px: f64,
+    /// How far joints lie from their nominal spacing (laying error), m.
+    pub laying_sd_m: f64,
+    /// Rings per frame that are no landmark (laterals, stains, partial rings).
+    pub ring_clutter: f64,
+    /// Chance that the detector misses a joint altogether (faint, under water, debris).
+    pub joint_miss_prob: f64,
+    /// Weight of one frame's ring range: consecutive frames see the same ring, so their
+    /// evidence is not independent (1 would treat it as if it were).
+    pub ring_weight: f64,
+    /// Rate at which the manhole classifier fires away from any chamber.
+    pub manhole_false_rate: f64,
+    /// Seed of the filter's random numbers: the same run gives the same log.
+    pub seed: u64,
 }
 impl Default for EstimatorParams {
     fn default() -> Self {
         EstimatorParams {
-            min_joint_gap_frac: 0.5,
-            missed_joint_frac: 1.6,
-            ring_interpolation: true,
-            joint_agreement_frac: 0.45,
+            particles: 1000,
             max_speed_m_s: 0.6,
+            speed_change_m_s: 0.03,
+            speed_jump_rate: 0.05,
+            stop_rate: 0.1,
+            restart_rate: 0.5,
+            odometry_noise_frac: 0.03,
+            odometry_scale_sd: 0.05,
+            slip_prob: 0.02,
             chamber_half_m: 0.6,
+            chamber_half_sd_m: 0.2,
+            mouth_visible_prob: 0.6,
+            ring_radius_sd_px: 2.0,
+            laying_sd_m: 0.03,
+            ring_clutter: 0.1,
+            joint_miss_prob: 0.2,
+            ring_weight: 0.2,
+            manhole_false_rate: 0.05,
+            seed: 1,
         }
     }
 }
@@ -444,6 +489,29 @@ fn finite_positive(key: &str, v: f64, errs: &mut Vec<Invalid>) {
             format!("{key} must be greater than 0, found {v}"),
         ));
     }
+}
+
+/// A segment's known joints: the first joint inside the segment, a joint list in order
+/// and between its manholes.
+fn segment_joint_errors(key: &str, s: &Segment, length: f64, lo: f64, hi: f64) -> Vec<Invalid> {
+    let mut e = Vec::new();
+    if let Some(f) = s.first_joint_m {
+        in_range(&format!("{key}.first_joint_m"), f, 0.0, length, &mut e);
+    }
+    if let Some(list) = &s.joints_m {
+        let ordered = list.windows(2).all(|w| w[0] < w[1]);
+        let inside = list.iter().all(|z| z.is_finite() && *z > lo && *z < hi);
+        if !ordered || !inside {
+            e.push(invalid(
+                format!("{key}.joints_m"),
+                format!(
+                    "{key}.joints_m must be increasing chainages between {lo} and {hi} m \
+                     (the segment's manholes)"
+                ),
+            ));
+        }
+    }
+    e
 }
 
 fn in_range(key: &str, v: f64, lo: f64, hi: f64, errs: &mut Vec<Invalid>) {
@@ -566,6 +634,10 @@ impl Profile {
             }
             if let Some(d) = s.diameter_mm {
                 in_range(&format!("{key}.diameter_mm"), d, 50.0, 5000.0, &mut e);
+            }
+            if let (Some(a), Some(b)) = (from, to) {
+                let (lo, hi) = (self.manholes[a].chainage_m, self.manholes[b].chainage_m);
+                e.extend(segment_joint_errors(&key, s, hi - lo, lo, hi));
             }
         }
         let c = &self.camera;
@@ -720,25 +792,93 @@ impl Profile {
         finite_positive("detection.hough.param2", h.param2, &mut e);
         in_range("detection.hough.dp", h.dp, 1.0, 4.0, &mut e);
         let est = &self.estimator;
+        if !(16..=20_000).contains(&est.particles) {
+            e.push(invalid(
+                "estimator.particles",
+                format!(
+                    "estimator.particles must be 16..=20000, found {}",
+                    est.particles
+                ),
+            ));
+        }
         in_range(
-            "estimator.min_joint_gap_frac",
-            est.min_joint_gap_frac,
+            "estimator.max_speed_m_s",
+            est.max_speed_m_s,
+            0.01,
+            5.0,
+            &mut e,
+        );
+        in_range(
+            "estimator.speed_change_m_s",
+            est.speed_change_m_s,
+            0.0,
+            5.0,
+            &mut e,
+        );
+        in_range(
+            "estimator.odometry_noise_frac",
+            est.odometry_noise_frac,
             0.0,
             1.0,
             &mut e,
         );
         in_range(
-            "estimator.missed_joint_frac",
-            est.missed_joint_frac,
-            1.05,
-            10.0,
+            "estimator.odometry_scale_sd",
+            est.odometry_scale_sd,
+            0.0,
+            0.5,
             &mut e,
         );
+        in_range("estimator.slip_prob", est.slip_prob, 0.0, 0.5, &mut e);
         in_range(
             "estimator.chamber_half_m",
             est.chamber_half_m,
             0.0,
             5.0,
+            &mut e,
+        );
+        in_range(
+            "estimator.chamber_half_sd_m",
+            est.chamber_half_sd_m,
+            0.01,
+            2.0,
+            &mut e,
+        );
+        in_range(
+            "estimator.mouth_visible_prob",
+            est.mouth_visible_prob,
+            0.0,
+            1.0,
+            &mut e,
+        );
+        in_range(
+            "estimator.ring_radius_sd_px",
+            est.ring_radius_sd_px,
+            0.1,
+            50.0,
+            &mut e,
+        );
+        in_range("estimator.laying_sd_m", est.laying_sd_m, 0.001, 1.0, &mut e);
+        in_range(
+            "estimator.ring_clutter",
+            est.ring_clutter,
+            0.0001,
+            10.0,
+            &mut e,
+        );
+        in_range(
+            "estimator.joint_miss_prob",
+            est.joint_miss_prob,
+            0.001,
+            1.0,
+            &mut e,
+        );
+        in_range("estimator.ring_weight", est.ring_weight, 0.001, 1.0, &mut e);
+        in_range(
+            "estimator.manhole_false_rate",
+            est.manhole_false_rate,
+            0.0001,
+            1.0,
             &mut e,
         );
         if let Some(s) = &self.synth {

@@ -30,6 +30,41 @@ pub struct FrameOutput {
     pub records: Vec<Record>,
 }
 
+/// The pose line's record of what the estimator was told.
+pub fn seen_of(ob: &Observation, manhole_score: Option<f64>) -> crate::surveylog::Seen {
+    crate::surveylog::Seen {
+        ring_m: ob.ring_distance_m,
+        in_band: ob.ring_in_band,
+        joint_flag: ob.joint_flag,
+        joint_edge: ob.joint_edge,
+        manhole_flag: ob.manhole_flag,
+        manhole_edge: ob.manhole_edge,
+        manhole_fall: ob.manhole_fall,
+        manhole_score: manhole_score.map(round3),
+    }
+}
+
+/// The observation a pose line records (the inverse of [`seen_of`]).
+pub fn observation_of(
+    frame: u64,
+    t_s: f64,
+    odometry_m: Option<f64>,
+    seen: &crate::surveylog::Seen,
+) -> Observation {
+    Observation {
+        frame,
+        t_s,
+        odometry_m,
+        joint_edge: seen.joint_edge,
+        joint_flag: seen.joint_flag,
+        ring_distance_m: seen.ring_m,
+        ring_in_band: seen.in_band,
+        manhole_edge: seen.manhole_edge,
+        manhole_fall: seen.manhole_fall,
+        manhole_flag: seen.manhole_flag,
+    }
+}
+
 pub struct Pipeline {
     perceiver: Perceiver,
     joints: WindowedJointDetector,
@@ -99,7 +134,7 @@ impl Pipeline {
     ) -> FrameOutput {
         let det: Option<Circle> = perception.joint.then_some(perception.circle).flatten();
         let (joint_flag, joint_edge) = self.joints.update(det);
-        let (manhole_flag, manhole_edge, _) = self
+        let (manhole_flag, manhole_edge, manhole_fall) = self
             .manholes
             .update(perception.manhole_score.is_some_and(|s| s > 0.0));
         let ob = Observation {
@@ -108,9 +143,10 @@ impl Pipeline {
             odometry_m,
             joint_edge,
             joint_flag,
-            ring_distance_m: perception.ring_distance_m,
+            ring_distance_m: perception.ring_distance_m.map(round3),
             ring_in_band: perception.joint,
             manhole_edge,
+            manhole_fall,
             manhole_flag,
         };
         let (estimate, recs) = self.estimator.update(&ob);
@@ -135,6 +171,8 @@ impl Pipeline {
                 cy: round1(c.cy),
                 r: round1(c.r),
             }),
+            sigma_m: Some(round3(estimate.sigma_m)),
+            seen: Some(seen_of(&ob, perception.manhole_score)),
         });
         self.frames += 1;
         self.last_chainage_m = estimate.chainage_m;

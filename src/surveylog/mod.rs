@@ -58,6 +58,37 @@ pub struct RingSeen {
     pub r: f64,
 }
 
+fn is_false(b: &bool) -> bool {
+    !*b
+}
+
+/// What perception told the estimator at a frame, on the pose line, so that `relocalize`
+/// re-runs the estimation from the log alone (every input recorded).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct Seen {
+    /// Range to the ring in view from its image radius, m.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ring_m: Option<f64>,
+    /// The ring lies in the counting band (J_k).
+    #[serde(default, skip_serializing_if = "is_false")]
+    pub in_band: bool,
+    /// The windowed joint flag R_k, and its rising edge.
+    #[serde(default, skip_serializing_if = "is_false")]
+    pub joint_flag: bool,
+    #[serde(default, skip_serializing_if = "is_false")]
+    pub joint_edge: bool,
+    /// The windowed manhole flag, its rising and falling edges.
+    #[serde(default, skip_serializing_if = "is_false")]
+    pub manhole_flag: bool,
+    #[serde(default, skip_serializing_if = "is_false")]
+    pub manhole_edge: bool,
+    #[serde(default, skip_serializing_if = "is_false")]
+    pub manhole_fall: bool,
+    /// The manhole SVM's decision value, when a model is loaded.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub manhole_score: Option<f64>,
+}
+
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "type", rename_all = "snake_case")]
 pub enum Record {
@@ -92,6 +123,11 @@ pub enum Record {
         /// The joint ring seen in this frame (J_k), image pixels: replay draws it.
         #[serde(default, skip_serializing_if = "Option::is_none")]
         ring: Option<RingSeen>,
+        /// Standard deviation of the chainage estimate, m.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        sigma_m: Option<f64>,
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        seen: Option<Seen>,
     },
     Joint {
         frame: u64,
@@ -122,6 +158,10 @@ pub enum Record {
         chainage_m: f64,
         #[serde(default, skip_serializing_if = "Option::is_none")]
         correction_m: Option<f64>,
+        /// "recognised" (the classifier saw its chamber) or "passed" (the estimate went
+        /// past it without a recognition).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        how: Option<String>,
     },
     Defect {
         frame: u64,
@@ -187,6 +227,15 @@ pub enum Record {
         final_chainage_m: f64,
         #[serde(default, skip_serializing_if = "Option::is_none")]
         joint_spacing_m: Option<f64>,
+    },
+    /// This log was made by `pipescout relocalize` from another: every chainage is the
+    /// smoothed estimate (all the survey's evidence, before and after each frame).
+    Smoothed {
+        from_log: String,
+        method: String,
+        frames: u64,
+        mean_shift_m: f64,
+        max_shift_m: f64,
     },
     #[serde(other)]
     Other,

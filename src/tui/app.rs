@@ -626,7 +626,10 @@ impl App {
                 EventKind::Info,
                 format!("frame {frame} skipped: {reason}"),
             ),
-            Record::Command { .. } | Record::Actuators { .. } | Record::Other => {}
+            Record::Command { .. }
+            | Record::Actuators { .. }
+            | Record::Smoothed { .. }
+            | Record::Other => {}
             Record::Refused {
                 t_s,
                 device,

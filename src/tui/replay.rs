@@ -307,6 +307,8 @@ mod tests {
             from_upstream_m: None,
             odometry_m: None,
             ring: None,
+            sigma_m: None,
+            seen: None,
         }
     }
 

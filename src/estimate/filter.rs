@@ -1,0 +1,533 @@
+//! A particle filter over the pipe map (as SIAR localizes on sewer graphs): each particle is
+//! one hypothesis of where the camera is (chainage), how fast it goes, how wrong the
+//! odometry's scale is, and how the current segment's joints are laid (phase, spacing).
+//! Motion comes from odometry increments (with scale error and slips) or, with none, from a
+//! random-walk speed that may stop and reverse; evidence weighs the hypotheses: the range
+//! to a ring from its image radius against the rings each hypothesis expects (joints,
+//! chamber mouths, clutter), and the manhole classifier's window edges against the
+//! chambers. A missed joint needs no rule: hypotheses that count it survive because the
+//! next rings agree with them.
+
+use super::map::{JointHypothesis, PipeMap, SPACING_PRIOR_M};
+use crate::profile::EstimatorParams;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::StandardNormal;
+
+/// One hypothesis.
+#[derive(Debug, Clone, Copy)]
+pub struct Particle {
+    pub x: f64,
+    /// How far the last prediction moved it, m.
+    pub moved: f64,
+    /// The speed it drives at when moving (vision only); `stopped` while halted.
+    pub cruise: f64,
+    pub stopped: bool,
+    pub v: f64,
+    pub scale: f64,
+    pub seg: usize,
+    pub h: JointHypothesis,
+    /// The chamber mouths this hypothesis believes in: the segment's upstream and
+    /// downstream mouth and the next segment's upstream one, each with whether it shows
+    /// as a ring (None: it does not). Chambers differ; these are fixed once drawn, so a
+    /// mouth seen over many frames is not a fresh surprise in each.
+    pub mouths: [Option<f64>; 3],
+}
+
+/// What explains a ring seen at a chainage, under one hypothesis.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum RingCause {
+    /// Joint at this chainage (segment index, chainage).
+    Joint(usize, f64),
+    /// A chamber's pipe mouth at this chainage.
+    Mouth(f64),
+    /// Nothing expected there: clutter (a lateral, a stain, a partial ring).
+    Clutter,
+}
+
+/// The weighted particle set after one frame, as the smoother needs it.
+#[derive(Debug, Clone)]
+pub struct Snapshot {
+    pub x: Vec<f32>,
+    pub w: Vec<f32>,
+    /// Mean and spread of the displacement the motion model applied into this frame.
+    pub step_mean_m: f64,
+    pub step_sd_m: f64,
+}
+
+/// A chamber's classifier window rose (`Rise`) or fell (`Fall`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ChamberEdge {
+    Rise,
+    Fall,
+}
+
+/// What the camera and detectors make of the pipe's geometry.
+#[derive(Debug, Clone, Copy)]
+pub struct Sight {
+    /// f·R: image radius × distance of a ring, px·m.
+    pub focal_radius: f64,
+    /// Distances ahead between which a ring lies in the counting band, m.
+    pub band_near_m: f64,
+    pub band_far_m: f64,
+    /// How far before a manhole its chamber may be recognised, m.
+    pub lead_max_m: f64,
+}
+
+pub struct ParticleFilter {
+    pub map: PipeMap,
+    p: EstimatorParams,
+    sight: Sight,
+    pub particles: Vec<Particle>,
+    logw: Vec<f64>,
+    rng: ChaCha8Rng,
+    last_step: (f64, f64),
+}
+
+fn normal_pdf(r: f64, sd: f64) -> f64 {
+    (-0.5 * (r / sd).powi(2)).exp() / (sd * (std::f64::consts::TAU).sqrt())
+}
+
+/// A box from `lo` to `hi` with Gaussian shoulders of width `soft`.
+fn soft_box(x: f64, lo: f64, hi: f64, soft: f64) -> f64 {
+    if x < lo {
+        (-0.5 * ((lo - x) / soft).powi(2)).exp()
+    } else if x > hi {
+        (-0.5 * ((x - hi) / soft).powi(2)).exp()
+    } else {
+        1.0
+    }
+}
+
+impl ParticleFilter {
+    pub fn new(map: PipeMap, p: &EstimatorParams, sight: Sight) -> Self {
+        ParticleFilter {
+            map,
+            p: p.clone(),
+            sight,
+            particles: Vec::new(),
+            logw: Vec::new(),
+            rng: ChaCha8Rng::seed_from_u64(p.seed),
+            last_step: (0.0, 0.0),
+        }
+    }
+
+    fn gauss(&mut self) -> f64 {
+        self.rng.sample(StandardNormal)
+    }
+
+    /// Spread the particles about a known start.
+    pub fn start_at(&mut self, x0: f64, sd_m: f64) {
+        let n = self.p.particles as usize;
+        self.particles.clear();
+        for _ in 0..n {
+            let x = x0 + sd_m * self.gauss();
+            let seg = self.map.segment_index(x).unwrap_or(0);
+            let (u1, u2) = (self.rng.gen::<f64>(), self.rng.gen::<f64>());
+            let scale = 1.0 + self.p.odometry_scale_sd * self.gauss();
+            let v = self.rng.gen_range(0.0..=self.p.max_speed_m_s * 0.5);
+            let mut q = Particle {
+                x,
+                moved: 0.0,
+                cruise: v,
+                stopped: false,
+                v,
+                scale,
+                seg,
+                h: self.map.draw_hypothesis(seg, u1, u2),
+                mouths: [None; 3],
+            };
+            self.draw_mouths(&mut q, None);
+            self.particles.push(q);
+        }
+        self.logw = vec![0.0; n];
+    }
+
+    /// Move every hypothesis by `dt` seconds, with the odometry increment when there is one.
+    pub fn predict(&mut self, dt: f64, odometry_step_m: Option<f64>) {
+        let p = self.p.clone();
+        let mut sum = 0.0;
+        let mut sum2 = 0.0;
+        for i in 0..self.particles.len() {
+            let mut q = self.particles[i];
+            let step = match odometry_step_m {
+                Some(d) => {
+                    // Wheels that did not turn: the robot stands (a slip is the wheels
+                    // turning further, never a robot moving on its own).
+                    let floor = if d == 0.0 { 0.0 } else { 0.001 };
+                    let noise = (p.odometry_noise_frac * d.abs() + floor) * self.gauss();
+                    let moved = if self.rng.gen::<f64>() < p.slip_prob {
+                        // A slip: the wheels turned further than the robot went.
+                        self.rng.gen::<f64>() * q.scale * d
+                    } else {
+                        q.scale * d + noise
+                    };
+                    q.scale += 0.0005 * self.gauss();
+                    if dt > 0.0 {
+                        q.v = moved / dt;
+                    }
+                    moved
+                }
+                None => self.drive_without_odometry(&mut q, dt),
+            };
+            q.x += step;
+            q.moved = step;
+            sum += step;
+            sum2 += step * step;
+            let seg = self.map.segment_index(q.x).unwrap_or(0);
+            if seg != q.seg {
+                let (u1, u2) = (self.rng.gen::<f64>(), self.rng.gen::<f64>());
+                let mut h = self.map.draw_hypothesis(seg, u1, u2);
+                if !self.map.segments[seg].spacing_known() {
+                    // One pipe product: a spacing learned upstream holds here too.
+                    h.spacing_m = q.h.spacing_m;
+                    h.phase_m = h.spacing_m * (1.0 - u2);
+                }
+                let carried = (seg == q.seg + 1).then_some(q.mouths[2]);
+                q.seg = seg;
+                q.h = h;
+                self.draw_mouths(&mut q, carried);
+            }
+            self.particles[i] = q;
+        }
+        let n = self.particles.len().max(1) as f64;
+        let mean = sum / n;
+        self.last_step = (mean, (sum2 / n - mean * mean).max(0.0).sqrt());
+    }
+
+    /// Draw where the particle's chambers' mouths are and whether each shows; `upstream`
+    /// carries the one already believed in when driving on from the segment before.
+    fn draw_mouths(&mut self, q: &mut Particle, upstream: Option<Option<f64>>) {
+        let Some(seg) = self.map.segments.get(q.seg) else {
+            return;
+        };
+        let nominal = [
+            Some(seg.mouth_up_m),
+            Some(seg.mouth_down_m),
+            self.map.segments.get(q.seg + 1).map(|n| n.mouth_up_m),
+        ];
+        // Mouths move with the chamber's size: up-side mouths downstream of the manhole,
+        // down-side ones upstream of it.
+        let sign = [1.0, -1.0, 1.0];
+        for i in 0..3 {
+            let shows = self.rng.gen::<f64>() < self.p.mouth_visible_prob;
+            let shift = self.p.chamber_half_sd_m * self.gauss();
+            q.mouths[i] = nominal[i].filter(|_| shows).map(|m| m + sign[i] * shift);
+        }
+        if let Some(up) = upstream {
+            q.mouths[0] = up;
+        }
+    }
+
+    /// Vision-only motion, as an operator drives: a cruise speed that wanders a little and
+    /// now and then changes; stops (short, as a robot's are) and short reversals.
+    fn drive_without_odometry(&mut self, q: &mut Particle, dt: f64) -> f64 {
+        let p = &self.p;
+        let (stop, restart, jump) = (
+            p.stop_rate * dt,
+            p.restart_rate * dt,
+            p.speed_jump_rate * dt,
+        );
+        let vmax = p.max_speed_m_s;
+        let (wander, u) = (p.speed_change_m_s * dt.sqrt(), self.rng.gen::<f64>());
+        if q.stopped {
+            if u < restart {
+                q.stopped = false;
+                q.v = q.cruise;
+            }
+        } else if u < stop {
+            q.stopped = true;
+            // One stop in ten backs off a little.
+            q.v = if self.rng.gen::<f64>() < 0.1 {
+                -0.1 * self.rng.gen::<f64>()
+            } else {
+                0.0
+            };
+        } else if u < stop + jump {
+            // A new speed is a nudge of the old one (half to one and a half times).
+            q.cruise = (q.cruise * self.rng.gen_range(0.5..1.5)).clamp(0.02, vmax);
+            q.v = q.cruise;
+        } else {
+            q.cruise = (q.cruise + wander * self.gauss()).clamp(0.0, vmax);
+            q.v = q.cruise;
+        }
+        q.v * dt + 0.002 * self.gauss()
+    }
+
+    /// The ring expected nearest to chainage `z` under hypothesis `q`, with the chance of
+    /// seeing such a ring: joints of the particle's segment and, across the chamber ahead,
+    /// the mouths either side of it and the next segment's joints (unknown phase: spread).
+    fn likelihood_of_ring(&self, q: &Particle, z: f64, sd: f64) -> (f64, RingCause) {
+        let mut best = (self.p.ring_clutter / 5.0, RingCause::Clutter);
+        let mut total = best.0;
+        let Some(seg) = self.map.segments.get(q.seg) else {
+            return best;
+        };
+        let mut consider = |l: f64, cause: RingCause, best: &mut (f64, RingCause)| {
+            total += l;
+            if l > best.0 {
+                *best = (l, cause);
+            }
+        };
+        if let Some((_, j)) = seg.nearest_joint(&q.h, z) {
+            let lay_sd = (sd * sd + self.p.laying_sd_m.powi(2)).sqrt();
+            consider(
+                normal_pdf(z - j, lay_sd),
+                RingCause::Joint(q.seg, j),
+                &mut best,
+            );
+        }
+        for m in q.mouths.iter().flatten() {
+            consider(normal_pdf(z - m, sd), RingCause::Mouth(*m), &mut best);
+        }
+        if let Some(next) = self.map.segments.get(q.seg + 1) {
+            if z > next.mouth_up_m && !next.phase_known() {
+                // Joints of a segment not yet entered: any phase, so a density of 1/L.
+                let l_next = match &next.joints {
+                    super::map::JointLayout::Spaced {
+                        spacing_m: Some(l), ..
+                    } => *l,
+                    _ => 2.0,
+                };
+                consider(1.0 / l_next, RingCause::Clutter, &mut best);
+            }
+        }
+        (total, best.1)
+    }
+
+    /// The standard deviation of a ring's range `d` from its image radius, m.
+    pub fn range_sd(&self, d: f64) -> f64 {
+        self.p.ring_radius_sd_px * d * d / self.sight.focal_radius + 0.02
+    }
+
+    /// The nearest joint a hypothesis expects in the counting band, as a distance ahead.
+    fn joint_expected_in_band(&self, q: &Particle) -> Option<f64> {
+        let seg = self.map.segments.get(q.seg)?;
+        let (near, far) = (self.sight.band_near_m, self.sight.band_far_m);
+        let (k, j) = seg.nearest_joint(&q.h, q.x + near)?;
+        let j = if j < q.x + near {
+            seg.joint(&q.h, k + 1)?
+        } else {
+            j
+        };
+        (j - q.x <= far).then_some(j - q.x)
+    }
+
+    /// Weigh by this frame's ring: `seen` is the range of the nearest ring reported (None:
+    /// none). A hypothesis is weighed by how well its expected rings explain the range
+    /// (`weight` tempers evidence repeated over consecutive frames; 1 = one independent
+    /// observation) and, where it expects a joint in the band nearer than anything
+    /// reported, by the chance the detector misses a joint altogether — spread over the
+    /// band's length as the hypothesis moves through it, since one faint joint is missed in
+    /// every frame alike, and a robot stopped at it adds no new evidence.
+    pub fn observe_ring(&mut self, seen: Option<f64>, weight: f64) {
+        let sd = seen.map(|d| self.range_sd(d));
+        let band = (self.sight.band_far_m - self.sight.band_near_m).max(0.05);
+        let miss = self.p.joint_miss_prob.max(1e-6).ln() / band;
+        for i in 0..self.particles.len() {
+            let q = self.particles[i];
+            let expected = self.joint_expected_in_band(&q);
+            let unseen = match (seen, sd) {
+                (Some(d), Some(sd)) => expected.is_some_and(|e| e < d - 3.0 * sd),
+                _ => expected.is_some(),
+            };
+            let mut logl = if unseen { miss * q.moved.abs() } else { 0.0 };
+            if let (Some(d), Some(sd)) = (seen, sd) {
+                let (l, _) = self.likelihood_of_ring(&q, q.x + d, sd);
+                logl += weight * l.max(1e-300).ln();
+            }
+            self.logw[i] += logl;
+        }
+    }
+
+    /// Weighted probabilities of what explains a ring `d` ahead: (joint, mouth, clutter)
+    /// and the weighted mean chainage of the joint it would be.
+    pub fn explain_ring(&self, d: f64) -> RingExplanation {
+        let sd = self.range_sd(d);
+        let w = self.weights();
+        let mut e = RingExplanation::default();
+        let mut joints = Vec::new();
+        for (q, wi) in self.particles.iter().zip(&w) {
+            match self.likelihood_of_ring(q, q.x + d, sd).1 {
+                RingCause::Joint(_, z) => {
+                    e.joint += wi;
+                    joints.push((z, *wi));
+                }
+                RingCause::Mouth(_) => e.mouth += wi,
+                RingCause::Clutter => e.clutter += wi,
+            }
+        }
+        if !joints.is_empty() {
+            e.joint_m = Some(super::weighted_median(&mut joints));
+        }
+        e
+    }
+
+    /// Weigh by the manhole classifier's window rising (the camera sees into a chamber:
+    /// from `lead_max_m` before the manhole to its far mouth) or falling (the camera has
+    /// left the chamber into the next pipe).
+    pub fn observe_chamber(&mut self, edge: ChamberEdge) {
+        let half = self.map.chamber_half_m;
+        let lead = self.sight.lead_max_m;
+        let regions: Vec<(f64, f64)> = self
+            .map
+            .manhole_m
+            .iter()
+            .map(|m| match edge {
+                ChamberEdge::Rise => (m - lead, m + half + 0.3),
+                ChamberEdge::Fall => (m - 0.3, m + half + 1.5),
+            })
+            .collect();
+        for i in 0..self.particles.len() {
+            let x = self.particles[i].x;
+            let hit = regions
+                .iter()
+                .map(|(lo, hi)| soft_box(x, *lo, *hi, 0.3))
+                .fold(0.0, f64::max);
+            self.logw[i] += (self.p.manhole_false_rate + hit).ln();
+        }
+    }
+
+    /// Share of the weight whose camera lies in manhole `i`'s recognition region.
+    pub fn chamber_probability(&self, i: usize) -> f64 {
+        let m = self.map.manhole_m[i];
+        let (lo, hi) = (
+            m - self.sight.lead_max_m - 0.3,
+            m + self.map.chamber_half_m + 1.8,
+        );
+        self.particles
+            .iter()
+            .zip(self.weights())
+            .filter(|(q, _)| q.x >= lo && q.x <= hi)
+            .map(|(_, w)| w)
+            .sum()
+    }
+
+    /// Normalised weights.
+    pub fn weights(&self) -> Vec<f64> {
+        let max = self.logw.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let w: Vec<f64> = self.logw.iter().map(|l| (l - max).exp()).collect();
+        let s: f64 = w.iter().sum();
+        w.into_iter().map(|v| v / s).collect()
+    }
+
+    /// Weighted mean and standard deviation of a particle quantity.
+    pub fn moments(&self, f: impl Fn(&Particle) -> f64) -> (f64, f64) {
+        let w = self.weights();
+        let mean: f64 = self.particles.iter().zip(&w).map(|(q, w)| w * f(q)).sum();
+        let var: f64 = self
+            .particles
+            .iter()
+            .zip(&w)
+            .map(|(q, w)| w * (f(q) - mean).powi(2))
+            .sum();
+        (mean, var.max(0.0).sqrt())
+    }
+
+    /// Weighted mean and standard deviation of a quantity over the particles in segment
+    /// `seg` (None when none is there).
+    pub fn moments_in_segment(
+        &self,
+        seg: usize,
+        f: impl Fn(&Particle) -> f64,
+    ) -> Option<(f64, f64)> {
+        let w = self.weights();
+        let inside: Vec<(f64, f64)> = self
+            .particles
+            .iter()
+            .zip(&w)
+            .filter(|(q, _)| q.seg == seg)
+            .map(|(q, w)| (f(q), *w))
+            .collect();
+        let total: f64 = inside.iter().map(|p| p.1).sum();
+        if total <= 0.0 {
+            return None;
+        }
+        let mean = inside.iter().map(|(v, w)| v * w).sum::<f64>() / total;
+        let var = inside
+            .iter()
+            .map(|(v, w)| w * (v - mean).powi(2))
+            .sum::<f64>()
+            / total;
+        Some((mean, var.max(0.0).sqrt()))
+    }
+
+    pub fn params(&self) -> &EstimatorParams {
+        &self.p
+    }
+
+    /// Share of the weight for which `pred` holds.
+    pub fn probability(&self, pred: impl Fn(&Particle) -> bool) -> f64 {
+        self.particles
+            .iter()
+            .zip(self.weights())
+            .filter(|(q, _)| pred(q))
+            .map(|(_, w)| w)
+            .sum()
+    }
+
+    /// The weighted set as it stands, for the smoother.
+    pub fn snapshot(&self) -> Snapshot {
+        Snapshot {
+            x: self.particles.iter().map(|q| q.x as f32).collect(),
+            w: self.weights().into_iter().map(|w| w as f32).collect(),
+            step_mean_m: self.last_step.0,
+            step_sd_m: self.last_step.1,
+        }
+    }
+
+    /// Resample (systematic) when the effective sample size falls below half, then
+    /// roughen the static parameters a little so they keep some diversity.
+    pub fn maybe_resample(&mut self) {
+        let w = self.weights();
+        let ess = 1.0 / w.iter().map(|v| v * v).sum::<f64>();
+        let n = self.particles.len();
+        if ess >= n as f64 / 2.0 {
+            return;
+        }
+        let step = 1.0 / n as f64;
+        let mut u = self.rng.gen::<f64>() * step;
+        let mut c = w[0];
+        let mut i = 0;
+        let mut out = Vec::with_capacity(n);
+        for _ in 0..n {
+            while u > c && i < n - 1 {
+                i += 1;
+                c += w[i];
+            }
+            out.push(self.particles[i]);
+            u += step;
+        }
+        // Regularise: jitter the static unknowns by a fraction of their current spread, so
+        // a broad posterior keeps exploring and a settled one stays put.
+        let spread = |f: fn(&Particle) -> f64| {
+            let m = out.iter().map(f).sum::<f64>() / n as f64;
+            (out.iter().map(|q| (f(q) - m).powi(2)).sum::<f64>() / n as f64).sqrt()
+        };
+        let phase_sd = 0.2 * spread(|q| q.h.phase_m) + 0.002;
+        let spacing_sd = 0.2 * spread(|q| q.h.spacing_m) + 0.001;
+        for q in &mut out {
+            if let Some(seg) = self.map.segments.get(q.seg) {
+                if !seg.phase_known() {
+                    q.h.phase_m += phase_sd * self.rng.sample::<f64, _>(StandardNormal);
+                }
+                if !seg.spacing_known() {
+                    q.h.spacing_m += spacing_sd * self.rng.sample::<f64, _>(StandardNormal);
+                    q.h.spacing_m = q.h.spacing_m.clamp(SPACING_PRIOR_M.0, SPACING_PRIOR_M.1);
+                }
+            }
+            q.scale += 0.001 * self.rng.sample::<f64, _>(StandardNormal);
+        }
+        self.particles = out;
+        self.logw = vec![0.0; n];
+    }
+}
+
+/// What a ring seen now most likely is.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct RingExplanation {
+    pub joint: f64,
+    pub mouth: f64,
+    pub clutter: f64,
+    pub joint_m: Option<f64>,
+}
