@@ -5,6 +5,7 @@
 
 mod error;
 pub mod hardware;
+pub mod keys;
 mod schema;
 
 pub use error::ProfileError;

@@ -2,6 +2,7 @@
 //! (types, unknown keys); [`Profile::validate`] does the meaning (ranges, order, references).
 
 use super::hardware::HardwareConfig;
+use super::keys::KeyConfig;
 use serde::{Deserialize, Serialize};
 
 /// A semantic problem found after parsing, with the dotted key path it concerns
@@ -35,10 +36,10 @@ pub struct Profile {
     pub synth: Option<SynthParams>,
     #[serde(default)]
     pub hardware: HardwareConfig,
-    /// Console key bindings (docs/tui.md): only the keys named change. A plain config
-    /// struct of the console's, parsed and checked for clashes here with the rest.
-    #[serde(default, skip_serializing_if = "crate::tui::KeyConfig::is_default")]
-    pub keys: crate::tui::KeyConfig,
+    /// Console key bindings (docs/tui.md): only the keys named change. Plain key names,
+    /// parsed and checked for clashes here with the rest ([`super::keys`]).
+    #[serde(default, skip_serializing_if = "KeyConfig::is_default")]
+    pub keys: KeyConfig,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -799,7 +800,7 @@ impl Profile {
             }
         }
         e.extend(self.hardware.validate());
-        if let Err(k) = self.keys.keymap() {
+        if let Err(k) = self.keys.bindings() {
             e.push(invalid(self.keys.error_key(&k), k.to_string()));
         }
         if e.is_empty() {

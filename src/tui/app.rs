@@ -349,7 +349,7 @@ impl App {
         keys: KeyConfig,
         no_color: bool,
     ) -> Result<App, super::keys::KeyError> {
-        let keymap = keys.keymap()?;
+        let keymap = KeyMap::new(&keys)?;
         Ok(App {
             mode,
             screen: Screen::Survey,
