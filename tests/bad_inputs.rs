@@ -344,3 +344,42 @@ fn runs_with_unreadable_frames_survey_to_the_end_logging_the_skips() {
         }
     }
 }
+
+/// A video file cut off before its index (an `.mp4` whose `moov` box never came): FFmpeg's
+/// own complaint ("moov atom not found") must not precede pipescout's one message, and the
+/// message names the file.
+#[test]
+fn truncated_video_fails_with_pipescouts_message_alone() {
+    let tmp = tempfile::tempdir().unwrap();
+    let video = tmp.path().join("cut.mp4");
+    // An `ftyp` box, then an `mdat` box whose data stops early; no `moov` ever follows.
+    let mut bytes =
+        b"\x00\x00\x00\x18ftypmp42\x00\x00\x00\x00mp42isom\x00\x00\x10\x00mdat".to_vec();
+    bytes.extend((0..4000u32).map(|i| (i.wrapping_mul(2_654_435_761) >> 24) as u8));
+    std::fs::write(&video, bytes).unwrap();
+    let out = Command::new(BIN)
+        .args(["survey", "--headless", "--profile"])
+        .arg(demo_profile())
+        .arg("--source")
+        .arg(&video)
+        .arg("--log")
+        .arg(tmp.path().join("log.jsonl"))
+        .env_remove("OPENCV_FFMPEG_LOGLEVEL")
+        .env_remove("OPENCV_FFMPEG_DEBUG")
+        .env_remove("OPENCV_LOG_LEVEL")
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !stdout.contains("moov") && !stderr.contains("moov"),
+        "FFmpeg spoke:\nstdout: {stdout}\nstderr: {stderr}"
+    );
+    let lines: Vec<&str> = stderr.lines().collect();
+    assert_eq!(lines.len(), 1, "one message only:\n{stderr}");
+    assert!(
+        lines[0].starts_with("pipescout: error: ") && lines[0].contains("cut.mp4"),
+        "{stderr}"
+    );
+}

@@ -18,8 +18,10 @@ pub fn load_profile(path: Option<&Path>) -> anyhow::Result<Profile> {
     })
 }
 
-/// Human-readable tracing on stderr; `RUST_LOG` overrides the level.
+/// Human-readable tracing on stderr; `RUST_LOG` overrides the level. OpenCV and FFmpeg are
+/// quietened first (see [`quiet_opencv`]).
 pub fn init_tracing(verbose: u8) {
+    quiet_opencv(verbose);
     let level = match verbose {
         0 => "warn",
         1 => "info",
@@ -31,16 +33,27 @@ pub fn init_tracing(verbose: u8) {
         .with_env_filter(filter)
         .with_writer(std::io::stderr)
         .try_init();
-    quiet_opencv(verbose);
 }
 
 /// OpenCV's own warnings (its videoio back-ends, FFmpeg) would print before pipescout's
-/// message naming the file; pipescout reports what failed itself. `-v` keeps them.
+/// message naming the file; pipescout reports what failed itself. `-v` keeps them, and so
+/// does a level the user set in the environment. Called first thing in `main`, before any
+/// OpenCV call and before any thread exists (the environment is set here).
 fn quiet_opencv(verbose: u8) {
     if verbose > 0 {
         return;
     }
+    // OpenCV 4.6 reads these when it is first used: OPENCV_LOG_LEVEL for its own logger,
+    // and OPENCV_FFMPEG_LOGLEVEL each time its FFmpeg back-end opens a file, which then
+    // sets FFmpeg's level (-8 = AV_LOG_QUIET: no "moov atom not found"). Without it OpenCV
+    // leaves FFmpeg at AV_LOG_ERROR, which prints such lines on stderr.
+    for (name, quiet) in [
+        ("OPENCV_LOG_LEVEL", "SILENT"),
+        ("OPENCV_FFMPEG_LOGLEVEL", "-8"),
+    ] {
+        if std::env::var_os(name).is_none() {
+            std::env::set_var(name, quiet);
+        }
+    }
     let _ = opencv::core::set_log_level(opencv::core::LogLevel::LOG_LEVEL_SILENT);
-    // FFmpeg's own messages ("moov atom not found") are set up when the library loads,
-    // before `main`: only OPENCV_FFMPEG_LOGLEVEL=-8 in the environment silences them.
 }
