@@ -443,3 +443,77 @@ async fn an_actuator_stops_on_its_own_comm_timeout_when_the_program_dies() {
     // 200 ms timeout at 20 mm/s: at most ~4 mm (+ a poll period) past the last frame.
     assert!(later - at_kill < 6.0, "{at_kill} -> {later}");
 }
+
+/// The demo's arm starts inside its joint limits, so a jog is accepted; a jog past a limit
+/// is refused naming the joint as the drives screen does, numbers to at most two decimals.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn demo_arm_jogs_and_a_refused_jog_names_the_joint_as_the_drives_screen() {
+    use pipescout::hw::intent::{commands_for, OperatorIntent, Tool};
+    let r = rig().await;
+    r.ready().await;
+    let hw = Profile::demo().hardware;
+    r.wait_for("every arm joint read", Duration::from_secs(5), |s| {
+        s.joint_angles_deg.len() == hw.arm_pitch.len()
+            && s.joint_angles_deg.iter().all(Option::is_some)
+    })
+    .await;
+    let state = r.robot.state().borrow().clone();
+    for (i, (a, j)) in state.joint_angles_deg.iter().zip(&hw.arm_pitch).enumerate() {
+        let a = a.unwrap();
+        assert!(
+            (j.min_angle_deg..=j.max_angle_deg).contains(&a),
+            "joint {i} starts at {a}°, outside {}..{}°",
+            j.min_angle_deg,
+            j.max_angle_deg
+        );
+    }
+    let drives = pipescout::tui::robot_link::robot_view(&state, &hw, Tool::Camera);
+    let names: Vec<String> = drives
+        .arm_joints_deg
+        .iter()
+        .map(|(n, _)| n.clone())
+        .collect();
+    for joint in 0..hw.arm_pitch.len() {
+        let jog = OperatorIntent::ArmJog {
+            joint,
+            delta_deg: 2.0,
+        };
+        for c in commands_for(&jog, &state, &hw, Tool::Camera).expect("a jog is made") {
+            assert_eq!(
+                r.robot.send(c),
+                Verdict::Accepted,
+                "{}",
+                jog.describe(&names)
+            );
+        }
+        assert_eq!(jog.describe(&names), format!("{} +2.0°", names[joint]));
+    }
+
+    // Just below the top limit (an awkward reading), one more jog goes past it.
+    let mut near_top = state.clone();
+    near_top.joint_angles_deg[1] = Some(hw.arm_pitch[1].max_angle_deg - 0.876_543_21);
+    let jog = OperatorIntent::ArmJog {
+        joint: 1,
+        delta_deg: 2.0,
+    };
+    let mut why = None;
+    for c in commands_for(&jog, &near_top, &hw, Tool::Camera).expect("a jog is made") {
+        if let Verdict::Refused(w) = r.robot.send(c) {
+            why = Some(w);
+        }
+    }
+    let why = why.expect("a jog past the limit is refused");
+    let shown = format!("refused {}: {why}", jog.describe(&names));
+    assert!(
+        why.starts_with(&format!("{} ", names[1])),
+        "the refusal names the joint as the drives screen ({}): {shown}",
+        names[1]
+    );
+    for number in shown
+        .split(|c: char| !(c.is_ascii_digit() || c == '.'))
+        .filter(|w| w.contains('.'))
+    {
+        let decimals = number.split('.').nth(1).map_or(0, str::len);
+        assert!(decimals <= 2, "{number} in {shown:?}");
+    }
+}

@@ -131,6 +131,20 @@ fn demo_drives_stops_on_space_shows_help_and_quits_cleanly() {
     let first = s.screen();
     assert!(first.contains("DEMO") && first.contains("MH1") && first.contains("MH2"));
 
+    // Jog the arm on the drives screen: accepted (the demo's arm starts inside its limits),
+    // and the joint is called what the drives screen calls it.
+    s.keys(&["4"]);
+    s.wait_for("joints arm-dof2", Duration::from_secs(5));
+    s.keys(&["Right"]);
+    s.wait_for("arm-dof2 +2.0°", Duration::from_secs(5));
+    std::thread::sleep(Duration::from_millis(500));
+    let jogged = s.screen();
+    assert!(
+        !jogged.contains("refused"),
+        "the jog was refused:\n{jogged}"
+    );
+    s.keys(&["1"]);
+
     // Drive: four presses of ↑ ask for +0.20 m/s; the robot moves along the strip.
     s.keys(&["Up", "Up", "Up", "Up"]);
     s.wait_for("drive +0.20 m/s", Duration::from_secs(5));
@@ -170,6 +184,7 @@ fn demo_drives_stops_on_space_shows_help_and_quits_cleanly() {
     let log = log_text(&log);
     assert!(log.contains("\"action\":\"E-STOP pressed\""), "{log}");
     assert!(log.contains("\"action\":\"quit (q pressed)\""));
+    assert!(log.contains("\"action\":\"arm-dof2 +2.0°\""), "{log}");
     let stats = std::fs::read_to_string(&stats).unwrap_or_default();
     eprintln!("{stats}");
 }

@@ -291,10 +291,7 @@ impl SafetyGate {
             }
             C::Joint { joint, angle_deg } => {
                 let Some(j) = self.hw.arm_pitch.get(*joint) else {
-                    return Err(format!(
-                        "no pitch joint {joint} (the profile has {})",
-                        self.hw.arm_pitch.len()
-                    ));
+                    return Err(format!("no {}", self.hw.arm_joint_name(*joint)));
                 };
                 within(
                     &format!("{} angle", j.actuator.name),

@@ -115,8 +115,9 @@ pub enum OperatorIntent {
 }
 
 impl OperatorIntent {
-    /// Short words for the events panel and the survey log's `operator` records.
-    pub fn describe(&self) -> String {
+    /// Short words for the events panel and the survey log's `operator` records; an arm
+    /// joint by its name in `arm_joints` (the device names, [`HardwareConfig::arm_joint_name`]).
+    pub fn describe(&self, arm_joints: &[String]) -> String {
         match self {
             OperatorIntent::EStop => "E-STOP pressed".into(),
             OperatorIntent::ReleaseEStop => "e-stop released".into(),
@@ -124,7 +125,11 @@ impl OperatorIntent {
             OperatorIntent::StopMotion => "stop".into(),
             OperatorIntent::Press { delta_mm } => format!("press {delta_mm:+.0} mm"),
             OperatorIntent::ArmJog { joint, delta_deg } => {
-                format!("arm joint {} {delta_deg:+.1}°", joint + 1)
+                let name = arm_joints
+                    .get(*joint)
+                    .cloned()
+                    .unwrap_or_else(|| format!("arm joint #{joint}"));
+                format!("{name} {delta_deg:+.1}°")
             }
             OperatorIntent::GimbalTilt { delta_deg } => format!("gimbal {delta_deg:+.1}°"),
             OperatorIntent::SelectTool(t) => format!("tool: {}", t.word()),
@@ -187,7 +192,7 @@ pub fn commands_for(
                 .get(*joint)
                 .copied()
                 .flatten()
-                .ok_or_else(|| format!("arm joint {} has no reading yet", joint + 1))?;
+                .ok_or_else(|| format!("{} has no reading yet", hw.arm_joint_name(*joint)))?;
             vec![OperatorCommand::Joint {
                 joint: *joint,
                 angle_deg: now + delta_deg,

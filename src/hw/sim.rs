@@ -19,7 +19,7 @@ use super::can::{slcan_decode, slcan_encode, CanFrame};
 use super::devices::{
     RMD_ABS_POSITION, RMD_COMM_TIMEOUT, RMD_MOTOR_OFF, RMD_STATUS1, RMD_STATUS2, RMD_STOP,
 };
-use crate::profile::hardware::HardwareConfig;
+use crate::profile::hardware::{stroke_for_angle_mm, ArmJointConfig, HardwareConfig};
 
 /// ZLAC8015D "communication offline time" register (ms, 0 = off): on expiry both channels
 /// decelerate to 0 and the drive stays disabled until an enable control word arrives.
@@ -169,9 +169,16 @@ impl SimWorld {
                 SimSlave::new(&h.name, Kind::Hub, regs),
             );
         }
-        let mut actuators = vec![&hw.press];
-        actuators.extend(hw.arm_pitch.iter().map(|j| &j.actuator));
-        for a in actuators {
+        // The press starts retracted; each arm joint parked at 0° (or the nearest angle its
+        // limits allow), as a crew leaves the arm: a retracted arm actuator would put the
+        // joint outside its limits, where the gate refuses every jog.
+        let mut actuators = vec![(&hw.press, hw.press.min_stroke_mm.max(0.0))];
+        actuators.extend(
+            hw.arm_pitch
+                .iter()
+                .map(|j| (&j.actuator, parked_stroke_mm(j))),
+        );
+        for (a, start_mm) in actuators {
             let r = &a.registers;
             let mut regs = BTreeMap::new();
             for x in [
@@ -189,10 +196,14 @@ impl SimWorld {
             if let Some(x) = r.comm_timeout {
                 regs.insert(x, 0);
             }
-            slaves.insert(
-                (a.bus.clone(), a.slave),
-                SimSlave::new(&a.name, Kind::Actuator, regs),
-            );
+            let counts = (start_mm / r.position_unit_mm).round().max(0.0) as u32;
+            for hi in [r.target_position_hi, r.actual_position_hi] {
+                regs.insert(hi, (counts >> 16) as u16);
+                regs.insert(hi + 1, (counts & 0xFFFF) as u16);
+            }
+            let mut slave = SimSlave::new(&a.name, Kind::Actuator, regs);
+            slave.value = start_mm;
+            slaves.insert((a.bus.clone(), a.slave), slave);
         }
         let g = &hw.gimbal;
         let regs = [g.reg_target, g.reg_actual, g.reg_fault]
@@ -709,6 +720,13 @@ impl SimWorld {
         }
         Some(CanFrame::new(reply_id, &out))
     }
+}
+
+/// The stroke at which an arm joint stands at 0°, or at the limit nearest to it, within the
+/// actuator's travel.
+fn parked_stroke_mm(j: &ArmJointConfig) -> f64 {
+    let angle = 0.0_f64.clamp(j.min_angle_deg, j.max_angle_deg);
+    stroke_for_angle_mm(j, angle).clamp(j.actuator.min_stroke_mm, j.actuator.max_stroke_mm)
 }
 
 impl SimSlave {

@@ -619,6 +619,20 @@ pub struct DriveWatchdog {
 }
 
 impl HardwareConfig {
+    /// The one name of arm joint `joint` (0-based): its actuator's device name
+    /// (`arm-dof2`), as the drives screen, refusals and the log all write it.
+    pub fn arm_joint_name(&self, joint: usize) -> String {
+        self.arm_pitch.get(joint).map_or_else(
+            || {
+                format!(
+                    "arm joint #{joint} (the profile has {})",
+                    self.arm_pitch.len()
+                )
+            },
+            |j| j.actuator.name.clone(),
+        )
+    }
+
     /// Devices pipescout talks to only in turn (one per control tick, round-robin): the
     /// pressing mechanism, the arm's actuators, the gimbal and the cutter.
     pub fn round_robin_devices(&self) -> usize {

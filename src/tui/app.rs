@@ -773,8 +773,18 @@ impl App {
         out
     }
 
+    /// An intent in words, naming arm joints as the drives screen does.
+    pub fn describe(&self, intent: &OperatorIntent) -> String {
+        let joints: Vec<String> = self
+            .robot
+            .iter()
+            .flat_map(|r| r.arm_joints_deg.iter().map(|(name, _)| name.clone()))
+            .collect();
+        intent.describe(&joints)
+    }
+
     fn operator(&mut self, intent: OperatorIntent) -> Vec<Effect> {
-        let words = intent.describe();
+        let words = self.describe(&intent);
         self.push_event(self.t_s, EventKind::Operator, words.clone());
         vec![Effect::LogOperator(words), Effect::Robot(intent)]
     }

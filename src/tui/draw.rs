@@ -710,7 +710,7 @@ fn draw_drives(app: &App, f: &mut Frame, area: Rect, theme: Theme) {
             }
         })
         .collect();
-    let mut arm = vec![Span::raw("arm ")];
+    let mut arm = vec![Span::raw("joints ")];
     arm.extend(joints);
     lines.push(Line::from(arm));
     let hot = r.roll_temperature_c >= 70.0;

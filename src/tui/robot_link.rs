@@ -151,7 +151,7 @@ pub fn robot_view(s: &RobotState, hw: &HardwareConfig, tool: Tool) -> RobotView 
         .joint_angles_deg
         .iter()
         .enumerate()
-        .map(|(i, a)| (format!("dof{}", i + 2), a.unwrap_or(0.0)))
+        .map(|(i, a)| (hw.arm_joint_name(i), a.unwrap_or(0.0)))
         .collect();
     let cutter_running = s
         .cutter

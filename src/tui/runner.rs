@@ -231,7 +231,7 @@ pub fn apply_effects(app: &mut App, effects: Vec<Effect>, wiring: &mut Wiring<'_
                 if app.mode == Mode::Replay {
                     continue;
                 }
-                let words = intent.describe();
+                let words = app.describe(&intent);
                 if let Err(reason) = wiring.sink.send(intent) {
                     app.note(EventKind::Refused, format!("refused {words}: {reason}"));
                 }

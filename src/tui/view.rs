@@ -90,8 +90,10 @@ pub struct RobotView {
 }
 
 impl RobotView {
-    /// A robot at rest with every link healthy (the simulator's starting state).
+    /// A robot at rest with every link healthy: the default hardware's press and arm
+    /// (named as the profile names them), joints parked at 0° as the simulator starts.
     pub fn at_rest() -> RobotView {
+        let hw = crate::profile::hardware::HardwareConfig::default();
         let dev = |name: &str, bus: &str| DeviceView {
             name: name.into(),
             bus: bus.into(),
@@ -102,25 +104,18 @@ impl RobotView {
             left_wheel_rpm: 0.0,
             right_wheel_rpm: 0.0,
             speed_m_s: 0.0,
-            actuators: vec![
-                ActuatorView {
-                    name: "press-front".into(),
+            actuators: std::iter::once(&hw.press)
+                .chain(hw.arm_pitch.iter().map(|j| &j.actuator))
+                .map(|a| ActuatorView {
+                    name: a.name.clone(),
                     stroke_mm: 0.0,
-                    max_stroke_mm: 100.0,
+                    max_stroke_mm: a.max_stroke_mm,
                     current_a: 0.0,
-                },
-                ActuatorView {
-                    name: "press-rear".into(),
-                    stroke_mm: 0.0,
-                    max_stroke_mm: 100.0,
-                    current_a: 0.0,
-                },
-            ],
-            arm_joints_deg: vec![
-                ("slew".into(), 0.0),
-                ("lift".into(), 0.0),
-                ("reach".into(), 0.0),
-            ],
+                })
+                .collect(),
+            arm_joints_deg: (0..hw.arm_pitch.len())
+                .map(|i| (hw.arm_joint_name(i), 0.0))
+                .collect(),
             roll_angle_deg: 0.0,
             roll_temperature_c: 24.0,
             roll_current_a: 0.0,
