@@ -70,6 +70,11 @@ enum Command {
         /// Also write everything received as a recorded run into DIR.
         #[arg(long)]
         record: Option<PathBuf>,
+        /// Burn the CCTV text overlay (date and time, section from → to, direction,
+        /// chainage) into the frames --record writes, as inspection standards ask of survey
+        /// video. Off by default: burnt-in text changes what a replay of the recording sees.
+        #[arg(long, requires = "record")]
+        record_overlay: bool,
         /// Headless: drive the robot of the profile's [hardware] forward at this ground
         /// speed (m/s) while surveying, frames at the recording's pace. The robot stops at
         /// the end of the source, on any error, signal or fault, and is not restarted.
@@ -200,6 +205,10 @@ enum Command {
         /// Also store every frame as a recorded run in DIR (replayable with pictures).
         #[arg(long)]
         record: Option<PathBuf>,
+        /// Burn the CCTV text overlay (date and time, section from → to, direction,
+        /// chainage) into the frames --record writes. Off by default.
+        #[arg(long, requires = "record")]
+        record_overlay: bool,
         /// Trained model (from `pipescout train`): manhole recognition.
         #[arg(long)]
         model: Option<PathBuf>,
@@ -317,6 +326,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
             log,
             detector,
             record,
+            record_overlay,
             drive,
             inject_failure,
         } => {
@@ -338,7 +348,12 @@ fn run(cli: Cli) -> Result<ExitCode> {
                     )?,
                 };
                 let recorder = match &record {
-                    Some(d) => Some(pipescout::source::RunRecorder::create(d)?),
+                    Some(d) => Some(pipescout::source::RunRecorder::for_survey(
+                        d,
+                        &profile,
+                        record_overlay,
+                        chrono::Local::now(),
+                    )?),
                     None => None,
                 };
                 let shared_log = pipescout::surveylog::LogHandle::spawn(
@@ -374,6 +389,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 log,
                 log_dir: PathBuf::from("logs"),
                 record,
+                record_overlay,
                 drive_m_s: drive,
                 inject: inject_failure,
             })?;
@@ -552,11 +568,12 @@ fn run(cli: Cli) -> Result<ExitCode> {
             run_dir,
             log,
             record,
+            record_overlay,
             model,
             full_speed,
         } => {
             if headless || !pipescout::tui::runner::have_terminal() {
-                cmd::demo::run(run_dir, log, record, model.as_deref())?;
+                cmd::demo::run(run_dir, log, record, record_overlay, model.as_deref())?;
                 return Ok(ExitCode::SUCCESS);
             }
             let model = match &model {
@@ -580,6 +597,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 seed: 1,
                 log: Some(log.clone()),
                 record: record.clone(),
+                record_overlay,
                 full_speed,
                 model,
             };

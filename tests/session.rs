@@ -195,3 +195,88 @@ fn the_robot_and_the_frames_share_one_clock() {
         );
     }
 }
+
+fn survey_recording(run: &std::path::Path, dir: &std::path::Path, overlay: bool) -> Vec<String> {
+    let mut cmd = std::process::Command::new(common::BIN);
+    cmd.args(["survey", "--headless", "--profile"])
+        .arg(common::demo_profile())
+        .arg("--source")
+        .arg(run)
+        .arg("--log")
+        .arg(dir.with_extension("jsonl"))
+        .arg("--record")
+        .arg(dir);
+    if overlay {
+        cmd.arg("--record-overlay");
+    }
+    let out = cmd.output().unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let mut names: Vec<String> = std::fs::read_dir(dir.join("frames"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    names.sort();
+    names
+}
+
+fn decoded(p: &std::path::Path) -> opencv::core::Mat {
+    opencv::imgcodecs::imread(&p.display().to_string(), opencv::imgcodecs::IMREAD_COLOR).unwrap()
+}
+
+/// `--record-overlay` burns the CCTV text into the recorded pictures, at the top and
+/// nowhere else; without it the recorded frames are the received bytes, unchanged.
+#[test]
+fn record_overlay_burns_text_into_the_top_of_recorded_frames_only_when_asked() {
+    use opencv::prelude::*;
+    let tmp = tempfile::tempdir().unwrap();
+    let run = tmp.path().join("run");
+    common::synth_short_run(&run, 6);
+    let mut source: Vec<String> = std::fs::read_dir(run.join("frames"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    source.sort();
+
+    let plain = tmp.path().join("plain");
+    assert_eq!(survey_recording(&run, &plain, false), source);
+    for name in &source {
+        assert_eq!(
+            std::fs::read(run.join("frames").join(name)).unwrap(),
+            std::fs::read(plain.join("frames").join(name)).unwrap(),
+            "{name} is stored as received"
+        );
+    }
+
+    let burnt = tmp.path().join("burnt");
+    let names = survey_recording(&run, &burnt, true);
+    assert_eq!(names.len(), source.len());
+    for (src, rec) in source.iter().zip(&names) {
+        let a = decoded(&run.join("frames").join(src));
+        let b = decoded(&burnt.join("frames").join(rec));
+        assert_eq!((a.rows(), a.cols()), (b.rows(), b.cols()));
+        let band = a.rows() / 4;
+        let (mut in_band, mut below) = (0usize, 0usize);
+        for y in 0..a.rows() {
+            for x in 0..a.cols() {
+                let pa = *a.at_2d::<opencv::core::Vec3b>(y, x).unwrap();
+                let pb = *b.at_2d::<opencv::core::Vec3b>(y, x).unwrap();
+                if pa != pb {
+                    if y < band {
+                        in_band += 1;
+                    } else {
+                        below += 1;
+                    }
+                }
+            }
+        }
+        assert_eq!(below, 0, "{rec}: the picture changed below the overlay");
+        assert!(
+            in_band > (a.cols() * band / 20) as usize,
+            "{rec}: only {in_band} pixels of the overlay band changed"
+        );
+    }
+}

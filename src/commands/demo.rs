@@ -9,6 +9,7 @@ pub fn run(
     run_dir: Option<PathBuf>,
     log: Option<PathBuf>,
     record: Option<PathBuf>,
+    record_overlay: bool,
     model: Option<&std::path::Path>,
 ) -> anyhow::Result<()> {
     let profile = Profile::demo();
@@ -31,6 +32,7 @@ pub fn run(
         log,
         log_dir: PathBuf::from("logs"),
         record,
+        record_overlay,
         drive_m_s: None,
         inject: None,
     })?;

@@ -17,6 +17,8 @@ pub struct SurveyArgs<'a> {
     pub log: Option<PathBuf>,
     pub log_dir: PathBuf,
     pub record: Option<PathBuf>,
+    /// Burn the CCTV text overlay into the recorded frames.
+    pub record_overlay: bool,
     /// Drive the robot forward at this ground speed (m/s) while surveying.
     pub drive_m_s: Option<f64>,
     pub inject: Option<crate::survey::InjectedFailure>,
@@ -36,7 +38,11 @@ pub fn run(args: SurveyArgs) -> anyhow::Result<(SurveySummary, PathBuf)> {
     let log = crate::surveylog::LogHandle::spawn(SurveyLogWriter::create(&log_path)?)?;
     let recorder = match &args.record {
         Some(dir) => {
-            Some(RunRecorder::create(dir).with_context(|| format!("--record {}", dir.display()))?)
+            let started = chrono::Local::now();
+            Some(
+                RunRecorder::for_survey(dir, args.profile, args.record_overlay, started)
+                    .with_context(|| format!("--record {}", dir.display()))?,
+            )
         }
         None => None,
     };

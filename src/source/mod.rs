@@ -7,7 +7,7 @@ mod recorder;
 mod run_dir;
 mod video;
 
-pub use recorder::RunRecorder;
+pub use recorder::{FramePlace, RunRecorder};
 pub use run_dir::{read_labels, read_run_csv, read_truth, Labels, RunDirSource, RunRow, TruthRow};
 pub use video::VideoSource;
 

@@ -14,6 +14,7 @@ use std::io::IsTerminal;
 use std::time::Instant;
 
 pub mod codes;
+pub mod overlay;
 pub mod session;
 pub use session::{Flow, Session, SessionClock, SessionEvent};
 

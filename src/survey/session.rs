@@ -18,7 +18,7 @@ use crate::hw::exit::ExitRequest;
 use crate::hw::{OperatorCommand, Robot, Verdict};
 use crate::perception::model::Model;
 use crate::profile::{DetectorKind, Profile};
-use crate::source::{Frame, FrameSource, RunRecorder};
+use crate::source::{Frame, FramePlace, FrameSource, RunRecorder};
 use crate::surveylog::{LogHandle, Record};
 
 /// The survey's clock: seconds on the timeline of the log.
@@ -157,8 +157,23 @@ impl Session<'_> {
                 }
                 _ => {}
             }
-            self.record_frame(&frame, &mut on_note(on));
-            let output = match pipeline.process(&frame) {
+            let processed = pipeline.process(&frame);
+            // Recorded after the pipeline so a burnt-in overlay shows this frame's place.
+            let place = processed.as_ref().ok().and_then(|o| {
+                o.records.iter().rev().find_map(|r| match r {
+                    Record::Pose {
+                        segment,
+                        chainage_m,
+                        ..
+                    } => Some(FramePlace {
+                        segment: segment.as_deref(),
+                        chainage_m: Some(*chainage_m),
+                    }),
+                    _ => None,
+                })
+            });
+            self.record_frame(&frame, place.unwrap_or_default(), &mut on_note(on));
+            let output = match processed {
                 Ok(o) => o,
                 Err(e) => {
                     // One unreadable picture is a skipped frame, not the end of the survey.
@@ -244,11 +259,16 @@ impl Session<'_> {
     }
 
     /// `--record`: a failure stops the recording (said in the log), not the survey.
-    fn record_frame(&mut self, frame: &Frame, note: &mut dyn FnMut(&Record)) {
+    fn record_frame(
+        &mut self,
+        frame: &Frame,
+        place: FramePlace<'_>,
+        note: &mut dyn FnMut(&Record),
+    ) {
         let Some(rec) = self.recorder.as_mut() else {
             return;
         };
-        if let Err(e) = rec.record(frame) {
+        if let Err(e) = rec.record(frame, place) {
             self.recorder = None;
             let r = Record::Fault {
                 t_s: frame.t_s,

@@ -221,6 +221,8 @@ pub struct PipeInfo {
     pub manholes: Vec<(String, f64)>,
     /// Per segment (index = upstream manhole index): the joint spacing, if known.
     pub joint_spacing_m: Vec<Option<f64>>,
+    /// Per segment: the flow relative to the survey, if the profile says.
+    pub flow: Vec<Option<crate::profile::FlowDirection>>,
     pub start_chainage_m: f64,
 }
 
@@ -231,10 +233,15 @@ impl PipeInfo {
             .iter()
             .map(|m| (m.id.clone(), m.chainage_m))
             .collect();
-        let joint_spacing_m = p
+        let mids: Vec<f64> = p
             .manholes
             .windows(2)
-            .map(|w| p.joint_spacing_at((w[0].chainage_m + w[1].chainage_m) / 2.0))
+            .map(|w| (w[0].chainage_m + w[1].chainage_m) / 2.0)
+            .collect();
+        let joint_spacing_m = mids.iter().map(|&c| p.joint_spacing_at(c)).collect();
+        let flow = mids
+            .iter()
+            .map(|&c| crate::survey::overlay::flow_at(p, c))
             .collect();
         PipeInfo {
             name: p.pipe.name.clone(),
@@ -242,6 +249,7 @@ impl PipeInfo {
             material: p.pipe.material.clone(),
             manholes,
             joint_spacing_m,
+            flow,
             start_chainage_m: p.start_chainage_m(),
         }
     }

@@ -25,6 +25,8 @@ pub struct DemoOptions {
     pub log: Option<PathBuf>,
     /// Also store the simulated camera's frames as a recorded run (replayable with pictures).
     pub record: Option<PathBuf>,
+    /// Burn the CCTV text overlay into the recorded frames (`--record-overlay`).
+    pub record_overlay: bool,
     /// Render frames as fast as the machine can (for latency measurements) instead of at
     /// the profile's frame rate.
     pub full_speed: bool,
@@ -56,9 +58,10 @@ pub fn run_demo(
             .with_context(|| format!("{}: cannot create the survey log", log_path.display()))?,
     )?;
     let recorder = match &opts.record {
-        Some(d) => {
-            Some(RunRecorder::create(d).with_context(|| format!("--record {}", d.display()))?)
-        }
+        Some(d) => Some(
+            RunRecorder::for_survey(d, &profile, opts.record_overlay, chrono::Local::now())
+                .with_context(|| format!("--record {}", d.display()))?,
+        ),
         None => None,
     };
     let live = LiveRobot::start(&profile, Some(log.clone()))?;

@@ -374,27 +374,25 @@ fn draw_camera_panel(app: &App, f: &mut Frame, area: Rect, theme: Theme, full: b
     draw_cctv_overlay(app, f, pic, theme);
 }
 
-/// The text inspection standards ask for on survey video (EN 13508-2 / PACP practice): date
-/// and time, the section in the direction of survey (from manhole → to manhole), the
-/// distance — over the picture's top-left corner, as a CCTV crew's monitor shows it.
+/// The CCTV overlay's lines for the console's state ([`crate::survey::overlay`], the same
+/// text `--record-overlay` burns into recorded frames), over the picture's top-left corner.
 pub fn cctv_overlay_lines(app: &App) -> Vec<String> {
-    let segment = app
-        .segment
-        .as_deref()
-        .map(|s| s.replacen('-', " → ", 1))
-        .unwrap_or_else(|| "section unknown".into());
-    let distance = app
-        .chainage_m
-        .map_or("--.-- m".to_string(), |c| format!("{c:.2} m"));
     let when = [app.date.as_str(), app.wall.as_str()]
         .into_iter()
         .filter(|s| !s.is_empty())
         .collect::<Vec<_>>()
         .join(" ");
-    vec![
-        format!("{when}  {}", app.pipe.name).trim().to_string(),
-        format!("{segment} · {distance}"),
-    ]
+    let flow = app
+        .chainage_m
+        .and_then(|c| app.pipe.segment_at(c))
+        .and_then(|(i, _, _)| app.pipe.flow.get(i).copied().flatten());
+    crate::survey::overlay::cctv_overlay_lines(&crate::survey::overlay::OverlayText {
+        when: &when,
+        pipe: &app.pipe.name,
+        segment: app.segment.as_deref(),
+        flow,
+        chainage_m: app.chainage_m,
+    })
 }
 
 fn draw_cctv_overlay(app: &App, f: &mut Frame, pic: Rect, theme: Theme) {
