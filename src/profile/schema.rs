@@ -95,6 +95,13 @@ pub struct Segment {
     pub material: Option<String>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub flow: Option<FlowDirection>,
+    /// Distance from the upstream manhole's chainage to the segment's first joint, m, when
+    /// known (the chamber wall, a rocker pipe or a cut pipe put it anywhere, not at L).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub first_joint_m: Option<f64>,
+    /// Every joint of the segment, as chainages (from an earlier survey of it), in order.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub joints_m: Option<Vec<f64>>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -395,6 +402,11 @@ pub struct SynthParams {
     pub odometry_scale_error: f64,
     pub jpeg_quality: u32,
     pub defects: Vec<SynthDefect>,
+    /// "plain": joints at k·L from each manhole, equal chambers, a camera on the axis (the
+    /// renderer as it was). "world": what real pipes vary, as set in `[synth.world]`.
+    pub variation: String,
+    /// The knobs of `variation = "world"` (ignored by "plain").
+    pub world: WorldParams,
 }
 impl Default for SynthParams {
     fn default() -> Self {
@@ -406,7 +418,111 @@ impl Default for SynthParams {
             odometry_scale_error: 0.04,
             jpeg_quality: 85,
             defects: Vec::new(),
+            variation: "plain".into(),
+            world: WorldParams::default(),
         }
+    }
+}
+
+/// What `variation = "world"` varies, each drawn from the seed. A rate of 0 or a range of
+/// `[0, 0]` switches that variation off.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct WorldParams {
+    /// Joint phase: a rocker pipe at each chamber wall, the last pipe cut to fit (false:
+    /// joints at k·L from the upstream manhole).
+    pub joint_phase: bool,
+    /// Length of a rocker pipe, m.
+    pub rocker_m: [f64; 2],
+    /// Half-length of a chamber along the pipe, m, drawn per manhole.
+    pub chamber_half_m: [f64; 2],
+    /// Probability that a pipe mouth shows a ring (a collar or a dark gap at the wall).
+    pub mouth_ring_rate: f64,
+    /// Side connections: holes in the wall per 10 m, diameter as a fraction of the bore.
+    pub laterals_per_10m: f64,
+    pub lateral_bore_frac: [f64; 2],
+    /// Fraction of joints visible only over part of the circle (the bottom hidden).
+    pub partial_ring_rate: f64,
+    /// The visible arc of a partial ring, degrees.
+    pub partial_ring_deg: [f64; 2],
+    /// Water depth at the invert, fraction of the radius (drawn per run).
+    pub water_frac: [f64; 2],
+    /// Debris patches on the invert per 10 m (half of them at a joint).
+    pub debris_per_10m: f64,
+    /// How much darker the wet invert is than the crown (0 = alike, 1 = black), per run.
+    pub dark_invert: [f64; 2],
+    /// Camera pitch and yaw, degrees (each of random sign, drawn per run).
+    pub tilt_deg: [f64; 2],
+    /// Largest lateral and vertical offset of the camera from the pipe axis, fraction of R.
+    pub offset_frac: f64,
+    /// Fraction of stops followed by a short reversal, and how far back, m.
+    pub reversal_rate: f64,
+    pub reversal_m: [f64; 2],
+    /// Wheel slips per 10 m: the robot stands while its odometry runs on.
+    pub slips_per_10m: f64,
+}
+impl Default for WorldParams {
+    fn default() -> Self {
+        WorldParams {
+            joint_phase: true,
+            rocker_m: [0.3, 1.0],
+            chamber_half_m: [0.4, 0.9],
+            mouth_ring_rate: 0.5,
+            laterals_per_10m: 0.5,
+            lateral_bore_frac: [0.3, 0.5],
+            partial_ring_rate: 0.3,
+            partial_ring_deg: [200.0, 270.0],
+            water_frac: [0.05, 0.35],
+            debris_per_10m: 1.0,
+            dark_invert: [0.5, 0.85],
+            tilt_deg: [3.0, 6.0],
+            offset_frac: 0.2,
+            reversal_rate: 0.4,
+            reversal_m: [0.03, 0.3],
+            slips_per_10m: 0.5,
+        }
+    }
+}
+
+impl WorldParams {
+    fn validate(&self, e: &mut Vec<Invalid>) {
+        let w = "synth.world";
+        for (key, v, lo, hi) in [
+            ("rocker_m", self.rocker_m, 0.0, 5.0),
+            ("chamber_half_m", self.chamber_half_m, 0.1, 5.0),
+            ("lateral_bore_frac", self.lateral_bore_frac, 0.0, 0.9),
+            ("partial_ring_deg", self.partial_ring_deg, 30.0, 360.0),
+            ("water_frac", self.water_frac, 0.0, 0.6),
+            ("dark_invert", self.dark_invert, 0.0, 1.0),
+            ("tilt_deg", self.tilt_deg, 0.0, 20.0),
+            ("reversal_m", self.reversal_m, 0.0, 2.0),
+        ] {
+            range_pair(&format!("{w}.{key}"), v, lo, hi, e);
+        }
+        for (key, v, hi) in [
+            ("mouth_ring_rate", self.mouth_ring_rate, 1.0),
+            ("laterals_per_10m", self.laterals_per_10m, 20.0),
+            ("partial_ring_rate", self.partial_ring_rate, 1.0),
+            ("debris_per_10m", self.debris_per_10m, 20.0),
+            ("offset_frac", self.offset_frac, 0.6),
+            ("reversal_rate", self.reversal_rate, 1.0),
+            ("slips_per_10m", self.slips_per_10m, 20.0),
+        ] {
+            in_range(&format!("{w}.{key}"), v, 0.0, hi, e);
+        }
+    }
+}
+
+/// `[lo, hi]` with `min <= lo <= hi <= max`.
+fn range_pair(key: &str, v: [f64; 2], min: f64, max: f64, errs: &mut Vec<Invalid>) {
+    if !(v[0].is_finite() && v[1].is_finite() && min <= v[0] && v[0] <= v[1] && v[1] <= max) {
+        errs.push(invalid(
+            key,
+            format!(
+                "{key} must be [lo, hi] with {min} <= lo <= hi <= {max}, found [{}, {}]",
+                v[0], v[1]
+            ),
+        ));
     }
 }
 
@@ -452,6 +568,51 @@ fn in_range(key: &str, v: f64, lo: f64, hi: f64, errs: &mut Vec<Invalid>) {
             key,
             format!("{key} must be between {lo} and {hi}, found {v}"),
         ));
+    }
+}
+
+/// A segment's known joints: `first_joint_m` inside the segment, `joints_m` increasing and
+/// strictly between its manholes (`span`, when the manholes resolve), not both.
+fn validate_segment_joints(key: &str, s: &Segment, span: Option<(f64, f64)>, e: &mut Vec<Invalid>) {
+    if s.first_joint_m.is_some() && s.joints_m.is_some() {
+        e.push(invalid(
+            format!("{key}.first_joint_m"),
+            format!("{key}: give first_joint_m or joints_m, not both (joints_m already fixes the first joint)"),
+        ));
+    }
+    if let Some(f) = s.first_joint_m {
+        let len = span.map_or(f64::INFINITY, |(a, b)| b - a);
+        if !f.is_finite() || f <= 0.0 || f >= len {
+            e.push(invalid(
+                format!("{key}.first_joint_m"),
+                format!(
+                    "{key}.first_joint_m is the distance from {} to the first joint and must lie inside the segment (greater than 0, less than {len} m), found {f}",
+                    s.from
+                ),
+            ));
+        }
+    }
+    if let Some(js) = &s.joints_m {
+        let (a, b) = span.unwrap_or((f64::NEG_INFINITY, f64::INFINITY));
+        for (i, &z) in js.iter().enumerate() {
+            if !z.is_finite() || z <= a || z >= b {
+                e.push(invalid(
+                    format!("{key}.joints_m"),
+                    format!(
+                        "{key}.joints_m[{i}] = {z} must be a chainage between {} ({a} m) and {} ({b} m)",
+                        s.from, s.to
+                    ),
+                ));
+            } else if i > 0 && z <= js[i - 1] {
+                e.push(invalid(
+                    format!("{key}.joints_m"),
+                    format!(
+                        "{key}.joints_m must increase: [{i}] = {z} comes after {}",
+                        js[i - 1]
+                    ),
+                ));
+            }
+        }
     }
 }
 
@@ -567,6 +728,13 @@ impl Profile {
             if let Some(d) = s.diameter_mm {
                 in_range(&format!("{key}.diameter_mm"), d, 50.0, 5000.0, &mut e);
             }
+            let span = match (from, to) {
+                (Some(a), Some(b)) if b == a + 1 => {
+                    Some((self.manholes[a].chainage_m, self.manholes[b].chainage_m))
+                }
+                _ => None,
+            };
+            validate_segment_joints(&key, s, span, &mut e);
         }
         let c = &self.camera;
         finite_positive("camera.fx", c.fx, &mut e);
@@ -775,6 +943,16 @@ impl Profile {
                     "synth.jpeg_quality must be 1..100",
                 ));
             }
+            if !["plain", "world"].contains(&s.variation.as_str()) {
+                e.push(invalid(
+                    "synth.variation",
+                    format!(
+                        "synth.variation must be plain or world, found {:?}",
+                        s.variation
+                    ),
+                ));
+            }
+            s.world.validate(&mut e);
             for (i, df) in s.defects.iter().enumerate() {
                 let key = format!("synth.defects[{i}]");
                 if !DEFECT_CLASSES.iter().any(|(c, _)| *c == df.class) {

@@ -350,3 +350,69 @@ fn segment_must_join_consecutive_manholes() {
     assert!(lines[0].starts_with("test.toml:21:6: "), "{}", lines[0]);
     assert!(lines[0].contains("MH1 → MH3 are not"), "{}", lines[0]);
 }
+
+#[test]
+fn segment_known_joints_are_checked_with_the_file_and_key() {
+    let seg = |extra: &str| {
+        with_line(
+            "[camera]",
+            &format!("[[segments]]\nfrom = \"MH1\"\nto = \"MH2\"\n{extra}\n\n[camera]"),
+        )
+    };
+    let p = parse(&seg("first_joint_m = 0.85")).unwrap();
+    assert_eq!(p.segments[0].first_joint_m, Some(0.85));
+    let p = parse(&seg("joints_m = [1.2, 3.2, 5.2]")).unwrap();
+    assert_eq!(
+        p.segments[0].joints_m.as_deref(),
+        Some(&[1.2, 3.2, 5.2][..])
+    );
+    // The line of the key: [[segments]] takes [camera]'s line 19, the key is on line 22.
+    for (extra, key_line, words) in [
+        ("first_joint_m = -1.0", 22, "segments[0].first_joint_m"),
+        ("first_joint_m = 25.0", 22, "inside the segment"),
+        ("joints_m = [1.2, 30.0]", 22, "segments[0].joints_m[1] = 30"),
+        (
+            "joints_m = [3.0, 2.0]",
+            22,
+            "segments[0].joints_m must increase",
+        ),
+        ("first_joint_m = 1.0\njoints_m = [1.0]", 22, "not both"),
+    ] {
+        let lines = error_lines(&seg(extra));
+        assert!(
+            lines
+                .iter()
+                .any(|l| l.starts_with(&format!("test.toml:{key_line}:")) && l.contains(words)),
+            "{extra}: {lines:?}"
+        );
+    }
+}
+
+#[test]
+fn synth_variation_and_world_knobs_are_checked() {
+    let p = parse(&format!("{BASE}\n[synth]\nvariation = \"world\"\n")).unwrap();
+    assert_eq!(p.synth.unwrap().variation, "world");
+    assert_eq!(
+        SynthParams::default().variation,
+        "plain",
+        "plain until the estimator copes"
+    );
+    let lines = error_lines(&format!("{BASE}\n[synth]\nvariation = \"wild\"\n"));
+    assert!(
+        lines[0].contains("synth.variation must be plain or world"),
+        "{lines:?}"
+    );
+    let lines = error_lines(&format!(
+        "{BASE}\n[synth.world]\ntilt_deg = [6.0, 3.0]\nmouth_ring_rate = 1.5\n"
+    ));
+    assert!(
+        lines.iter().any(|l| l.contains("synth.world.tilt_deg")),
+        "{lines:?}"
+    );
+    assert!(
+        lines
+            .iter()
+            .any(|l| l.contains("synth.world.mouth_ring_rate")),
+        "{lines:?}"
+    );
+}
