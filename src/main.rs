@@ -40,6 +40,11 @@ enum Command {
         /// Odometry: drift, exact or none (default: the profile's).
         #[arg(long)]
         odometry: Option<String>,
+        /// What the pipe varies: plain (joints at k·L, equal chambers, camera on the axis)
+        /// or world (rocker pipes, laterals, water, debris, a tilted camera...; the
+        /// profile's [synth.world]). Default: the profile's synth.variation.
+        #[arg(long, value_parser = ["plain", "world"])]
+        variation: Option<String>,
         /// Render only the first METRES of the pipe.
         #[arg(long)]
         max_length: Option<f64>,
@@ -285,6 +290,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
             seed,
             look,
             odometry,
+            variation,
             max_length,
             fps,
         } => {
@@ -293,6 +299,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 seed,
                 look,
                 odometry,
+                variation,
                 max_length_m: max_length,
                 fps,
             };

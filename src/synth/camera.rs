@@ -13,9 +13,9 @@ use opencv::prelude::*;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-use super::look::{Family, Look};
-use super::render::{CameraPose, Intrinsics, Scene};
-use super::{joint_chainages, CHAMBER_HALF_M};
+use super::look::Family;
+use super::render::{CameraPose, Intrinsics};
+use super::world::{self, Variation, World};
 use crate::profile::Profile;
 use crate::source::{Frame, FrameSource, SourceError};
 
@@ -23,12 +23,10 @@ use crate::source::{Frame, FrameSource, SourceError};
 pub type Position = Box<dyn Fn() -> f64 + Send>;
 
 pub struct SimCamera {
-    scene: Scene,
+    world: World,
     k: Intrinsics,
-    radius_m: f64,
     start_m: f64,
     end_m: f64,
-    manholes_m: Vec<f64>,
     position: Position,
     period: Duration,
     /// Render as fast as possible instead of at the frame rate (measurements).
@@ -45,23 +43,17 @@ impl SimCamera {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let params = profile.synth.clone().unwrap_or_default();
         let family = Family::parse(&params.look).unwrap_or(Family::Concrete);
-        let look = Look::random(family, &mut rng);
-        let radius_m = profile.pipe.diameter_mm / 2000.0;
-        let joints = joint_chainages(profile, 0.02, &mut rng)
-            .into_iter()
-            .map(|z| (z, look.joint(&mut rng)))
-            .collect();
-        let chambers = super::scene_chambers(profile, radius_m);
-        let defects = super::scene_defects(&params);
+        let variation = Variation::parse(&params.variation).unwrap_or(Variation::Plain);
+        let world = world::build(
+            profile,
+            &params,
+            variation,
+            family,
+            &mut rng,
+            &mut super::world_rng(seed),
+        );
         let cam = &profile.camera;
-        let k = Intrinsics {
-            fx: cam.fx,
-            fy: cam.fy,
-            cx: cam.cx,
-            cy: cam.cy,
-            width: cam.width as usize,
-            height: cam.height as usize,
-        };
+        let k = Intrinsics::of(cam);
         let start_m = profile.start_chainage_m();
         let end_m = profile
             .manholes
@@ -69,18 +61,10 @@ impl SimCamera {
             .map_or(start_m + profile.pipe.length_m, |m| m.chainage_m);
         let fps = params.fps.max(1.0);
         SimCamera {
-            scene: Scene {
-                radius_m,
-                joints,
-                chambers,
-                defects,
-                look,
-            },
+            world,
             k,
-            radius_m,
             start_m,
             end_m,
-            manholes_m: profile.manholes.iter().map(|m| m.chainage_m).collect(),
             position,
             period: Duration::from_secs_f64(1.0 / fps),
             full_speed,
@@ -92,19 +76,16 @@ impl SimCamera {
 
     fn render(&mut self) -> Result<Mat, String> {
         let z_m = (self.start_m + (self.position)()).clamp(self.start_m, self.end_m);
-        let in_chamber = self
-            .manholes_m
-            .iter()
-            .any(|c| (z_m - c).abs() < CHAMBER_HALF_M);
+        let m = self.world.mount;
         let pose = CameraPose {
             z_m,
-            x_m: 0.0,
-            y_m: self.radius_m * 0.1,
-            yaw_rad: 0.0,
-            pitch_rad: 0.0,
-            gain: if in_chamber { 2.5 } else { 1.0 },
+            x_m: m.x_m,
+            y_m: m.y_m,
+            yaw_rad: m.yaw_rad,
+            pitch_rad: m.pitch_rad,
+            gain: if self.world.in_chamber(z_m) { 2.5 } else { 1.0 },
         };
-        self.scene.render(&pose, &self.k, &mut self.buf);
+        self.world.scene.render(&pose, &self.k, &mut self.buf);
         let m = Mat::from_slice(&self.buf).map_err(|e| e.to_string())?;
         m.reshape(3, self.k.height as i32)
             .and_then(|m| m.try_clone())

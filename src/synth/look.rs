@@ -64,6 +64,24 @@ pub struct JointLook {
     pub hidden_start: f32,
 }
 
+impl JointLook {
+    /// Whether the ring shows at the wall angle `atan2(y, x)` (radians; y points down).
+    pub fn covers(&self, atan2_yx: f32) -> bool {
+        let ang =
+            (atan2_yx + std::f32::consts::PI - self.hidden_start).rem_euclid(std::f32::consts::TAU);
+        ang / std::f32::consts::TAU <= self.coverage
+    }
+
+    /// Show the ring over `visible_deg` only, the hidden arc centred on the invert.
+    pub fn hide_bottom(&mut self, visible_deg: f32) {
+        use std::f32::consts::{PI, TAU};
+        self.coverage = (visible_deg / 360.0).clamp(0.0, 1.0);
+        // The invert is at atan2 = π/2; the hidden arc's middle sits at (1 + coverage)/2 turns.
+        let mid = (1.0 + self.coverage) / 2.0 * TAU;
+        self.hidden_start = (PI / 2.0 + PI - mid).rem_euclid(TAU);
+    }
+}
+
 fn jitter(rng: &mut impl Rng, v: f32, rel: f32) -> f32 {
     v * (1.0 + rng.gen_range(-rel..rel))
 }

@@ -6,15 +6,17 @@
 pub mod camera;
 pub mod look;
 pub mod render;
+pub mod world;
 
 use crate::profile::{Profile, SynthParams, DEFECT_CLASSES};
 use anyhow::{Context, Result};
-use look::{Family, Look};
+use look::Look;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use render::{CameraPose, Intrinsics, Scene, SceneDefect};
+use render::{CameraPose, Intrinsics, SceneDefect};
 use std::io::Write;
 use std::path::Path;
+pub use world::{joint_chainages, Variation, World, CHAMBER_HALF_M};
 
 /// Options beyond the profile's `[synth]` section.
 #[derive(Debug, Clone)]
@@ -24,6 +26,8 @@ pub struct SynthOptions {
     pub look: Option<String>,
     /// Override the odometry mode ("drift", "exact", "none").
     pub odometry: Option<String>,
+    /// Override the profile's variation ("plain", "world").
+    pub variation: Option<String>,
     /// Render only the first metres (for quick tests).
     pub max_length_m: Option<f64>,
     pub fps: Option<f64>,
@@ -35,6 +39,7 @@ impl Default for SynthOptions {
             seed: 1,
             look: None,
             odometry: None,
+            variation: None,
             max_length_m: None,
             fps: None,
         }
@@ -48,22 +53,6 @@ pub struct SynthSummary {
     pub bytes: u64,
     pub seconds: f64,
     pub look: String,
-}
-
-/// The manhole chambers of a profile's pipe as the renderer draws them: (start, end,
-/// chamber radius), metres.
-pub(crate) fn scene_chambers(profile: &Profile, radius_m: f64) -> Vec<(f64, f64, f64)> {
-    profile
-        .manholes
-        .iter()
-        .map(|m| {
-            (
-                m.chainage_m - CHAMBER_HALF_M,
-                m.chainage_m + CHAMBER_HALF_M,
-                (4.0 * radius_m).max(0.6),
-            )
-        })
-        .collect()
 }
 
 /// The defects a profile's `[synth]` section places, as the renderer draws them.
@@ -80,62 +69,35 @@ pub(crate) fn scene_defects(params: &crate::profile::SynthParams) -> Vec<SceneDe
         .collect()
 }
 
-/// Joint chainages: per segment, whole multiples of the segment's L from its upstream
-/// manhole (pipes are laid from manhole to manhole), with a little laying error.
-pub fn joint_chainages(profile: &Profile, jitter_m: f64, rng: &mut impl Rng) -> Vec<f64> {
-    let mut out = Vec::new();
-    for w in profile.manholes.windows(2) {
-        let (a, b) = (w[0].chainage_m, w[1].chainage_m);
-        let seg = profile.segment_at((a + b) / 2.0);
-        let Some(l) = seg
-            .and_then(|s| s.joint_spacing_m)
-            .or(profile.pipe.joint_spacing_m)
-        else {
-            continue;
-        };
-        let mut k = 1;
-        loop {
-            let z = a + k as f64 * l + rng.gen_range(-jitter_m..=jitter_m);
-            if z > b - 0.7 {
-                break;
-            }
-            out.push(z);
-            k += 1;
-        }
-    }
-    out
+/// The generator of everything `variation = "world"` adds, for a seed: its own ChaCha8
+/// stream, so the plain variation draws exactly what it always drew.
+pub fn world_rng(seed: u64) -> ChaCha8Rng {
+    let mut r = ChaCha8Rng::seed_from_u64(seed);
+    r.set_stream(1);
+    r
 }
-
-/// Half-length of a manhole chamber along the pipe, m.
-pub const CHAMBER_HALF_M: f64 = 0.55;
 
 pub fn synthesize(profile: &Profile, out: &Path, opts: &SynthOptions) -> Result<SynthSummary> {
     let started = std::time::Instant::now();
     let params = profile.synth.clone().unwrap_or_default();
     let mut rng = ChaCha8Rng::seed_from_u64(opts.seed);
+    let mut wrng = world_rng(opts.seed);
     let look_name = opts.look.clone().unwrap_or_else(|| params.look.clone());
-    let family = match look_name.as_str() {
-        "random" => [
-            Family::Concrete,
-            Family::Clay,
-            Family::Plastic,
-            Family::Brick,
-        ][rng.gen_range(0..4)],
-        other => Family::parse(other).with_context(|| format!("unknown look {other:?}"))?,
-    };
-    let look = Look::random(family, &mut rng);
-    let radius = profile.pipe.diameter_mm / 2000.0;
-    let joint_z = joint_chainages(profile, 0.02, &mut rng);
-    let joints: Vec<_> = joint_z.iter().map(|z| (*z, look.joint(&mut rng))).collect();
-    let chambers = scene_chambers(profile, radius);
-    let defects = scene_defects(&params);
-    let scene = Scene {
-        radius_m: radius,
-        joints,
-        chambers,
-        defects,
-        look: look.clone(),
-    };
+    let family = world::pick_family(&look_name, &mut rng)
+        .with_context(|| format!("unknown look {look_name:?}"))?;
+    let variation_name = opts
+        .variation
+        .clone()
+        .unwrap_or_else(|| params.variation.clone());
+    let variation = Variation::parse(&variation_name)
+        .with_context(|| format!("unknown variation {variation_name:?}: use plain or world"))?;
+    let world = world::build(profile, &params, variation, family, &mut rng, &mut wrng);
+    let scene = &world.scene;
+    let look = scene.look.clone();
+    let radius = scene.radius_m;
+    let joint_z = world.joint_chainages();
+    let is_world = variation == Variation::World;
+    let wp = &params.world;
 
     std::fs::create_dir_all(out.join("frames"))
         .with_context(|| format!("{}: cannot create", out.display()))?;
@@ -152,19 +114,12 @@ pub fn synthesize(profile: &Profile, out: &Path, opts: &SynthOptions) -> Result<
     writeln!(labels, "frame,joint,manhole")?;
     writeln!(
         truth,
-        "frame,chainage_m,speed_m_s,in_chamber,cam_x_m,cam_y_m"
+        "frame,chainage_m,speed_m_s,in_chamber,cam_x_m,cam_y_m,yaw_deg,pitch_deg,odometry_slip"
     )?;
-    write_truth_extras(&params, &joint_z, radius, out)?;
+    write_truth_extras(&params, &world, out)?;
 
     let cam = &profile.camera;
-    let k = Intrinsics {
-        fx: cam.fx,
-        fy: cam.fy,
-        cx: cam.cx,
-        cy: cam.cy,
-        width: cam.width as usize,
-        height: cam.height as usize,
-    };
+    let k = Intrinsics::of(cam);
     let fps = opts.fps.unwrap_or(params.fps);
     let odo_mode = opts
         .odometry
@@ -183,6 +138,7 @@ pub fn synthesize(profile: &Profile, out: &Path, opts: &SynthOptions) -> Result<
     // A joint is "in the band" when its ring's image radius f·R/Δ lies in the ring band.
     let band_near = cam.fy * radius / (ring.band_frac[1] * half_h);
     let band_far = cam.fy * radius / (ring.band_frac[0] * half_h);
+    let (band_lo_px, band_hi_px) = (ring.band_frac[0] * half_h, ring.band_frac[1] * half_h);
 
     let mut z = start;
     let mut t = 0.0;
@@ -190,21 +146,19 @@ pub fn synthesize(profile: &Profile, out: &Path, opts: &SynthOptions) -> Result<
     let mut speed = 0.0;
     let mut target = params.speed_m_s;
     let mut stop_left = 0.0;
-    let (mut ox, mut oy, mut yaw, mut pitch) = (0.0f64, radius * 0.1, 0.0f64, 0.0f64);
+    let m = world.mount;
+    let (mut ox, mut oy, mut yaw, mut pitch) = (m.x_m, m.y_m, m.yaw_rad, m.pitch_rad);
     let mut buf = Vec::new();
     let mut frame = 0u64;
     let mut bytes = 0u64;
     let mut gain = 1.0;
     let mut slip = 0.0;
+    // World motion: metres still to back up, seconds still stuck with the wheels spinning.
+    let mut reverse_left = 0.0f64;
+    let mut stuck_left = 0.0f64;
     while z <= end {
-        let in_chamber = profile
-            .manholes
-            .iter()
-            .any(|m| (z - m.chainage_m).abs() < CHAMBER_HALF_M);
-        let near_chamber = profile
-            .manholes
-            .iter()
-            .any(|m| z > m.chainage_m - CHAMBER_HALF_M - 0.6 && z < m.chainage_m + CHAMBER_HALF_M);
+        let in_chamber = world.in_chamber(z);
+        let near_chamber = world.near_chamber(z);
         // Auto-gain creeps up in the big dark chamber.
         let want_gain = if in_chamber { 2.5 } else { 1.0 };
         gain += (want_gain - gain) * 0.2;
@@ -225,10 +179,19 @@ pub fn synthesize(profile: &Profile, out: &Path, opts: &SynthOptions) -> Result<
             _ => format!("{odo:.4}"),
         };
         writeln!(run_csv, "{frame},{t:.4},{odo_txt}")?;
-        let joint_in_band = joint_z.iter().any(|j| {
-            let d = j - z;
-            d >= band_near && d <= band_far
-        });
+        let joint_in_band = if is_world {
+            // The ring as this tilted, off-axis camera sees it: its mean image radius.
+            world.joints.iter().any(|j| {
+                j.visible_deg >= MIN_VISIBLE_DEG
+                    && render::ring_in_image(&pose, &k, radius, j.chainage_m)
+                        .is_some_and(|ring| ring.r >= band_lo_px && ring.r <= band_hi_px)
+            })
+        } else {
+            joint_z.iter().any(|j| {
+                let d = j - z;
+                d >= band_near && d <= band_far
+            })
+        };
         writeln!(
             labels,
             "{frame},{},{}",
@@ -236,12 +199,16 @@ pub fn synthesize(profile: &Profile, out: &Path, opts: &SynthOptions) -> Result<
         )?;
         writeln!(
             truth,
-            "{frame},{z:.4},{speed:.4},{},{ox:.4},{oy:.4}",
-            in_chamber as u8
+            "{frame},{z:.4},{speed:.4},{},{ox:.4},{oy:.4},{:.3},{:.3},{}",
+            in_chamber as u8,
+            yaw.to_degrees(),
+            pitch.to_degrees(),
+            (stuck_left > 0.0) as u8
         )?;
 
         // Motion for the next frame: accelerate toward a target, stop now and then.
         let dt = (1.0 / fps) * rng.gen_range(0.97..1.03);
+        let was_stopped = stop_left > 0.0;
         if stop_left > 0.0 {
             stop_left -= dt;
             target = 0.0;
@@ -252,8 +219,43 @@ pub fn synthesize(profile: &Profile, out: &Path, opts: &SynthOptions) -> Result<
         } else if target == 0.0 {
             target = params.speed_m_s;
         }
+        if is_world {
+            // A stop ends, now and then, with the robot backing up a little.
+            if was_stopped && stop_left <= 0.0 && wrng.gen_bool(wp.reversal_rate) {
+                reverse_left = world::draw(&mut wrng, wp.reversal_m);
+            }
+            if reverse_left > 0.0 {
+                target = -0.4 * params.speed_m_s;
+            }
+        }
         speed += (target - speed).clamp(-0.5 * dt, 0.3 * dt);
-        let dz = speed.max(0.0) * dt;
+        let mut dz = if is_world {
+            speed * dt
+        } else {
+            speed.max(0.0) * dt
+        };
+        if is_world {
+            if reverse_left > 0.0 && dz < 0.0 {
+                reverse_left += dz;
+                if reverse_left <= 0.0 {
+                    target = params.speed_m_s;
+                }
+            }
+            // Never back out of the start chamber.
+            dz = dz.max(start - z);
+            if stuck_left <= 0.0
+                && dz > 0.0
+                && wrng.gen_bool((wp.slips_per_10m * dz / 10.0).min(1.0))
+            {
+                stuck_left = wrng.gen_range(0.5..2.0);
+            }
+        }
+        // Stuck: the wheels turn, the robot does not.
+        let wheel_dz = dz;
+        if stuck_left > 0.0 {
+            stuck_left -= dt;
+            dz = 0.0;
+        }
         z += dz;
         t += dt;
         // Odometry: a scale error, noise, and occasional wheel slip that over-counts.
@@ -270,20 +272,21 @@ pub fn synthesize(profile: &Profile, out: &Path, opts: &SynthOptions) -> Result<
         odo += match odo_mode.as_str() {
             "exact" => dz,
             _ => {
-                dz * scale_err
+                wheel_dz * scale_err
                     + extra
-                    + if dz > 0.0 {
-                        rng.gen_range(-0.002..0.002) * dz
+                    + if wheel_dz != 0.0 {
+                        rng.gen_range(-0.002..0.002) * wheel_dz.abs()
                     } else {
                         0.0
                     }
             }
         };
         let lim = radius * 0.15;
-        ox = (ox + rng.gen_range(-0.004..0.004) * radius).clamp(-lim, lim);
-        oy = (oy + rng.gen_range(-0.004..0.004) * radius).clamp(-lim * 0.5, lim * 1.5);
-        yaw = (yaw + rng.gen_range(-0.003..0.003)).clamp(-0.04, 0.04);
-        pitch = (pitch + rng.gen_range(-0.003..0.003)).clamp(-0.04, 0.04);
+        let (bx, by, byaw, bpitch) = (m.x_m, m.y_m - radius * 0.1, m.yaw_rad, m.pitch_rad);
+        ox = (ox + rng.gen_range(-0.004..0.004) * radius).clamp(bx - lim, bx + lim);
+        oy = (oy + rng.gen_range(-0.004..0.004) * radius).clamp(by - lim * 0.5, by + lim * 1.5);
+        yaw = (yaw + rng.gen_range(-0.003..0.003)).clamp(byaw - 0.04, byaw + 0.04);
+        pitch = (pitch + rng.gen_range(-0.003..0.003)).clamp(bpitch - 0.04, bpitch + 0.04);
         frame += 1;
     }
     run_csv.flush()?;
@@ -291,7 +294,7 @@ pub fn synthesize(profile: &Profile, out: &Path, opts: &SynthOptions) -> Result<
     truth.flush()?;
     Ok(SynthSummary {
         frames: frame,
-        joints: joint_z.len(),
+        joints: world.joints.len(),
         bytes,
         seconds: started.elapsed().as_secs_f64(),
         look: format!("{family:?}").to_lowercase(),
@@ -337,13 +340,56 @@ fn finish_image(
     Ok(out.to_vec())
 }
 
-/// Ground truth that is not per frame: joints and defects with their 3D positions.
-fn write_truth_extras(params: &SynthParams, joints: &[f64], radius: f64, out: &Path) -> Result<()> {
+/// A joint shows "visibly" (counts in labels.csv) when at least this much of its ring can
+/// be seen: partial rings and rings under water still do.
+const MIN_VISIBLE_DEG: f64 = 90.0;
+
+/// Ground truth that is not per frame: joints, landmarks and defects with their 3D positions.
+fn write_truth_extras(params: &SynthParams, world: &World, out: &Path) -> Result<()> {
+    let radius = world.scene.radius_m;
     let mut j = std::io::BufWriter::new(std::fs::File::create(out.join("truth_joints.csv"))?);
-    writeln!(j, "joint,chainage_m")?;
-    for (i, z) in joints.iter().enumerate() {
-        writeln!(j, "{},{z:.4}", i + 1)?;
+    writeln!(j, "joint,chainage_m,kind,visible_deg")?;
+    for (i, tj) in world.joints.iter().enumerate() {
+        let kind = if tj.partial { "partial" } else { "joint" };
+        writeln!(
+            j,
+            "{},{:.4},{kind},{:.0}",
+            i + 1,
+            tj.chainage_m,
+            tj.visible_deg
+        )?;
     }
+    j.flush()?;
+    let mut l = std::io::BufWriter::new(std::fs::File::create(out.join("truth_landmarks.csv"))?);
+    writeln!(l, "kind,chainage_m,end_m,clock,size_m,visible,manhole")?;
+    let n = world.chambers.len();
+    for (i, c) in world.chambers.iter().enumerate() {
+        let id = &c.manhole;
+        writeln!(l, "chamber,{:.4},{:.4},,,1,{id}", c.z0_m, c.z1_m)?;
+        if i > 0 {
+            writeln!(l, "mouth,{:.4},,,,{},{id}", c.z0_m, c.in_ring as u8)?;
+        }
+        if i + 1 < n {
+            writeln!(l, "mouth,{:.4},,,,{},{id}", c.z1_m, c.out_ring as u8)?;
+        }
+    }
+    for lat in &world.scene.laterals {
+        writeln!(
+            l,
+            "lateral,{:.4},,{:.1},{:.3},1,",
+            lat.z_m,
+            lat.clock_rad / std::f64::consts::TAU * 12.0,
+            2.0 * lat.hole_radius_m
+        )?;
+    }
+    for d in &world.scene.debris {
+        writeln!(
+            l,
+            "debris,{:.4},{:.4},6.0,{:.3},1,",
+            d.z0_m, d.z1_m, d.height_m
+        )?;
+    }
+    l.flush()?;
     let mut d = std::io::BufWriter::new(std::fs::File::create(out.join("truth_defects.csv"))?);
     writeln!(d, "class,code,chainage_m,clock,x_m,y_m,z_m,size_m")?;
     for df in &params.defects {
@@ -364,5 +410,9 @@ fn write_truth_extras(params: &SynthParams, joints: &[f64], radius: f64, out: &P
             df.size
         )?;
     }
+    d.flush()?;
     Ok(())
 }
+
+#[cfg(test)]
+mod tests;

@@ -14,12 +14,90 @@ pub struct SceneDefect {
     pub size_m: f64,
 }
 
+/// A manhole chamber: from `z0_m` (the incoming pipe's mouth) to `z1_m` (the outgoing one).
+#[derive(Debug, Clone)]
+pub struct SceneChamber {
+    pub z0_m: f64,
+    pub z1_m: f64,
+    pub half_width_m: f64,
+    /// Brightness of a rim around the outgoing mouth on the far wall (None: no ring).
+    pub out_rim_gain: Option<f32>,
+}
+
+/// A side connection: a dark hole in the wall.
+#[derive(Debug, Clone)]
+pub struct SceneLateral {
+    pub z_m: f64,
+    /// Clock angle, radians, 0 = top, as [`SceneDefect::clock_rad`].
+    pub clock_rad: f64,
+    pub hole_radius_m: f64,
+    /// A lighter collar around the hole.
+    pub collar: bool,
+}
+
+/// A patch of debris on the invert: a lumpy flat top at `height_m` above the invert.
+#[derive(Debug, Clone)]
+pub struct SceneDebris {
+    pub z0_m: f64,
+    pub z1_m: f64,
+    pub height_m: f64,
+    pub half_width_m: f64,
+    pub albedo: [f32; 3],
+}
+
+/// Standing water at the invert.
+#[derive(Debug, Clone)]
+pub struct Water {
+    /// Depth as a fraction of the radius.
+    pub level_frac: f32,
+    /// Relative change of the depth along the pipe (sags), and its phase.
+    pub wobble: f32,
+    pub phase: f32,
+    pub albedo: [f32; 3],
+    pub gloss: f32,
+    /// How much of the wall above the water mirrors in it (0: none), and its ripple.
+    pub reflect: f32,
+    pub ripple: f32,
+}
+
+impl Water {
+    /// The water of the renderer as it always was: flat, dark, a little gloss.
+    pub fn plain(level_frac: f32) -> Water {
+        Water {
+            level_frac,
+            wobble: 0.0,
+            phase: 0.0,
+            albedo: [0.12, 0.13, 0.12],
+            gloss: 0.3,
+            reflect: 0.0,
+            ripple: 0.0,
+        }
+    }
+
+    /// Depth below the axis of the water surface (y of the plane) at `z`, m.
+    pub fn surface_y(&self, r: f64, z: f64) -> f64 {
+        let w = self.level_frac as f64;
+        let w = if self.wobble > 0.0 {
+            w * (1.0 + self.wobble as f64 * (z * 0.9 + self.phase as f64).sin())
+        } else {
+            w
+        };
+        r * (1.0 - w)
+    }
+}
+
 pub struct Scene {
     pub radius_m: f64,
+    /// Rings drawn on the wall: the joints and the rims of pipe mouths, sorted by z.
     pub joints: Vec<(f64, JointLook)>,
-    /// Manhole chambers as (start z, end z, half-width).
-    pub chambers: Vec<(f64, f64, f64)>,
+    pub chambers: Vec<SceneChamber>,
     pub defects: Vec<SceneDefect>,
+    /// Side connections, sorted by z.
+    pub laterals: Vec<SceneLateral>,
+    pub debris: Vec<SceneDebris>,
+    pub water: Water,
+    /// How much darker the invert is than the crown (0..1); the dark part is wet (glossy).
+    pub invert_dark: f32,
     pub look: Look,
 }
 
@@ -41,6 +119,20 @@ pub struct Intrinsics {
     pub cy: f64,
     pub width: usize,
     pub height: usize,
+}
+
+impl Intrinsics {
+    /// The profile camera's pinhole, at its own image size (distortion is not drawn).
+    pub fn of(cam: &crate::profile::Camera) -> Intrinsics {
+        Intrinsics {
+            fx: cam.fx,
+            fy: cam.fy,
+            cx: cam.cx,
+            cy: cam.cy,
+            width: cam.width as usize,
+            height: cam.height as usize,
+        }
+    }
 }
 
 fn hash3(x: i32, y: i32, z: i32, seed: u32) -> f32 {
@@ -73,6 +165,23 @@ fn value_noise(x: f64, y: f64, z: f64, seed: u32) -> f32 {
         }
     }
     acc
+}
+
+/// Angle (radians, 0..π) between the wall point (x, y) and a clock position.
+fn clock_distance(x: f64, y: f64, clock_rad: f64) -> f64 {
+    let clock = (x.atan2(-y)).rem_euclid(std::f64::consts::TAU);
+    let dang = (clock - clock_rad).abs();
+    if dang > std::f64::consts::PI {
+        std::f64::consts::TAU - dang
+    } else {
+        dang
+    }
+}
+
+/// 0 on the upper wall, rising to 1 at the invert (`y_frac` = y / R, +1 at the invert).
+fn invert_weight(y_frac: f64) -> f32 {
+    let t = ((y_frac - 0.05) / 0.8).clamp(0.0, 1.0) as f32;
+    t * t * (3.0 - 2.0 * t)
 }
 
 fn fbm(x: f64, y: f64, z: f64, freq: f64, seed: u32) -> f32 {
@@ -125,16 +234,21 @@ impl Scene {
         for j in [idx.wrapping_sub(1), idx] {
             if let Some((jz, jl)) = self.joints.get(j) {
                 let d = (z - jz).abs() as f32;
-                let ang = (y.atan2(x) as f32 + std::f32::consts::PI - jl.hidden_start)
-                    .rem_euclid(std::f32::consts::TAU);
-                let visible = ang / std::f32::consts::TAU <= jl.coverage;
-                if visible {
+                if jl.covers(y.atan2(x) as f32) {
                     if d < jl.gap_m / 2.0 {
                         g *= jl.gap_albedo;
                     } else if d < jl.gap_m / 2.0 + jl.band_m {
                         g *= jl.band_gain;
                     }
                 }
+            }
+        }
+        if self.invert_dark > 0.0 {
+            g *= 1.0 - self.invert_dark * invert_weight(y / r);
+        }
+        if !self.laterals.is_empty() {
+            if let Some(lg) = self.lateral_gain(x, y, z) {
+                g = lg;
             }
         }
         let mut alb = [look.albedo[0] * g, look.albedo[1] * g, look.albedo[2] * g];
@@ -144,19 +258,40 @@ impl Scene {
         alb
     }
 
+    /// Inside a lateral's hole (near black) or its collar: the albedo factor there.
+    fn lateral_gain(&self, x: f64, y: f64, z: f64) -> Option<f32> {
+        let r = self.radius_m;
+        let first = self
+            .laterals
+            .partition_point(|l| l.z_m < z - 2.0 * l.hole_radius_m.max(r));
+        for l in &self.laterals[first..] {
+            let dz = z - l.z_m;
+            if dz < -1.3 * l.hole_radius_m {
+                break;
+            }
+            if dz.abs() > 1.3 * l.hole_radius_m {
+                continue;
+            }
+            let arc = clock_distance(x, y, l.clock_rad) * r;
+            let rr = (arc * arc + dz * dz).sqrt();
+            if rr < l.hole_radius_m {
+                // Looking into the connection: darker toward its middle.
+                return Some(0.02 + 0.08 * (rr / l.hole_radius_m) as f32);
+            }
+            if l.collar && rr < l.hole_radius_m * 1.2 {
+                return Some(1.3);
+            }
+        }
+        None
+    }
+
     fn paint_defect(&self, d: &SceneDefect, x: f64, y: f64, z: f64, alb: &mut [f32; 3]) {
         let r = self.radius_m;
         let dz = z - d.z_m;
         if dz.abs() > d.size_m {
             return;
         }
-        // Angle of this point measured like a clock position.
-        let clock = (x.atan2(-y)).rem_euclid(std::f64::consts::TAU);
-        let mut dang = (clock - d.clock_rad).abs();
-        if dang > std::f64::consts::PI {
-            dang = std::f64::consts::TAU - dang;
-        }
-        let arc = dang * r;
+        let arc = clock_distance(x, y, d.clock_rad) * r;
         match d.class.as_str() {
             "crack" => {
                 let wob = (value_noise(z * 12.0, 1.0, 2.0, 9) as f64 - 0.5) * 0.08 * r;
@@ -189,8 +324,8 @@ impl Scene {
         }
     }
 
-    /// Cast one ray from `o` along unit `d`.
-    fn cast(&self, o: [f64; 3], d: [f64; 3]) -> Option<Hit> {
+    /// How far from `o` along unit `d` the ray meets the pipe's wall (None: never, ahead).
+    fn wall_distance(&self, o: [f64; 3], d: [f64; 3]) -> Option<f64> {
         let r = self.radius_m;
         let a = d[0] * d[0] + d[1] * d[1];
         if a < 1e-12 {
@@ -203,31 +338,92 @@ impl Scene {
             return None;
         }
         let t = (-b + disc.sqrt()) / (2.0 * a);
-        if t <= 0.0 {
-            return None;
-        }
+        (t > 0.0).then_some(t)
+    }
+
+    /// Cast one ray from `o` along unit `d`.
+    fn cast(&self, o: [f64; 3], d: [f64; 3]) -> Option<Hit> {
+        let t = self.wall_distance(o, d)?;
         // Does the ray reach a manhole chamber before the pipe wall?
         let z_hit = o[2] + t * d[2];
-        for &(z0, z1, half_w) in &self.chambers {
-            let enters = if o[2] < z0 { z_hit > z0 } else { o[2] < z1 };
+        for ch in &self.chambers {
+            let enters = if o[2] < ch.z0_m {
+                z_hit > ch.z0_m
+            } else {
+                o[2] < ch.z1_m
+            };
             if !enters || d[2] <= 0.0 {
                 continue;
             }
-            let t0 = ((z0 - o[2]) / d[2]).max(0.0);
-            return self.cast_chamber(o, d, t0, z1, half_w);
+            let t0 = ((ch.z0_m - o[2]) / d[2]).max(0.0);
+            return self.cast_chamber(o, d, t0, ch);
         }
         // Flat surfaces at the invert: water, settled deposit, obstacle boxes.
         let p = [o[0] + t * d[0], o[1] + t * d[1], z_hit];
         if let Some(h) = self.invert_surfaces(o, d, t) {
             return Some(h);
         }
+        Some(self.wall_hit(p, d, t))
+    }
+
+    fn wall_hit(&self, p: [f64; 3], d: [f64; 3], t: f64) -> Hit {
+        let r = self.radius_m;
         let n = [-p[0] / r, -p[1] / r, 0.0];
         let cos_in = -(d[0] * n[0] + d[1] * n[1]);
-        Some(Hit {
+        let wet = if self.invert_dark > 0.0 {
+            0.5 * self.invert_dark * invert_weight(p[1] / r)
+        } else {
+            0.0
+        };
+        Hit {
             albedo: self.wall_albedo(p[0], p[1], p[2]),
             dist: t,
             cos_in: cos_in.max(0.02),
-            gloss: self.look.gloss,
+            gloss: self.look.gloss + wet,
+        }
+    }
+
+    /// The pipe wall seen in the water's mirror from `o` along `d` (no chambers, no invert).
+    fn mirrored_wall(&self, o: [f64; 3], d: [f64; 3]) -> Option<Hit> {
+        let t = self.wall_distance(o, d)?;
+        Some(self.wall_hit([o[0] + t * d[0], o[1] + t * d[1], o[2] + t * d[2]], d, t))
+    }
+
+    /// Water at the invert: its own dark colour, plus (when it mirrors) the wall above.
+    fn water_hit(&self, o: [f64; 3], d: [f64; 3], t_wall: f64) -> Option<Hit> {
+        let r = self.radius_m;
+        let w = &self.water;
+        if w.level_frac <= 0.01 || d[1] <= 1e-9 {
+            return None;
+        }
+        let mut t = (w.surface_y(r, o[2]) - o[1]) / d[1];
+        if w.wobble > 0.0 {
+            // One fixed-point step onto the sagging surface.
+            t = (w.surface_y(r, o[2] + t * d[2]) - o[1]) / d[1];
+        }
+        if t <= 0.0 || t >= t_wall {
+            return None;
+        }
+        let mut albedo = w.albedo;
+        if w.reflect > 0.0 {
+            let p = [o[0] + t * d[0], o[1] + t * d[1], o[2] + t * d[2]];
+            let n = value_noise(p[0] * 25.0, p[2] * 6.0, 0.5, 41) as f64 - 0.5;
+            let rd = [d[0] + n * w.ripple as f64, -d[1], d[2]];
+            let len = (rd[0] * rd[0] + rd[1] * rd[1] + rd[2] * rd[2]).sqrt();
+            let rd = [rd[0] / len, rd[1] / len, rd[2] / len];
+            if let Some(m) = self.mirrored_wall(p, rd) {
+                // Fainter with the longer path: the lamp lights the mirrored wall from afar.
+                let k = w.reflect * (t / (t + m.dist)) as f32 * (m.cos_in as f32).sqrt();
+                for (a, ma) in albedo.iter_mut().zip(m.albedo) {
+                    *a += k * ma;
+                }
+            }
+        }
+        Some(Hit {
+            albedo,
+            dist: t,
+            cos_in: d[1].max(0.02),
+            gloss: w.gloss,
         })
     }
 
@@ -259,9 +455,54 @@ impl Scene {
                 gloss,
             });
         };
-        let water = self.look.water_frac as f64;
-        if water > 0.01 {
-            consider(r * (1.0 - water), [0.12, 0.13, 0.12], 0.3, None, &mut best);
+        if let Some(h) = self.water_hit(o, d, t_wall) {
+            best = Some(h);
+        }
+        for db in &self.debris {
+            if d[1] <= 1e-9 {
+                break;
+            }
+            // Its front face first (a lump seen end on), then its top.
+            if d[2] > 1e-9 && o[2] < db.z0_m {
+                let t = (db.z0_m - o[2]) / d[2];
+                let (x, y) = (o[0] + t * d[0], o[1] + t * d[1]);
+                if t < t_wall
+                    && y > r - db.height_m
+                    && x.abs() < db.half_width_m
+                    && best.as_ref().is_none_or(|b| b.dist > t)
+                {
+                    let g = 0.5 + 0.6 * value_noise(x * 30.0, y * 30.0, 2.5, 53);
+                    best = Some(Hit {
+                        albedo: [db.albedo[0] * g, db.albedo[1] * g, db.albedo[2] * g],
+                        dist: t,
+                        cos_in: d[2],
+                        gloss: 0.0,
+                    });
+                }
+            }
+            let t = (r - db.height_m - o[1]) / d[1];
+            if t <= 0.0 || t >= t_wall || best.as_ref().is_some_and(|b| b.dist <= t) {
+                continue;
+            }
+            let (x, z) = (o[0] + t * d[0], o[2] + t * d[2]);
+            if z < db.z0_m || z > db.z1_m || x.abs() > db.half_width_m {
+                continue;
+            }
+            // Lumpy: the noise both shades it and frays its edges.
+            let n = value_noise(x * 30.0, z * 30.0, 1.5, 51);
+            let edge = (db.half_width_m - x.abs())
+                .min(z - db.z0_m)
+                .min(db.z1_m - z);
+            if edge < 0.04 * r * n as f64 * 2.0 {
+                continue;
+            }
+            let g = 0.6 + 0.8 * n;
+            best = Some(Hit {
+                albedo: [db.albedo[0] * g, db.albedo[1] * g, db.albedo[2] * g],
+                dist: t,
+                cos_in: d[1].max(0.02),
+                gloss: 0.0,
+            });
         }
         for df in &self.defects {
             match df.class.as_str() {
@@ -302,8 +543,9 @@ impl Scene {
         best
     }
 
-    fn cast_chamber(&self, o: [f64; 3], d: [f64; 3], t0: f64, z1: f64, half_w: f64) -> Option<Hit> {
+    fn cast_chamber(&self, o: [f64; 3], d: [f64; 3], t0: f64, ch: &SceneChamber) -> Option<Hit> {
         let r = self.radius_m;
+        let (z1, half_w) = (ch.z1_m, ch.half_width_m);
         // Chamber: side walls at x = ±half_w, floor (benching) at y = r, a shaft upward to
         // y = -3 m, far wall at z1 with the outgoing pipe's hole of radius r.
         let mut best_t = f64::INFINITY;
@@ -357,7 +599,8 @@ impl Scene {
                 (0.3, d[1].abs())
             }
             _ => {
-                if p[0] * p[0] + p[1] * p[1] < r * r {
+                let rr2 = p[0] * p[0] + p[1] * p[1];
+                if rr2 < r * r {
                     // Through the outgoing pipe's mouth: continue into the next pipe.
                     let o2 = [p[0], p[1], p[2] + 1e-4];
                     let inner = Scene {
@@ -365,6 +608,10 @@ impl Scene {
                         joints: Vec::new(),
                         chambers: Vec::new(),
                         defects: Vec::new(),
+                        laterals: Vec::new(),
+                        debris: Vec::new(),
+                        water: self.water.clone(),
+                        invert_dark: self.invert_dark,
                         look: self.look.clone(),
                     };
                     return inner.cast(o2, d).map(|mut h| {
@@ -372,7 +619,11 @@ impl Scene {
                         h
                     });
                 }
-                (brick(p[0], p[1]), d[2].abs())
+                match ch.out_rim_gain {
+                    // The mouth's rim: a collar or a dark seal around the hole.
+                    Some(gain) if rr2 < (1.15 * r) * (1.15 * r) => (0.8 * gain, d[2].abs()),
+                    _ => (brick(p[0], p[1]), d[2].abs()),
+                }
             }
         };
         let alb = if kind == 2 {
@@ -450,5 +701,76 @@ impl Scene {
                 }
             }
         }
+    }
+}
+
+/// Where a point of the pipe (x, y, z in metres; y down) appears in the image of a camera at
+/// `cam`: the inverse of the ray each pixel casts in [`Scene::render`]. None behind the camera.
+pub fn project(cam: &CameraPose, k: &Intrinsics, p: [f64; 3]) -> Option<(f64, f64)> {
+    let (sy, cy_) = cam.yaw_rad.sin_cos();
+    let (sp, cp) = cam.pitch_rad.sin_cos();
+    let (x2, y1, z2) = (p[0] - cam.x_m, p[1] - cam.y_m, p[2] - cam.z_m);
+    // Undo the yaw, then the pitch.
+    let (x, z1) = (x2 * cy_ - z2 * sy, x2 * sy + z2 * cy_);
+    let (y, z) = (y1 * cp + z1 * sp, -y1 * sp + z1 * cp);
+    (z > 1e-3).then(|| (k.cx + k.fx * x / z, k.cy + k.fy * y / z))
+}
+
+/// A ring of the pipe's wall at `z_m` as the camera sees it: its centre (the mean of its
+/// projected points) and mean radius, pixels. None when any of it is behind the camera.
+pub fn ring_in_image(
+    cam: &CameraPose,
+    k: &Intrinsics,
+    radius_m: f64,
+    z_m: f64,
+) -> Option<RingImage> {
+    const N: usize = 24;
+    let mut pts = [(0.0, 0.0); N];
+    for (i, pt) in pts.iter_mut().enumerate() {
+        let a = i as f64 / N as f64 * std::f64::consts::TAU;
+        *pt = project(cam, k, [radius_m * a.cos(), radius_m * a.sin(), z_m])?;
+    }
+    let cx = pts.iter().map(|p| p.0).sum::<f64>() / N as f64;
+    let cy = pts.iter().map(|p| p.1).sum::<f64>() / N as f64;
+    let r = pts
+        .iter()
+        .map(|p| ((p.0 - cx).powi(2) + (p.1 - cy).powi(2)).sqrt())
+        .sum::<f64>()
+        / N as f64;
+    Some(RingImage { cx, cy, r })
+}
+
+#[derive(Debug, Clone, Copy)]
+pub struct RingImage {
+    pub cx: f64,
+    pub cy: f64,
+    pub r: f64,
+}
+
+impl Scene {
+    /// How many degrees of the ring at `z` (with look `jl`) a camera can see: the ring's own
+    /// coverage, less what the water and debris at that place cover.
+    pub fn ring_visible_deg(&self, z: f64, jl: &JointLook) -> f64 {
+        let r = self.radius_m;
+        let water_y = if self.water.level_frac > 0.01 {
+            self.water.surface_y(r, z)
+        } else {
+            f64::INFINITY
+        };
+        let seen = (0..360)
+            .filter(|i| {
+                let a = (*i as f64 + 0.5).to_radians();
+                let (x, y) = (r * a.cos(), r * a.sin());
+                jl.covers(y.atan2(x) as f32)
+                    && y < water_y
+                    && !self.debris.iter().any(|d| {
+                        z >= d.z0_m
+                            && z <= d.z1_m
+                            && x.abs() <= d.half_width_m
+                            && y > r - d.height_m
+                    })
+            })
+            .count();
+        seen as f64
     }
 }
