@@ -93,6 +93,8 @@ mod tests {
             diameter_mm: None,
             material: None,
             flow: Some(FlowDirection::Against),
+            first_joint_m: None,
+            joints_m: None,
         });
         assert_eq!(flow_at(&p, 5.0), Some(FlowDirection::With));
         assert_eq!(flow_at(&p, 25.0), Some(FlowDirection::Against));
