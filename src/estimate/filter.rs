@@ -23,6 +23,8 @@ pub struct Particle {
     /// The speed it drives at when moving (vision only); `stopped` while halted.
     pub cruise: f64,
     pub stopped: bool,
+    /// The wheels are slipping (odometry runs ahead of the robot).
+    pub slipping: bool,
     pub v: f64,
     pub scale: f64,
     pub seg: usize,
@@ -50,8 +52,13 @@ pub enum RingCause {
 pub struct Snapshot {
     pub x: Vec<f32>,
     pub w: Vec<f32>,
-    /// Mean and spread of the displacement the motion model applied into this frame.
-    pub step_mean_m: f64,
+    /// Each hypothesis's speed and odometry scale, which carry it into the next frame.
+    pub v: Vec<f32>,
+    pub scale: Vec<f32>,
+    /// The step into this frame: seconds, the odometry increment (None: vision only),
+    /// and the motion noise it had.
+    pub dt_s: f64,
+    pub odometry_step_m: Option<f64>,
     pub step_sd_m: f64,
 }
 
@@ -74,6 +81,12 @@ pub struct Sight {
     pub lead_max_m: f64,
 }
 
+/// Chance per resampling that a hypothesis's belief about a chamber mouth is redrawn.
+const MOUTH_REDRAW: f64 = 0.03;
+
+/// Distances over which a clutter ring may be seen, m.
+const CLUTTER_SPAN_M: f64 = 5.0;
+
 pub struct ParticleFilter {
     pub map: PipeMap,
     p: EstimatorParams,
@@ -81,7 +94,8 @@ pub struct ParticleFilter {
     pub particles: Vec<Particle>,
     logw: Vec<f64>,
     rng: ChaCha8Rng,
-    last_step: (f64, f64),
+    /// The last prediction's seconds, odometry increment and motion noise.
+    last_step: (f64, Option<f64>, f64),
 }
 
 fn normal_pdf(r: f64, sd: f64) -> f64 {
@@ -108,7 +122,7 @@ impl ParticleFilter {
             particles: Vec::new(),
             logw: Vec::new(),
             rng: ChaCha8Rng::seed_from_u64(p.seed),
-            last_step: (0.0, 0.0),
+            last_step: (0.0, None, 0.0),
         }
     }
 
@@ -131,6 +145,7 @@ impl ParticleFilter {
                 moved: 0.0,
                 cruise: v,
                 stopped: false,
+                slipping: false,
                 v,
                 scale,
                 seg,
@@ -156,8 +171,15 @@ impl ParticleFilter {
                     // turning further, never a robot moving on its own).
                     let floor = if d == 0.0 { 0.0 } else { 0.001 };
                     let noise = (p.odometry_noise_frac * d.abs() + floor) * self.gauss();
-                    let moved = if self.rng.gen::<f64>() < p.slip_prob {
-                        // A slip: the wheels turned further than the robot went.
+                    // Slips last: the wheels spin on for a stretch while the robot
+                    // stands or creeps (entered per metre turned, left per metre turned).
+                    let u = self.rng.gen::<f64>();
+                    if q.slipping {
+                        q.slipping = u >= d.abs() / p.slip_length_m;
+                    } else {
+                        q.slipping = u < p.slips_per_m * d.abs();
+                    }
+                    let moved = if q.slipping {
                         self.rng.gen::<f64>() * q.scale * d
                     } else {
                         q.scale * d + noise
@@ -190,33 +212,39 @@ impl ParticleFilter {
             }
             self.particles[i] = q;
         }
-        let n = self.particles.len().max(1) as f64;
-        let mean = sum / n;
-        self.last_step = (mean, (sum2 / n - mean * mean).max(0.0).sqrt());
+        let _ = (sum, sum2);
+        let noise = match odometry_step_m {
+            Some(d) => p.odometry_noise_frac * d.abs() + 0.001,
+            None => 0.002 + p.speed_change_m_s * dt.sqrt() * dt,
+        };
+        self.last_step = (dt, odometry_step_m, noise);
     }
 
     /// Draw where the particle's chambers' mouths are and whether each shows; `upstream`
     /// carries the one already believed in when driving on from the segment before.
     fn draw_mouths(&mut self, q: &mut Particle, upstream: Option<Option<f64>>) {
-        let Some(seg) = self.map.segments.get(q.seg) else {
-            return;
-        };
-        let nominal = [
-            Some(seg.mouth_up_m),
-            Some(seg.mouth_down_m),
-            self.map.segments.get(q.seg + 1).map(|n| n.mouth_up_m),
-        ];
-        // Mouths move with the chamber's size: up-side mouths downstream of the manhole,
-        // down-side ones upstream of it.
-        let sign = [1.0, -1.0, 1.0];
         for i in 0..3 {
-            let shows = self.rng.gen::<f64>() < self.p.mouth_visible_prob;
-            let shift = self.p.chamber_half_sd_m * self.gauss();
-            q.mouths[i] = nominal[i].filter(|_| shows).map(|m| m + sign[i] * shift);
+            q.mouths[i] = self.draw_mouth(q.seg, i);
         }
         if let Some(up) = upstream {
             q.mouths[0] = up;
         }
+    }
+
+    /// One mouth from the prior: `which` is 0 (the segment's upstream mouth), 1 (its
+    /// downstream one) or 2 (the next segment's upstream one).
+    fn draw_mouth(&mut self, seg: usize, which: usize) -> Option<f64> {
+        let s = self.map.segments.get(seg)?;
+        // Mouths move with the chamber's size: up-side mouths downstream of the manhole,
+        // down-side ones upstream of it.
+        let (nominal, sign) = match which {
+            0 => (s.mouth_up_m, 1.0),
+            1 => (s.mouth_down_m, -1.0),
+            _ => (self.map.segments.get(seg + 1)?.mouth_up_m, 1.0),
+        };
+        let shows = self.rng.gen::<f64>() < self.p.mouth_visible_prob;
+        let shift = self.p.chamber_half_sd_m * self.gauss();
+        shows.then_some(nominal + sign * shift)
     }
 
     /// Vision-only motion, as an operator drives: a cruise speed that wanders a little and
@@ -257,13 +285,18 @@ impl ParticleFilter {
     /// The ring expected nearest to chainage `z` under hypothesis `q`, with the chance of
     /// seeing such a ring: joints of the particle's segment and, across the chamber ahead,
     /// the mouths either side of it and the next segment's joints (unknown phase: spread).
-    fn likelihood_of_ring(&self, q: &Particle, z: f64, sd: f64) -> (f64, RingCause) {
-        let mut best = (self.p.ring_clutter / 5.0, RingCause::Clutter);
-        let mut total = best.0;
+    /// `clutter` is the chance that such a ring is no landmark at all (spread over the
+    /// range the detector sees, `CLUTTER_SPAN_M`).
+    fn likelihood_of_ring(&self, q: &Particle, z: f64, sd: f64, clutter: f64) -> (f64, RingCause) {
+        let floor = clutter / CLUTTER_SPAN_M;
+        let keep = 1.0 - clutter;
+        let mut best = (floor, RingCause::Clutter);
+        let mut total = floor;
         let Some(seg) = self.map.segments.get(q.seg) else {
             return best;
         };
         let mut consider = |l: f64, cause: RingCause, best: &mut (f64, RingCause)| {
+            let l = keep * l;
             total += l;
             if l > best.0 {
                 *best = (l, cause);
@@ -320,8 +353,18 @@ impl ParticleFilter {
     /// reported, by the chance the detector misses a joint altogether — spread over the
     /// band's length as the hypothesis moves through it, since one faint joint is missed in
     /// every frame alike, and a robot stopped at it adds no new evidence.
-    pub fn observe_ring(&mut self, seen: Option<f64>, weight: f64) {
+    pub fn observe_ring(&mut self, seen: Option<f64>, in_band: bool, weight: f64) {
+        // Rings beyond the band are small, and on real pipes often the pipe's dark far end
+        // or a stain at a constant range: by default they are not evidence.
+        let seen = seen.filter(|_| in_band || self.p.use_far_rings);
+        let weight = if in_band { weight } else { weight * 0.25 };
         let sd = seen.map(|d| self.range_sd(d));
+        // A ring beyond the band is small and often something else (a lateral, a stain).
+        let clutter = if in_band {
+            self.p.ring_clutter
+        } else {
+            self.p.far_ring_clutter
+        };
         let band = (self.sight.band_far_m - self.sight.band_near_m).max(0.05);
         let miss = self.p.joint_miss_prob.max(1e-6).ln() / band;
         for i in 0..self.particles.len() {
@@ -333,7 +376,7 @@ impl ParticleFilter {
             };
             let mut logl = if unseen { miss * q.moved.abs() } else { 0.0 };
             if let (Some(d), Some(sd)) = (seen, sd) {
-                let (l, _) = self.likelihood_of_ring(&q, q.x + d, sd);
+                let (l, _) = self.likelihood_of_ring(&q, q.x + d, sd, clutter);
                 logl += weight * l.max(1e-300).ln();
             }
             self.logw[i] += logl;
@@ -348,7 +391,10 @@ impl ParticleFilter {
         let mut e = RingExplanation::default();
         let mut joints = Vec::new();
         for (q, wi) in self.particles.iter().zip(&w) {
-            match self.likelihood_of_ring(q, q.x + d, sd).1 {
+            match self
+                .likelihood_of_ring(q, q.x + d, sd, self.p.ring_clutter)
+                .1
+            {
                 RingCause::Joint(_, z) => {
                     e.joint += wi;
                     joints.push((z, *wi));
@@ -471,8 +517,11 @@ impl ParticleFilter {
         Snapshot {
             x: self.particles.iter().map(|q| q.x as f32).collect(),
             w: self.weights().into_iter().map(|w| w as f32).collect(),
-            step_mean_m: self.last_step.0,
-            step_sd_m: self.last_step.1,
+            v: self.particles.iter().map(|q| q.v as f32).collect(),
+            scale: self.particles.iter().map(|q| q.scale as f32).collect(),
+            dt_s: self.last_step.0,
+            odometry_step_m: self.last_step.1,
+            step_sd_m: self.last_step.2,
         }
     }
 
@@ -517,6 +566,17 @@ impl ParticleFilter {
                 }
             }
             q.scale += 0.001 * self.rng.sample::<f64, _>(StandardNormal);
+        }
+        // Mouths not yet seen would lose their prior's variety to copying: now and then one
+        // is drawn afresh (rejuvenation), the rest jittered a little.
+        for q in &mut out {
+            for i in 0..3 {
+                if self.rng.gen::<f64>() < MOUTH_REDRAW {
+                    q.mouths[i] = self.draw_mouth(q.seg, i);
+                } else if let Some(m) = &mut q.mouths[i] {
+                    *m += 0.005 * self.rng.sample::<f64, _>(StandardNormal);
+                }
+            }
         }
         self.particles = out;
         self.logw = vec![0.0; n];

@@ -76,11 +76,13 @@ impl Rejection {
 
 /// A joint is inferred (passed unseen) once this share of the weight agrees it was passed.
 const INFER_JOINT_PROBABILITY: f64 = 0.9;
+/// ... and their chainages for it agree to this fraction of L.
+const INFER_JOINT_SPREAD: f64 = 0.15;
 /// A joint edge is counted when this share of the weight explains it as a joint.
 const COUNT_JOINT_PROBABILITY: f64 = 0.5;
 /// A manhole is recognised when this share of the weight puts the camera at its chamber.
 const RECOGNISE_PROBABILITY: f64 = 0.5;
-/// A manhole is logged as passed when this share of the weight is beyond its far mouth.
+/// A manhole is logged as passed when this share of the weight is inside its chamber or beyond.
 const PASSED_PROBABILITY: f64 = 0.95;
 
 pub struct Estimator {
@@ -154,7 +156,8 @@ impl Estimator {
         let mut records = Vec::new();
         let mut evidence = self.move_filter(ob, &mut records);
         let weight = self.filter.params().ring_weight;
-        self.filter.observe_ring(ob.ring_distance_m, weight);
+        self.filter
+            .observe_ring(ob.ring_distance_m, ob.ring_in_band, weight);
         if ob.ring_distance_m.is_some() && ob.odometry_m.is_none() && evidence == Evidence::Hold {
             evidence = Evidence::Ring;
         }
@@ -304,7 +307,20 @@ impl Estimator {
             }
         }
         let p: f64 = hits.iter().map(|h| h.1).sum();
-        if p >= INFER_JOINT_PROBABILITY {
+        if p < INFER_JOINT_PROBABILITY {
+            return;
+        }
+        // Only where the hypotheses agree where that joint lies: before a segment's phase
+        // is settled, "some joint was passed" says nothing about which, or where.
+        let mean = hits.iter().map(|(z, w)| z * w).sum::<f64>() / p;
+        let sd = (hits
+            .iter()
+            .map(|(z, w)| w * (z - mean).powi(2))
+            .sum::<f64>()
+            / p)
+            .sqrt();
+        let l = self.spacing_near(mean);
+        if sd < INFER_JOINT_SPREAD * l {
             let z = weighted_median(&mut hits);
             self.count_joint(ob, z, "inferred", records);
         }
@@ -346,8 +362,9 @@ impl Estimator {
             if self.done[i] {
                 continue;
             }
-            let far = self.filter.map.manhole_m[i] + self.filter.map.chamber_half_m;
-            if self.filter.probability(|q| q.x > far) >= PASSED_PROBABILITY {
+            // Inside the chamber (past its near mouth) counts: a survey ends in the last one.
+            let near = self.filter.map.manhole_m[i] - self.filter.map.chamber_half_m + 0.1;
+            if self.filter.probability(|q| q.x > near) >= PASSED_PROBABILITY {
                 self.done[i] = true;
                 records.push(Record::Manhole {
                     frame: ob.frame,
@@ -397,7 +414,17 @@ impl Estimator {
     }
 
     fn estimate(&self, evidence: Evidence) -> Estimate {
-        let (x, sd) = self.filter.moments(|q| q.x);
+        // The weighted median, not the mean: when the hypotheses split (a joint missed or
+        // not), the mean would lie between them, where no hypothesis puts the robot.
+        let (_, sd) = self.filter.moments(|q| q.x);
+        let mut xs: Vec<(f64, f64)> = self
+            .filter
+            .particles
+            .iter()
+            .zip(self.filter.weights())
+            .map(|(q, w)| (q.x, w))
+            .collect();
+        let x = weighted_median(&mut xs);
         let map = &self.filter.map;
         let seg = map.segment_index(x);
         let (upstream, downstream, start) = match seg.and_then(|s| map.segments.get(s)) {

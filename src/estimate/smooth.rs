@@ -2,10 +2,10 @@
 //! Godsill & Andrieu 2000). The forward filter's weighted particle sets are re-weighted
 //! from the last frame back to the first by how well each explains the smoothed set that
 //! followed it, so every frame's chainage uses everything seen after it too — the end
-//! manhole included. The transition density is the motion model's displacement (its mean
-//! and spread over the particles at that step) widened by a kernel bandwidth so that the
-//! finite particle sets overlap. O(N·k) per frame with a sorted search (k: neighbours
-//! within five spreads).
+//! manhole included. The transition density: each hypothesis moves by its own speed
+//! (vision only) or odometry scale, as the filter moved it, with the motion noise widened
+//! by a kernel bandwidth so that the finite particle sets overlap. O(N·k) per frame with a
+//! sorted search (k: neighbours within five spreads).
 
 use super::filter::Snapshot;
 
@@ -46,9 +46,19 @@ fn backward_step(now: &Snapshot, next: &Snapshot, next_smoothed: &[f64]) -> Vec<
     let sd = (next.step_sd_m.powi(2) + bandwidth.powi(2))
         .sqrt()
         .max(0.002);
+    // Where each hypothesis of this frame would be in the next, by its own speed or scale.
+    let ahead: Vec<f64> = (0..n)
+        .map(|i| {
+            let step = match next.odometry_step_m {
+                Some(d) => now.scale[i] as f64 * d,
+                None => now.v[i] as f64 * next.dt_s,
+            };
+            now.x[i] as f64 + step
+        })
+        .collect();
     let mut order: Vec<usize> = (0..n).collect();
-    order.sort_by(|a, b| now.x[*a].total_cmp(&now.x[*b]));
-    let sorted: Vec<f64> = order.iter().map(|i| now.x[*i] as f64).collect();
+    order.sort_by(|a, b| ahead[*a].total_cmp(&ahead[*b]));
+    let sorted: Vec<f64> = order.iter().map(|i| ahead[*i]).collect();
     let kernel = |r: f64| (-0.5 * (r / sd).powi(2)).exp();
     let mut out = vec![0.0; n];
     let mut any = false;
@@ -57,7 +67,7 @@ fn backward_step(now: &Snapshot, next: &Snapshot, next_smoothed: &[f64]) -> Vec<
         if ws <= 0.0 {
             continue;
         }
-        let y = *x_next as f64 - next.step_mean_m;
+        let y = *x_next as f64;
         let lo = sorted.partition_point(|v| *v < y - 5.0 * sd);
         let hi = sorted.partition_point(|v| *v <= y + 5.0 * sd);
         let denom: f64 = (lo..hi)
@@ -97,9 +107,16 @@ pub fn smooth(history: &[Snapshot]) -> Vec<Smoothed> {
         if t + 1 < history.len() {
             weights = backward_step(&history[t], &history[t + 1], &weights);
         }
-        let (m, s) = moments(&history[t].x, &weights);
+        let (_, s) = moments(&history[t].x, &weights);
+        // The weighted median, as the live estimate: split hypotheses give no mean.
+        let mut pairs: Vec<(f64, f64)> = history[t]
+            .x
+            .iter()
+            .zip(&weights)
+            .map(|(x, w)| (*x as f64, *w))
+            .collect();
         out[t] = Smoothed {
-            chainage_m: m,
+            chainage_m: super::weighted_median(&mut pairs),
             sigma_m: s,
         };
     }
@@ -110,11 +127,16 @@ pub fn smooth(history: &[Snapshot]) -> Vec<Smoothed> {
 mod tests {
     use super::*;
 
-    fn snap(xs: &[f32], ws: &[f32], step: f64) -> Snapshot {
+    /// Hypotheses at `xs` with weights `ws`, each driving at 1 m/s; the step into this
+    /// frame took `dt` seconds.
+    fn snap(xs: &[f32], ws: &[f32], dt: f64) -> Snapshot {
         Snapshot {
             x: xs.to_vec(),
             w: ws.to_vec(),
-            step_mean_m: step,
+            v: vec![1.0; xs.len()],
+            scale: vec![1.0; xs.len()],
+            dt_s: dt,
+            odometry_step_m: None,
             step_sd_m: 0.01,
         }
     }
@@ -140,6 +162,7 @@ mod tests {
             snap(&[1.1, 2.1], &[0.25, 0.75], 0.1),
         ];
         let s = smooth(&h);
-        assert!((s[0].chainage_m - 1.75).abs() < 1e-3, "{:?}", s[0]);
+        // The weighted median of 1 m (¼) and 2 m (¾).
+        assert!((s[0].chainage_m - 2.0).abs() < 1e-3, "{:?}", s[0]);
     }
 }

@@ -46,7 +46,8 @@ impl Sim {
 
     /// One frame with the camera truly at `x`; returns the estimate and the records.
     fn step(&mut self, w: &World, x: f64, odometry: Option<f64>) -> (Estimate, Vec<Record>) {
-        let visible_far = 4.0;
+        // The nearest ring ahead in the band, or beyond it: a clean sensor (the rendered
+        // runs of tests/localization_accuracy.rs bring the detector's own faults).
         let ring = w
             .joints
             .iter()
@@ -54,7 +55,7 @@ impl Sim {
             .chain(&w.mouths)
             .chain(&w.clutter)
             .map(|z| z - x)
-            .filter(|d| *d >= self.band.0 && *d <= visible_far)
+            .filter(|d| *d >= self.band.0 && *d <= 4.0)
             .fold(None, |m: Option<f64>, d| Some(m.map_or(d, |m| m.min(d))));
         // The range from a radius measured to ±1.5 px.
         let ring_m = ring.map(|d| {
@@ -215,12 +216,10 @@ fn vision_only_missed_joints_are_recovered_by_the_joints_after_them() {
     let worst = o.errors.iter().map(|e| e.abs()).fold(0.0, f64::max);
     assert!(o.mae() < 0.3, "MAE {:.3} m", o.mae());
     assert!(worst < 2.0, "worst error {worst:.2} m");
+    // Every joint that showed is counted where it lies.
     let (tp, _) = joints_match(&o.joints(), &w.joints, 0.5);
-    assert!(
-        tp >= w.joints.len() - 1,
-        "{tp} of {} joints",
-        w.joints.len()
-    );
+    let visible = w.joints.len() - w.hidden.len();
+    assert!(tp >= visible, "{tp} of {visible} visible joints");
     assert!(o.manholes().contains(&"MH2".to_string()));
 }
 
@@ -233,8 +232,8 @@ fn chamber_mouths_and_laterals_are_not_counted_as_joints() {
     let odo: Vec<f64> = xs.iter().map(|x| 0.97 * x).collect();
     let o = drive(&p, &w, &xs, Some(&odo));
     let (tp, n) = joints_match(&o.joints(), &w.joints, 0.3);
-    assert_eq!(tp, w.joints.len());
-    assert_eq!(n, w.joints.len(), "{:?}", o.joints());
+    assert_eq!(tp, w.joints.len(), "{:?} vs {:?}", o.joints(), w.joints);
+    assert_eq!(n, w.joints.len(), "{:?} vs {:?}", o.joints(), w.joints);
     let rejected = o
         .records
         .iter()

@@ -377,8 +377,10 @@ pub struct EstimatorParams {
     pub odometry_noise_frac: f64,
     /// Spread of the odometry's scale error at the start (a fraction: 0.05 = 5 %).
     pub odometry_scale_sd: f64,
-    /// Chance per frame that the wheels slip (the robot moves less than they turn).
-    pub slip_prob: f64,
+    /// Wheel slips (the wheels turn, the robot stands or creeps) per metre of odometry,
+    /// and how long one lasts, in metres the wheels turn.
+    pub slips_per_m: f64,
+    pub slip_length_m: f64,
     /// Half the length of a manhole chamber along the pipe (m): the pipe's mouths, which a
     /// camera sees as rings, lie about this far either side of the manhole's chainage.
     pub chamber_half_m: f64,
@@ -390,8 +392,13 @@ pub struct EstimatorParams {
     pub ring_radius_sd_px: f64,
     /// How far joints lie from their nominal spacing (laying error), m.
     pub laying_sd_m: f64,
-    /// Rings per frame that are no landmark (laterals, stains, partial rings).
+    /// Chance that a ring in the counting band is no landmark (a lateral, a stain).
     pub ring_clutter: f64,
+    /// Weigh the smaller rings the detector reports beyond the band too (off by default:
+    /// on real pipes many are the dark far end of the pipe at a constant range).
+    pub use_far_rings: bool,
+    /// The chance that such a ring is no landmark, when they are used.
+    pub far_ring_clutter: f64,
     /// Chance that the detector misses a joint altogether (faint, under water, debris).
     pub joint_miss_prob: f64,
     /// Weight of one frame's ring range: consecutive frames see the same ring, so their
@@ -413,13 +420,16 @@ impl Default for EstimatorParams {
             restart_rate: 0.5,
             odometry_noise_frac: 0.03,
             odometry_scale_sd: 0.05,
-            slip_prob: 0.02,
+            slips_per_m: 0.05,
+            slip_length_m: 0.3,
             chamber_half_m: 0.6,
             chamber_half_sd_m: 0.2,
             mouth_visible_prob: 0.6,
             ring_radius_sd_px: 2.0,
             laying_sd_m: 0.03,
-            ring_clutter: 0.1,
+            ring_clutter: 0.05,
+            use_far_rings: true,
+            far_ring_clutter: 0.5,
             joint_miss_prob: 0.2,
             ring_weight: 0.2,
             manhole_false_rate: 0.05,
@@ -964,7 +974,14 @@ impl Profile {
             0.5,
             &mut e,
         );
-        in_range("estimator.slip_prob", est.slip_prob, 0.0, 0.5, &mut e);
+        in_range("estimator.slips_per_m", est.slips_per_m, 0.0, 10.0, &mut e);
+        in_range(
+            "estimator.slip_length_m",
+            est.slip_length_m,
+            0.01,
+            10.0,
+            &mut e,
+        );
         in_range(
             "estimator.chamber_half_m",
             est.chamber_half_m,
@@ -998,7 +1015,7 @@ impl Profile {
             "estimator.ring_clutter",
             est.ring_clutter,
             0.0001,
-            10.0,
+            0.99,
             &mut e,
         );
         in_range(
