@@ -443,3 +443,42 @@ async fn an_actuator_stops_on_its_own_comm_timeout_when_the_program_dies() {
     // 200 ms timeout at 20 mm/s: at most ~4 mm (+ a poll period) past the last frame.
     assert!(later - at_kill < 6.0, "{at_kill} -> {later}");
 }
+
+/// The control loop latches the e-stop mid-tick when a device stops answering, and only
+/// tells the gate that the device is lost at the tick's end, after the stop frames. A
+/// ClearEStop in between was judged on the previous tick's "every device answers" and
+/// released the latch with hub-rear lost: the robot then drove on one hub (found by
+/// `hw_bus_props`). The operator clears here as fast as keys repeat, from the fault on.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_clear_during_a_fault_latch_cannot_release_it_before_the_fault_is_known() {
+    let r = rig().await;
+    r.ready().await;
+    // Every device polled at least once (the slow ones take turns): the gate knows them all.
+    let ticks = r.robot.state().borrow().ticks;
+    r.wait_for("every device polled", Duration::from_secs(5), |s| {
+        s.ticks > ticks + 12 && s.faults.is_empty()
+    })
+    .await;
+    let sim = r.robot.sim().unwrap().clone();
+    sim.inject("hub-rear", SimFault::BadCrc);
+    let t = Instant::now();
+    let mut lost_since: Option<Instant> = None;
+    while lost_since.is_none_or(|s| s.elapsed() < Duration::from_millis(200)) {
+        assert!(t.elapsed() < Duration::from_secs(5), "hub-rear never lost");
+        r.robot.send(OperatorCommand::ClearEStop);
+        r.robot.send(OperatorCommand::Heartbeat);
+        let lost = r.robot.state().borrow().hubs[1].link == pipescout::hw::LinkHealth::Lost;
+        if lost && lost_since.is_none() {
+            lost_since = Some(Instant::now());
+        }
+        tokio::time::sleep(Duration::from_millis(1)).await;
+    }
+    let state = r.robot.state().borrow().clone();
+    assert!(state.estop.is_some(), "latch released with hub-rear lost");
+    let v = r.robot.send(OperatorCommand::Drive {
+        left_rpm: 10.0,
+        right_rpm: 10.0,
+    });
+    assert!(matches!(v, Verdict::Refused(_)), "{v:?}");
+    r.robot.shutdown().await;
+}

@@ -162,7 +162,7 @@ impl ControlLoop {
         let stop_reason = self.judge(&polls, loop_s).await;
         if let Some(reason) = stop_reason {
             if lock(&self.inner.gate).estopped().is_none() {
-                let report = self.inner.estop(&reason).await;
+                let report = self.inner.estop_for_fault(&reason).await;
                 tracing::warn!(elapsed_ms = report.elapsed_ms, "stopped: {reason}");
             }
         }
@@ -243,7 +243,9 @@ impl ControlLoop {
                 if !lost {
                     self.inner.fault(&dev, e);
                 } else if lock(&self.inner.gate).estopped().is_none() {
-                    self.inner.estop(&format!("{dev} stopped answering")).await;
+                    self.inner
+                        .estop_for_fault(&format!("{dev} stopped answering"))
+                        .await;
                 }
             }
         }

@@ -433,6 +433,15 @@ impl SafetyGate {
         self.halt_inner();
     }
 
+    /// Latch for a fault the control loop has just found in a device (lost, a fatal fault,
+    /// implausible wheels). The gate's device inputs are still the last tick's, which do not
+    /// show it: until the next [`SafetyGate::observe`] the devices count as not all ok, so a
+    /// ClearEStop in between is refused instead of being judged on news older than the fault.
+    pub fn estop_for_fault(&mut self, reason: &str) {
+        self.estop(reason);
+        self.inputs.all_devices_ok = false;
+    }
+
     /// Stop motion without latching (operator link quiet): same as an e-stop's set-points.
     pub fn halt(&mut self, reason: &str) {
         self.notes.push(format!("motion stopped: {reason}"));
@@ -694,6 +703,29 @@ mod tests {
             right_rpm: 10.0,
         };
         assert!(!g.check(&drive).is_accepted());
+    }
+
+    #[test]
+    fn a_fault_latch_holds_until_the_devices_are_observed_again() {
+        let mut g = gate();
+        g.estop_for_fault("hub-rear stopped answering");
+        // The inputs observed before the fault said every device answers: not enough.
+        let v = g.check(&OperatorCommand::ClearEStop);
+        assert!(
+            matches!(&v, Verdict::Refused(r) if r.contains("latched")),
+            "{v:?}"
+        );
+        let devices_ok = |all_devices_ok| GateInputs {
+            max_wheel_rpm: 0.0,
+            press_stroke_mm: Some(0.0),
+            all_devices_ok,
+        };
+        g.observe(devices_ok(false));
+        assert!(!g.check(&OperatorCommand::ClearEStop).is_accepted());
+        // The device answers again, observed after the latch: the operator may clear.
+        g.observe(devices_ok(true));
+        assert!(g.check(&OperatorCommand::ClearEStop).is_accepted());
+        assert!(g.estopped().is_none());
     }
 
     #[test]

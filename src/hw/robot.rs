@@ -503,8 +503,27 @@ impl Inner {
 
     /// Latch, send the stop frames, then (only then) log why.
     pub(super) async fn estop(&self, reason: &str) -> EstopReport {
+        self.latch_and_stop(reason, SafetyGate::estop).await
+    }
+
+    /// As [`Inner::estop`], for a fault the control loop has just found in a device: the
+    /// gate refuses ClearEStop until it has observed the devices since (see
+    /// [`SafetyGate::estop_for_fault`]).
+    pub(super) async fn estop_for_fault(&self, reason: &str) -> EstopReport {
+        self.latch_and_stop(reason, SafetyGate::estop_for_fault)
+            .await
+    }
+
+    async fn latch_and_stop(&self, reason: &str, latch: fn(&mut SafetyGate, &str)) -> EstopReport {
+        // Inhibited first, so motion stops at the queues even if the gate's lock is held
+        // (a panic hook); and again under the lock, as `Robot::send` does: a ClearEStop that
+        // came between (the gate not yet latched) must not leave the latch uninhibited.
         self.inhibit_motion(true);
-        lock(&self.gate).estop(reason);
+        {
+            let mut g = lock(&self.gate);
+            latch(&mut g, reason);
+            self.inhibit_motion(true);
+        }
         let report = self.stop_all().await;
         self.fault("robot", format!("e-stop: {reason}"));
         for d in &report.unanswered {
