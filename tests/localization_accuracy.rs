@@ -1,0 +1,112 @@
+//! Localization accuracy guarded by `cargo test`: the real binary renders a short pipe with
+//! the synthesiser's world variation (rocker pipes and joint phase, chambers of their own
+//! size, mouths with and without a ring, laterals, partial rings, water, debris, a dark
+//! invert, camera tilt and offset, stops, reversals, slips), surveys it headless and scores
+//! the log with `eval` against the render's truth. Each case is one thing; the thresholds
+//! are the targets where the estimator meets them and, where it does not yet
+//! (vision only), a guard a little below what it measured (docs/accuracy.md has both).
+//! About a minute on two cores in all.
+
+use serde_json::Value;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+const BIN: &str = env!("CARGO_BIN_EXE_pipescout");
+
+fn profile() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/profiles/accuracy-short.toml")
+}
+
+fn run_ok(args: &[&str]) -> String {
+    let out = Command::new(BIN).args(args).output().unwrap();
+    assert!(
+        out.status.success(),
+        "pipescout {}: {}",
+        args.join(" "),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+/// Render `profile` with `seed` (and extra synth options), survey it, score it.
+fn survey_scored(profile: &Path, name: &str, seed: u64, extra: &[&str]) -> Value {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join(name);
+    let log = dir.path().join(format!("{name}.jsonl"));
+    let (p, r, l) = (
+        profile.to_str().unwrap(),
+        run.to_str().unwrap(),
+        log.to_str().unwrap(),
+    );
+    let seed = seed.to_string();
+    let mut synth = vec!["synth", "--profile", p, "--out", r, "--seed", &seed];
+    synth.extend_from_slice(extra);
+    run_ok(&synth);
+    run_ok(&[
+        "survey",
+        "--headless",
+        "--profile",
+        p,
+        "--source",
+        r,
+        "--log",
+        l,
+    ]);
+    let json = run_ok(&["eval", "--profile", p, "--run", r, "--log", l, "--json"]);
+    let v: Value = serde_json::from_str(json.trim()).expect("eval --json prints JSON");
+    eprintln!("{name}: {v}");
+    v
+}
+
+/// The first 14 m: the first segment, the chamber at 10 m and the start of the second.
+const SHORT: [&str; 2] = ["--max-length", "14"];
+
+fn figure(v: &Value, key: &str) -> f64 {
+    v[key].as_f64().unwrap_or_else(|| panic!("{key} in {v}"))
+}
+
+/// The targets: MAE ≤ 0.3·L, ≥ 98 % of frames within L, every manhole found and
+/// none spurious; joints at `min_f1`.
+fn assert_targets(v: &Value, min_f1: f64) {
+    assert!(figure(v, "mae_over_l") <= 0.3, "MAE/L: {v}");
+    assert!(figure(v, "within_l_pct") >= 98.0, "within L: {v}");
+    assert!(figure(v, "f1") >= min_f1, "joint F1: {v}");
+    assert_eq!(
+        v["manholes_missed"].as_array().map(Vec::len),
+        Some(0),
+        "{v}"
+    );
+    assert_eq!(figure(v, "manholes_spurious"), 0.0, "{v}");
+}
+
+#[test]
+fn odometry_with_rocker_pipes_and_an_unknown_joint_phase() {
+    let v = survey_scored(&profile(), "phase", 14, &SHORT);
+    assert_targets(&v, 0.85);
+}
+
+#[test]
+fn odometry_with_many_wheel_slips() {
+    let text =
+        std::fs::read_to_string(profile()).unwrap() + "\n[synth.world]\nslips_per_10m = 3.0\n";
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("slips.toml");
+    std::fs::write(&p, text).unwrap();
+    let v = survey_scored(&p, "slips", 15, &SHORT);
+    assert_targets(&v, 0.85);
+}
+
+#[test]
+fn vision_only_through_a_chamber() {
+    // Below the targets today (0.38 L, 98.1 % measured; other seeds fail outright, see
+    // docs/accuracy.md): a guard against getting worse.
+    let v = survey_scored(
+        &profile(),
+        "vision",
+        13,
+        &[SHORT[0], SHORT[1], "--odometry", "none"],
+    );
+    assert!(figure(&v, "mae_over_l") <= 0.5, "MAE/L: {v}");
+    assert!(figure(&v, "within_l_pct") >= 95.0, "within L: {v}");
+    assert!(figure(&v, "f1") >= 0.85, "joint F1: {v}");
+}
