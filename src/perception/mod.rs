@@ -16,6 +16,22 @@ use model::Model;
 use opencv::core::{Mat, Size};
 use opencv::prelude::*;
 pub use ring::Circle;
+use std::time::{Duration, Instant};
+
+/// Where a [`Perceiver`]'s time went, summed over the frames it perceived (a handful of
+/// clock reads a frame, so it is always kept; `pipescout bench --run` reports it).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct PerceptionTimes {
+    /// Grey conversion, resize to the working size, undistortion.
+    pub grey: Duration,
+    /// Keypoint features (ORB by default), when a manhole model or the keypoints detector
+    /// needs them.
+    pub features: Duration,
+    /// The joint detector (ring, Hough or keypoints).
+    pub joint: Duration,
+    /// The manhole classifier: nearest-visual-word search of every feature, then the SVM.
+    pub manhole: Duration,
+}
 
 /// Everything perception says about one frame.
 #[derive(Debug, Clone, Default)]
@@ -120,6 +136,7 @@ pub struct Perceiver {
     manhole_every: u32,
     frame_counter: u64,
     last_manhole_score: Option<f64>,
+    times: PerceptionTimes,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -199,6 +216,7 @@ impl Perceiver {
             manhole_every: d.manhole.every_n_frames,
             frame_counter: 0,
             last_manhole_score: None,
+            times: PerceptionTimes::default(),
         })
     }
 
@@ -208,6 +226,11 @@ impl Perceiver {
 
     pub fn band_px(&self) -> (f64, f64) {
         self.band_px
+    }
+
+    /// Time spent in each stage so far.
+    pub fn times(&self) -> PerceptionTimes {
+        self.times
     }
 
     /// Grey image at the working size (so intrinsics and thresholds apply).
@@ -243,7 +266,10 @@ impl Perceiver {
     }
 
     pub fn perceive(&mut self, image: &Mat) -> Result<FramePerception, PerceptionError> {
+        let t0 = Instant::now();
         self.prepare(image)?;
+        let t1 = Instant::now();
+        self.times.grey += t1 - t0;
         // A chamber fills many frames and its window spans ten: classifying every n-th frame
         // (and carrying the score between) halves the cost of features at n = 2. The paper's
         // keypoint detector needs features every frame.
@@ -257,6 +283,8 @@ impl Perceiver {
         } else {
             None
         };
+        let t2 = Instant::now();
+        self.times.features += t2 - t1;
         let mut out = FramePerception::default();
         if let Some(f) = &feats {
             out.features_total = f.len();
@@ -293,6 +321,8 @@ impl Perceiver {
                 out.ring_distance_m = Some(self.geometry.fy * self.geometry.radius_m / c.r);
             }
         }
+        let t3 = Instant::now();
+        self.times.joint += t3 - t2;
         if let Some(m) = &self.manhole {
             if manhole_due {
                 if let Some(f) = &feats {
@@ -301,6 +331,7 @@ impl Perceiver {
             }
             out.manhole_score = self.last_manhole_score;
         }
+        self.times.manhole += t3.elapsed();
         Ok(out)
     }
 }

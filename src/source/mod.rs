@@ -8,7 +8,9 @@ mod run_dir;
 mod video;
 
 pub use recorder::{FramePlace, RunRecorder};
-pub use run_dir::{read_labels, read_run_csv, read_truth, Labels, RunDirSource, RunRow, TruthRow};
+pub use run_dir::{
+    read_labels, read_run_csv, read_truth, Labels, ReadDecodeTimes, RunDirSource, RunRow, TruthRow,
+};
 pub use video::VideoSource;
 
 use opencv::core::Mat;

@@ -4,6 +4,7 @@
 use super::{decode_image, Frame, FrameSource, SourceError};
 use serde::Deserialize;
 use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
 
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 pub struct RunRow {
@@ -199,6 +200,14 @@ pub struct RunDirSource {
     rows: std::vec::IntoIter<RunRow>,
     images: Vec<PathBuf>,
     total: u64,
+    times: ReadDecodeTimes,
+}
+
+/// A recorded run's time so far: reading the image files, decoding them.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct ReadDecodeTimes {
+    pub read: Duration,
+    pub decode: Duration,
 }
 
 impl RunDirSource {
@@ -221,7 +230,13 @@ impl RunDirSource {
             rows: rows.into_iter(),
             images,
             total,
+            times: ReadDecodeTimes::default(),
         })
+    }
+
+    /// Time spent reading and decoding frames so far.
+    pub fn times(&self) -> ReadDecodeTimes {
+        self.times
     }
 }
 
@@ -238,15 +253,23 @@ impl FrameSource for RunDirSource {
         } else {
             "jpg"
         };
-        let (image, encoded, problem) = match std::fs::read(path) {
-            Ok(bytes) => match decode_image(&bytes) {
-                Ok(m) => (Some(m), Some((bytes, ext)), None),
-                Err(e) => (
-                    None,
-                    Some((bytes, ext)),
-                    Some(format!("{}: {e}", path.display())),
-                ),
-            },
+        let started = Instant::now();
+        let read = std::fs::read(path);
+        let read_done = Instant::now();
+        self.times.read += read_done - started;
+        let (image, encoded, problem) = match read {
+            Ok(bytes) => {
+                let decoded = decode_image(&bytes);
+                self.times.decode += read_done.elapsed();
+                match decoded {
+                    Ok(m) => (Some(m), Some((bytes, ext)), None),
+                    Err(e) => (
+                        None,
+                        Some((bytes, ext)),
+                        Some(format!("{}: {e}", path.display())),
+                    ),
+                }
+            }
             Err(e) => (
                 None,
                 None,

@@ -16,7 +16,9 @@ use std::time::Instant;
 pub mod codes;
 pub mod overlay;
 pub mod session;
+pub mod stages;
 pub use session::{Flow, Session, SessionClock, SessionEvent};
+pub use stages::StageTimes;
 
 /// What one frame produced.
 #[derive(Debug, Clone)]
@@ -77,6 +79,7 @@ pub struct Pipeline {
     pub manholes_recognised: u64,
     pub last_chainage_m: f64,
     last_t_s: f64,
+    estimator_time: std::time::Duration,
 }
 
 impl Pipeline {
@@ -96,6 +99,7 @@ impl Pipeline {
             manholes_recognised: 0,
             last_chainage_m: profile.start_chainage_m(),
             last_t_s: 0.0,
+            estimator_time: std::time::Duration::ZERO,
         })
     }
 
@@ -133,6 +137,7 @@ impl Pipeline {
         perception: FramePerception,
         mut records: Vec<Record>,
     ) -> FrameOutput {
+        let started = Instant::now();
         let det: Option<Circle> = perception.joint.then_some(perception.circle).flatten();
         let (joint_flag, joint_edge) = self.joints.update(det);
         let (manhole_flag, manhole_edge, manhole_fall) = self
@@ -178,6 +183,7 @@ impl Pipeline {
         self.frames += 1;
         self.last_chainage_m = estimate.chainage_m;
         self.last_t_s = t_s;
+        self.estimator_time += started.elapsed();
         FrameOutput {
             frame,
             t_s,
@@ -186,6 +192,15 @@ impl Pipeline {
             joint_flag,
             manhole_flag,
             records,
+        }
+    }
+
+    /// Time spent so far in perception and in the estimator (the session adds the rest).
+    pub fn stage_times(&self) -> StageTimes {
+        StageTimes {
+            perception: self.perceiver.times(),
+            estimator: self.estimator_time,
+            ..StageTimes::default()
         }
     }
 
@@ -234,6 +249,8 @@ pub struct SurveySummary {
     pub seconds: f64,
     /// A terminating signal that ended the survey early (`SIGTERM`, …), if one did.
     pub ended_by: Option<String>,
+    /// Where the survey thread's time went.
+    pub stages: StageTimes,
 }
 
 /// A headless survey that drives the robot: forward at `wheel_rpm` from the first frame,

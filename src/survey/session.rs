@@ -13,7 +13,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use super::{header, FrameOutput, InjectedFailure, Pipeline, SurveySummary};
+use super::{header, FrameOutput, InjectedFailure, Pipeline, StageTimes, SurveySummary};
 use crate::hw::exit::ExitRequest;
 use crate::hw::{OperatorCommand, Robot, Verdict};
 use crate::perception::model::Model;
@@ -126,12 +126,16 @@ impl Session<'_> {
         let mut first_t_s: Option<f64> = None;
         let mut ended_by = None;
         let mut failure: Option<anyhow::Error> = None;
+        let mut times = StageTimes::default();
         while !self.stop.load(Ordering::Relaxed) {
             if let Some(why) = self.exit.as_ref().and_then(|e| e.requested()) {
                 ended_by = Some(why);
                 break;
             }
-            let Some(next) = self.source.next_frame() else {
+            let asked = Instant::now();
+            let next = self.source.next_frame();
+            times.source += asked.elapsed();
+            let Some(next) = next else {
                 break;
             };
             let mut frame = match next {
@@ -186,9 +190,11 @@ impl Session<'_> {
                     continue;
                 }
             };
+            let queued = Instant::now();
             for r in &output.records {
                 self.write(r)?;
             }
+            times.log_queue += queued.elapsed();
             if on(SessionEvent::Frame {
                 frame: &frame,
                 output: &output,
@@ -208,6 +214,11 @@ impl Session<'_> {
             final_chainage_m: pipeline.last_chainage_m,
             seconds: start.elapsed().as_secs_f64(),
             ended_by,
+            stages: StageTimes {
+                source: times.source,
+                log_queue: times.log_queue,
+                ..pipeline.stage_times()
+            },
         })
     }
 

@@ -34,6 +34,8 @@ pub struct LogHandle {
     failure: Arc<Mutex<Option<String>>>,
     path: Option<Arc<PathBuf>>,
     lines: Arc<AtomicU64>,
+    /// Nanoseconds the writer thread has spent serialising, writing and fsyncing.
+    busy_ns: Arc<AtomicU64>,
 }
 
 impl LogHandle {
@@ -43,15 +45,17 @@ impl LogHandle {
         let failure = Arc::new(Mutex::new(None));
         let lines = Arc::new(AtomicU64::new(0));
         let path = writer.path().map(|p| Arc::new(p.to_path_buf()));
-        let (f, l) = (failure.clone(), lines.clone());
+        let busy_ns = Arc::new(AtomicU64::new(0));
+        let (f, l, b) = (failure.clone(), lines.clone(), busy_ns.clone());
         std::thread::Builder::new()
             .name("survey-log".into())
-            .spawn(move || write_loop(writer, rx, f, l))?;
+            .spawn(move || write_loop(writer, rx, f, l, b))?;
         Ok(LogHandle {
             tx,
             failure,
             path,
             lines,
+            busy_ns,
         })
     }
 
@@ -85,6 +89,12 @@ impl LogHandle {
 
     pub fn path(&self) -> Option<&Path> {
         self.path.as_deref().map(|p| p.as_path())
+    }
+
+    /// Time the writer thread has spent writing so far (serialising, `write`, fsync), on
+    /// its own thread beside the survey's.
+    pub fn writer_busy(&self) -> Duration {
+        Duration::from_nanos(self.busy_ns.load(Ordering::Relaxed))
     }
 
     /// Lines written to the file so far.
@@ -177,6 +187,7 @@ fn write_loop(
     rx: mpsc::Receiver<Msg>,
     failure: Arc<Mutex<Option<String>>>,
     lines: Arc<AtomicU64>,
+    busy_ns: Arc<AtomicU64>,
 ) {
     let name = w
         .path()
@@ -202,6 +213,7 @@ fn write_loop(
                 Err(_) => break,
             }
         }
+        let busy = std::time::Instant::now();
         let mut event = false;
         let mut replies = Vec::new();
         for m in batch {
@@ -224,6 +236,7 @@ fn write_loop(
         if f.unsynced && (event || due || !replies.is_empty()) {
             f.sync();
         }
+        busy_ns.fetch_add(busy.elapsed().as_nanos() as u64, Ordering::Relaxed);
         for reply in replies {
             let _ = reply.send(f.failed().map_or(Ok(()), Err));
         }
