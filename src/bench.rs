@@ -1,19 +1,27 @@
-//! `pipescout bench`: per-stage time per frame and whole-pipeline frames/s on one core, at
-//! the profile camera's size and at PAL CCTV size (720×576), on frames rendered by the
-//! synthesiser and held in memory (so disk speed does not count; JPEG decoding does).
+//! `pipescout bench`: how fast the vision pipeline runs on one core.
+//!
+//! With `--run RUN` ([`run_recorded`]) it times what `survey --headless` does on that
+//! recorded run — the same [`RunDirSource`] reading and decoding each file from disk, the
+//! same [`run_headless`] session and pipeline, a log written and fsynced to a temporary file
+//! — with the share of each stage from the timers the real path keeps, and beside it the
+//! wall time of an actual `survey --headless` subprocess. Without it ([`run`]), per-stage
+//! time per frame and whole-pipeline frames/s at the profile camera's size and at PAL CCTV
+//! size (720×576), on frames the synthesiser renders and holds in memory (disk speed does not
+//! count; decoding does), with a pipeline driven frame by frame outside any session.
 
 use crate::perception::features::FeatureExtractor;
 use crate::perception::model::Model;
 use crate::perception::ring::RingDetector;
 use crate::perception::{to_working_grey, Perceiver};
 use crate::profile::{DetectorKind, Extractor, Profile};
-use crate::source::{decode_image, Frame};
-use crate::survey::Pipeline;
+use crate::source::{decode_image, Frame, FrameSource, RunDirSource};
+use crate::survey::{run_headless, HeadlessOptions, Pipeline};
 use crate::synth::{synthesize, SynthOptions};
-use anyhow::Result;
+use anyhow::{Context, Result};
 use opencv::core::Mat;
 use std::fmt::Write;
-use std::time::Instant;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
 
 fn scaled(profile: &Profile, width: u32, height: u32) -> Profile {
     let mut p = profile.clone();
@@ -232,4 +240,315 @@ fn tempfile_dir() -> Result<std::path::PathBuf> {
     ));
     let _ = std::fs::remove_dir_all(&d);
     Ok(d)
+}
+
+/// What `bench --run` times.
+pub struct RecordedBench<'a> {
+    pub profile: &'a Profile,
+    /// The profile's file, handed to the `survey --headless` subprocess (a temporary copy
+    /// of `profile` is written when there is none).
+    pub profile_path: Option<&'a Path>,
+    pub model: Option<(&'a Model, &'a Path)>,
+    pub detector: Option<DetectorKind>,
+    pub run: &'a Path,
+    /// The pipescout binary to run `survey --headless` with; `None` skips that comparison.
+    pub survey_exe: Option<PathBuf>,
+}
+
+/// CPU seconds (user + system) of this process's threads, or of its finished children.
+fn cpu_s(who: libc::c_int) -> f64 {
+    // SAFETY: getrusage only writes the struct it is given; a zeroed rusage is valid.
+    let mut u: libc::rusage = unsafe { std::mem::zeroed() };
+    // SAFETY: as above; `who` is RUSAGE_SELF or RUSAGE_CHILDREN.
+    if unsafe { libc::getrusage(who, &mut u) } != 0 {
+        return f64::NAN;
+    }
+    let tv = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 / 1e6;
+    tv(u.ru_utime) + tv(u.ru_stime)
+}
+
+/// `bench --run`: the whole headless survey of a recorded run on one core, stage by stage,
+/// and an actual `survey --headless` of the same run beside it. Returns the report (Markdown).
+pub fn run_recorded(b: &RecordedBench) -> Result<String> {
+    let default_threads = opencv::core::get_num_threads()?;
+    let detector = b.detector.unwrap_or(b.profile.detection.detector);
+    let mut profile = b.profile.clone();
+    if let Some((m, _)) = b.model {
+        profile.detection.features.extractor = m.extractor;
+    }
+    let run_name = b.run.display().to_string();
+    let (w, h) = first_frame_size(b.run)?;
+    let geometry = crate::perception::Geometry::for_profile(&profile);
+    let tmp = TempDir::new()?;
+    let mut report = String::new();
+    let model_name = b.model.map(|(m, p)| {
+        format!(
+            "{} ({} features{})",
+            p.display(),
+            m.extractor.name(),
+            if m.manhole.is_some() {
+                ", BoW/SVM manholes"
+            } else {
+                ""
+            }
+        )
+    });
+    let _ = writeln!(
+        report,
+        "recorded run {run_name}: frames {w}×{h}, worked at {}×{}; detector {}; model {}\n",
+        geometry.width,
+        geometry.height,
+        format!("{detector:?}").to_lowercase(),
+        model_name
+            .as_deref()
+            .unwrap_or("none (no manhole recognition)")
+    );
+
+    // The real command first (it also brings the run into the page cache for the bench).
+    let survey = match &b.survey_exe {
+        Some(exe) => Some(survey_subprocess(b, exe, detector, tmp.path())?),
+        None => None,
+    };
+
+    opencv::core::set_num_threads(1)?;
+    let mut source = RunDirSource::open(b.run)?;
+    let log_path = tmp.path().join("bench.jsonl");
+    let log =
+        crate::surveylog::LogHandle::spawn(crate::surveylog::SurveyLogWriter::create(&log_path)?)?;
+    let model_label = b.model.map(|(_, p)| p.display().to_string());
+    let cpu0 = cpu_s(libc::RUSAGE_SELF);
+    let wall = Instant::now();
+    let summary = run_headless(
+        &profile,
+        b.model.map(|(m, _)| m).zip(model_label.as_deref()),
+        detector,
+        &mut source,
+        &log,
+        HeadlessOptions::default(),
+    )?;
+    let wall_s = wall.elapsed().as_secs_f64();
+    let cpu = cpu_s(libc::RUSAGE_SELF) - cpu0;
+    let writer = log.writer_busy();
+    let lines = log.lines_written();
+    let io = source.times();
+    drop(log);
+    opencv::core::set_num_threads(default_threads)?;
+
+    let n = summary.frames.max(1) as f64;
+    let _ = writeln!(
+        report,
+        "| command | threads | frames | wall s | frames/s | CPU s |\n|---|---|---|---|---|---|"
+    );
+    let _ = writeln!(
+        report,
+        "| `bench --run` (run_headless in this process) | survey thread, OpenCV 1, log writer | {} | {wall_s:.2} | **{:.0}** | {cpu:.2} |",
+        summary.frames,
+        n / wall_s.max(1e-9)
+    );
+    if let Some(s) = &survey {
+        let _ = writeln!(
+            report,
+            "| `survey --headless` (subprocess: process wall, start-up included) | survey thread, OpenCV {default_threads} (its default), log writer | {} | {:.2} | **{:.0}** | {:.2} |",
+            s.frames,
+            s.wall_s,
+            s.frames as f64 / s.wall_s.max(1e-9),
+            s.cpu_s
+        );
+        if let Some(own) = s.own_s {
+            let _ = writeln!(
+                report,
+                "| `survey --headless` (its own figure: the session, as it prints it) | same | {} | {own:.2} | **{:.0}** | |",
+                s.frames,
+                s.frames as f64 / own.max(1e-9)
+            );
+        }
+    }
+    let _ = writeln!(
+        report,
+        "\nstages of `bench --run`, on the survey thread (the writer thread's time is beside it, not in the sum); {lines} log lines\n"
+    );
+    let _ = writeln!(
+        report,
+        "| stage | ms/frame | share of wall |\n|---|---|---|"
+    );
+    let st = &summary.stages;
+    let p = &st.perception;
+    let joint_name = match detector {
+        DetectorKind::Ring => "ring detector",
+        DetectorKind::Hough => "Hough circles",
+        DetectorKind::Keypoints => "keypoint joint detector",
+    };
+    let features_name = format!(
+        "features: {}",
+        b.model
+            .map_or(profile.detection.features.extractor, |(m, _)| m.extractor)
+            .name()
+    );
+    // Rows for the stages this pipeline runs (no features without a manhole model or the
+    // keypoints detector); the source's csv row and frame assembly fall in "rest".
+    let uses_features =
+        detector == DetectorKind::Keypoints || b.model.is_some_and(|(m, _)| m.manhole.is_some());
+    let uses_manhole = b.model.is_some_and(|(m, _)| m.manhole.is_some());
+    let rows: Vec<(&str, Duration)> = [
+        ("read frame file (disk / page cache)", io.read, true),
+        ("decode (JPEG/PNG)", io.decode, true),
+        ("grey + resize to working size", p.grey, true),
+        (features_name.as_str(), p.features, uses_features),
+        (joint_name, p.joint, true),
+        (
+            "manhole: nearest-word search + SVM",
+            p.manhole,
+            uses_manhole,
+        ),
+        ("windowing + estimator + records", st.estimator, true),
+        ("log: queueing records to the writer", st.log_queue, true),
+    ]
+    .into_iter()
+    .filter(|r| r.2)
+    .map(|(n, d, _)| (n, d))
+    .collect();
+    let mut counted = Duration::ZERO;
+    let total = Duration::from_secs_f64(wall_s);
+    for (name, d) in rows {
+        counted += d;
+        stage_row(&mut report, name, d, n, total);
+    }
+    stage_row(
+        &mut report,
+        "rest (csv row, session loop, header, summary, final fsync)",
+        total.saturating_sub(counted),
+        n,
+        total,
+    );
+    let _ = writeln!(
+        report,
+        "| **whole survey** | **{:.3}** | 100 % |",
+        wall_s * 1000.0 / n
+    );
+    stage_row(
+        &mut report,
+        "(log writer thread: serialise, write, fsync)",
+        writer,
+        n,
+        total,
+    );
+    Ok(report)
+}
+
+fn stage_row(report: &mut String, name: &str, d: Duration, frames: f64, total: Duration) {
+    let _ = writeln!(
+        report,
+        "| {name} | {:.3} | {:.1} % |",
+        d.as_secs_f64() * 1000.0 / frames,
+        100.0 * d.as_secs_f64() / total.as_secs_f64().max(1e-9)
+    );
+}
+
+/// The size of the run's first decodable frame.
+fn first_frame_size(run: &Path) -> Result<(i32, i32)> {
+    use opencv::prelude::*;
+    let mut src = RunDirSource::open(run)?;
+    while let Some(f) = src.next_frame() {
+        if let Some(img) = f?.image {
+            return Ok((img.cols(), img.rows()));
+        }
+    }
+    anyhow::bail!("{}: no decodable frame", run.display())
+}
+
+/// What an actual `survey --headless` took.
+struct SurveyTimes {
+    /// Pose lines in its log.
+    frames: u64,
+    /// The process's wall time, start-up and model loading included.
+    wall_s: f64,
+    /// User + system CPU of the process, all threads.
+    cpu_s: f64,
+    /// The seconds its own summary line reports (the session only).
+    own_s: Option<f64>,
+}
+
+/// Run `survey --headless` on the run.
+fn survey_subprocess(
+    b: &RecordedBench,
+    exe: &Path,
+    detector: DetectorKind,
+    tmp: &Path,
+) -> Result<SurveyTimes> {
+    let profile_path = match b.profile_path {
+        Some(p) => p.to_path_buf(),
+        None => {
+            let p = tmp.join("profile.toml");
+            std::fs::write(&p, b.profile.to_toml_string())?;
+            p
+        }
+    };
+    let log = tmp.join("survey.jsonl");
+    let mut cmd = std::process::Command::new(exe);
+    cmd.arg("survey")
+        .arg("--headless")
+        .arg("--profile")
+        .arg(&profile_path)
+        .arg("--source")
+        .arg(b.run)
+        .arg("--log")
+        .arg(&log)
+        .arg("--detector")
+        .arg(format!("{detector:?}").to_lowercase());
+    if let Some((_, m)) = b.model {
+        cmd.arg("--model").arg(m);
+    }
+    let cpu0 = cpu_s(libc::RUSAGE_CHILDREN);
+    let wall = Instant::now();
+    let out = cmd
+        .output()
+        .with_context(|| format!("bench: running {} survey --headless", exe.display()))?;
+    let secs = wall.elapsed().as_secs_f64();
+    let cpu = cpu_s(libc::RUSAGE_CHILDREN) - cpu0;
+    if !out.status.success() {
+        anyhow::bail!(
+            "bench: survey --headless of {} failed: {}",
+            b.run.display(),
+            String::from_utf8_lossy(&out.stderr).trim()
+        );
+    }
+    let contents = crate::surveylog::read_log(&log)?;
+    let frames = contents
+        .records
+        .iter()
+        .filter(|r| matches!(r, crate::surveylog::Record::Pose { .. }))
+        .count() as u64;
+    // "survey complete: N frames in 3.1 s (…)".
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    let own_s = stderr
+        .split_once(" frames in ")
+        .and_then(|(_, rest)| rest.split_once(" s")?.0.trim().parse().ok());
+    Ok(SurveyTimes {
+        frames,
+        wall_s: secs,
+        cpu_s: cpu,
+        own_s,
+    })
+}
+
+/// A scratch directory for the logs, removed when dropped.
+struct TempDir(PathBuf);
+
+impl TempDir {
+    fn new() -> Result<TempDir> {
+        let d = tempfile_dir()?;
+        std::fs::create_dir_all(&d)
+            .with_context(|| format!("bench: cannot create {}", d.display()))?;
+        Ok(TempDir(d))
+    }
+
+    fn path(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl Drop for TempDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
 }

@@ -123,17 +123,25 @@ enum Command {
         #[arg(long)]
         out: PathBuf,
     },
-    /// Measure per-stage and whole-pipeline speed on one core (320×240 and 720×576).
+    /// Measure speed on one core: with --run, the whole `survey --headless` of a recorded run
+    /// stage by stage, beside an actual `survey --headless` of it; without, per-stage and
+    /// whole-pipeline speed on synthetic frames held in memory (320×240 and 720×576).
     Bench {
         #[arg(long)]
         profile: Option<PathBuf>,
         /// A trained model, to time the default pipeline with manhole recognition; again
-        /// for more (one per extractor: the whole pipeline is timed with each).
+        /// for more (one per extractor: the whole pipeline is timed with each; one with --run).
         #[arg(long)]
         model: Vec<PathBuf>,
-        /// Frames to time per stage.
+        /// Frames to time per stage (synthetic frames; not with --run).
         #[arg(long, default_value_t = 200)]
         frames: usize,
+        /// A recorded run directory: time the real survey of it (disk reads count).
+        #[arg(long)]
+        run: Option<PathBuf>,
+        /// Joint detector for --run (default: the profile's detection.detector).
+        #[arg(long, value_enum, requires = "run")]
+        detector: Option<DetectorArg>,
     },
     /// Single-frame joint detection against labels.csv, with the Hough sweep of the paper's
     /// Table 1 beside it.
@@ -477,16 +485,33 @@ fn run(cli: Cli) -> Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
         Command::Bench {
-            profile,
+            profile: profile_path,
             model,
             frames,
+            run,
+            detector,
         } => {
-            let profile = cmd::load_profile(profile.as_deref())?;
+            let profile = cmd::load_profile(profile_path.as_deref())?;
             let models = model
                 .iter()
                 .map(|m| pipescout::perception::model::Model::load(m))
                 .collect::<Result<Vec<_>, _>>()?;
-            print!("{}", pipescout::bench::run(&profile, &models, frames)?);
+            let Some(run) = run else {
+                print!("{}", pipescout::bench::run(&profile, &models, frames)?);
+                return Ok(ExitCode::SUCCESS);
+            };
+            if models.len() > 1 {
+                anyhow::bail!("bench --run times one survey: give at most one --model");
+            }
+            let report = pipescout::bench::run_recorded(&pipescout::bench::RecordedBench {
+                profile: &profile,
+                profile_path: profile_path.as_deref(),
+                model: models.first().zip(model.first().map(PathBuf::as_path)),
+                detector: detector.map(Into::into),
+                run: &run,
+                survey_exe: Some(std::env::current_exe()?),
+            })?;
+            print!("{report}");
             Ok(ExitCode::SUCCESS)
         }
         Command::DetectEval {
