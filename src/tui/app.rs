@@ -310,6 +310,8 @@ pub struct App {
 
     /// The current estimate; `None` until the survey has a fix.
     pub chainage_m: Option<f64>,
+    /// The estimate's standard deviation, m, when the log gives it.
+    pub sigma_m: Option<f64>,
     pub evidence: Option<Evidence>,
     pub segment: Option<String>,
     pub frame: u64,
@@ -367,6 +369,7 @@ impl App {
             keymap,
             no_color,
             chainage_m: None,
+            sigma_m: None,
             evidence: None,
             segment: None,
             frame: 0,
@@ -526,11 +529,13 @@ impl App {
                 chainage_m,
                 evidence,
                 segment,
+                sigma_m,
                 ..
             } => {
                 self.frame = frame;
                 self.t_s = t_s;
                 self.chainage_m = Some(chainage_m);
+                self.sigma_m = sigma_m;
                 self.evidence = evidence;
                 self.segment = segment;
             }

@@ -186,10 +186,10 @@ fn draw_strip(app: &App, f: &mut Frame, area: Rect, theme: Theme) {
         })
         .collect();
     lines.push(Line::from(Span::styled(
-        if chainage.is_some() {
-            "chainage"
-        } else {
-            "NO FIX YET"
+        match (chainage, app.sigma_m) {
+            (Some(_), Some(sd)) => format!("chainage ±{sd:.2}"),
+            (Some(_), None) => "chainage".to_string(),
+            _ => "NO FIX YET".to_string(),
         },
         if chainage.is_some() {
             theme.dim()
@@ -216,8 +216,16 @@ fn draw_strip(app: &App, f: &mut Frame, area: Rect, theme: Theme) {
     };
     // Row 1: the pipe with joint ticks and the robot.
     let mut pipe: Vec<(char, Style)> = vec![('─', theme.dim()); w];
-    if let Some(l) = spacing.filter(|l| *l > 0.0) {
-        let mut z = a + l;
+    // Joints still to come, every L from the last one counted in the segment: where the
+    // first joint lies after a manhole is not known until one is seen.
+    let last_counted = app
+        .joint_chainages_m
+        .iter()
+        .copied()
+        .filter(|j| *j > a && *j < b)
+        .fold(None, |m: Option<f64>, j| Some(m.map_or(j, |m| m.max(j))));
+    if let (Some(l), Some(anchor)) = (spacing.filter(|l| *l > 0.0), last_counted) {
+        let mut z = anchor + l;
         while z < b - 1e-6 {
             pipe[col(z)] = ('┼', theme.base());
             z += l;
