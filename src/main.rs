@@ -157,8 +157,8 @@ enum Command {
         #[arg(long)]
         profile: Option<PathBuf>,
         /// Inject a fault: DEVICE:KIND[=ARG][@T_S] (KIND: silent, garbage, bad-crc,
-        /// fault-bits=0xNNNN, over-current, slip=FACTOR, stale; T_S seconds after start,
-        /// default 0), or DEVICE:clear@T_S. Repeatable.
+        /// fault-bits=0xNNNN, over-current, slip=FACTOR, stale, stop-reply-lost; T_S
+        /// seconds after start, default 0), or DEVICE:clear@T_S. Repeatable.
         #[arg(long = "fault", value_name = "SPEC")]
         faults: Vec<String>,
         /// Serve the control protocol (fault, clear, state, record, events, watchdogs) on

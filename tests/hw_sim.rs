@@ -51,6 +51,25 @@ impl Rig {
         common::heartbeat_until(&self.robot, what, timeout, Duration::from_millis(10), pred).await
     }
 
+    /// ClearEStop (accepted), then drive at 10 rpm until hub `hub` turns.
+    async fn clear_and_drive_slowly(&self, hub: usize) {
+        assert_eq!(
+            self.robot.send(OperatorCommand::ClearEStop),
+            Verdict::Accepted
+        );
+        self.robot.send(OperatorCommand::Drive {
+            left_rpm: 10.0,
+            right_rpm: 10.0,
+        });
+        self.wait_for("moving again after clear", Duration::from_secs(5), |s| {
+            s.hubs[hub]
+                .state
+                .as_ref()
+                .is_some_and(|w| w.left.speed_rpm > 5.0)
+        })
+        .await;
+    }
+
     async fn ready(&self) {
         self.wait_for("all devices answering", Duration::from_secs(5), |s| {
             s.ticks > 2 && s.faults.is_empty() && s.hubs.iter().all(|h| h.state.is_some())
@@ -136,18 +155,7 @@ async fn estop_reaches_every_bus_within_500ms_and_latches() {
         matches!(v, Verdict::Refused(ref why) if why.contains("e-stop")),
         "{v:?}"
     );
-    assert_eq!(r.robot.send(OperatorCommand::ClearEStop), Verdict::Accepted);
-    r.robot.send(OperatorCommand::Drive {
-        left_rpm: 10.0,
-        right_rpm: 10.0,
-    });
-    r.wait_for("moving again after clear", Duration::from_secs(5), |s| {
-        s.hubs[0]
-            .state
-            .as_ref()
-            .is_some_and(|w| w.left.speed_rpm > 5.0)
-    })
-    .await;
+    r.clear_and_drive_slowly(0).await;
     r.robot.shutdown().await;
 }
 
@@ -554,5 +562,46 @@ async fn a_clear_during_a_fault_latch_cannot_release_it_before_the_fault_is_know
         right_rpm: 10.0,
     });
     assert!(matches!(v, Verdict::Refused(_)), "{v:?}");
+    r.robot.shutdown().await;
+}
+
+/// A device that answers its polls but not its stop stays in the stops the control loop
+/// re-sends. Were the latch released, the drives would be enabled and a later repeat of that
+/// old stop would e-stop hub-rear under a gate that believes it is driving. So ClearEStop is
+/// refused, naming the device, until the device has answered its stop.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_clear_is_refused_while_a_stop_is_unanswered_and_the_refusal_names_the_device() {
+    let r = rig().await;
+    r.ready().await;
+    let sim = r.robot.sim().unwrap().clone();
+    sim.inject("hub-rear", SimFault::StopReplyLost);
+    let report = r.robot.estop("test key").await;
+    assert_eq!(
+        report.unanswered,
+        vec!["hub-rear".to_string()],
+        "{report:?}"
+    );
+    // Its polls are answered all along: no device is lost or faulted.
+    let ticks = r.robot.state().borrow().ticks;
+    r.wait_for("a few healthy polls", Duration::from_secs(2), |s| {
+        s.ticks > ticks + 3 && s.faults.is_empty()
+    })
+    .await;
+    let v = r.robot.send(OperatorCommand::ClearEStop);
+    assert!(
+        matches!(&v, Verdict::Refused(why) if why.contains("hub-rear") && why.contains("stop")),
+        "{v:?}"
+    );
+    assert!(r.robot.state().borrow().estop.is_some());
+    assert!(r
+        .log_has(|v| v["type"] == "refused"
+            && v["reason"].as_str().is_some_and(|w| w.contains("hub-rear"))));
+    // The re-sent stop is answered once the line is mended: the operator may clear.
+    sim.clear_faults("hub-rear");
+    r.wait_for("hub-rear's stop answered", Duration::from_secs(2), |_| {
+        r.log_has(|v| fault_for(v, "hub-rear", "stop delivered"))
+    })
+    .await;
+    r.clear_and_drive_slowly(1).await;
     r.robot.shutdown().await;
 }

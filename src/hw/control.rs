@@ -265,7 +265,9 @@ impl ControlLoop {
         }
     }
 
-    /// A stop that got no answer is sent again until the device answers it.
+    /// A stop that got no answer is sent again until the device answers it. The e-stop
+    /// latch holds meanwhile (the gate refuses ClearEStop, naming the device), so a repeat
+    /// never meets drives the operator has enabled again.
     async fn resend_unanswered_stops(&mut self) {
         if !self.ticks.is_multiple_of(STOP_RETRY_TICKS) {
             return;

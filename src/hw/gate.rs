@@ -40,7 +40,8 @@ pub enum OperatorCommand {
         speed_rpm: f64,
     },
     EStop,
-    /// Release the e-stop latch (refused while a device is lost or reports a fatal fault).
+    /// Release the e-stop latch (refused while a device is lost or reports a fatal fault, and
+    /// while a stop sent to a device has not been answered).
     ClearEStop,
     /// "The operator is still there": keeps the operator watchdog fed.
     Heartbeat,
@@ -96,6 +97,16 @@ pub struct GateInputs {
     pub all_devices_ok: bool,
 }
 
+/// The stops the robot sent and has not had answered, as it last told the gate (see
+/// [`SafetyGate::stops_unanswered`]).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct UnansweredStops {
+    /// An e-stop's stop frames are still going out: their answers are not all in yet.
+    pub in_flight: bool,
+    /// Devices whose stop got no answer; the control loop re-sends it until they answer.
+    pub devices: Vec<String>,
+}
+
 #[derive(Debug, Clone)]
 pub struct SafetyGate {
     hw: HardwareConfig,
@@ -107,6 +118,7 @@ pub struct SafetyGate {
     last_tick_s: Option<f64>,
     pending: Vec<DeviceCommand>,
     inputs: GateInputs,
+    unanswered_stops: UnansweredStops,
     notes: Vec<String>,
 }
 
@@ -154,6 +166,7 @@ impl SafetyGate {
             last_tick_s: None,
             pending: Vec::new(),
             inputs: GateInputs::default(),
+            unanswered_stops: UnansweredStops::default(),
             notes: Vec::new(),
         }
     }
@@ -177,6 +190,12 @@ impl SafetyGate {
 
     pub fn observe(&mut self, inputs: GateInputs) {
         self.inputs = inputs;
+    }
+
+    /// What the robot knows of its stops now, told just before a ClearEStop is checked (the
+    /// stops go out and are answered between ticks, so the tick's `observe` would be late).
+    pub fn stops_unanswered(&mut self, stops: UnansweredStops) {
+        self.unanswered_stops = stops;
     }
 
     /// Explanations of what the gate did on its own (cutter interlock tripped …) since last call.
@@ -398,6 +417,24 @@ impl SafetyGate {
             C::ClearEStop => {
                 if self.estop.is_none() {
                     return Ok(());
+                }
+                // A device that has not answered its stop is re-sent it until it does: were
+                // the latch released, that repeat would e-stop the drive under a gate that
+                // believes it is driving.
+                let stops = &self.unanswered_stops;
+                if stops.in_flight {
+                    return Err(
+                        "e-stop stays latched: its stop frames are still going out; \
+                                clear it again once the devices have answered them"
+                            .into(),
+                    );
+                }
+                if !stops.devices.is_empty() {
+                    return Err(format!(
+                        "e-stop stays latched: no answer yet to the stop sent to {} (re-sent \
+                         until it answers; check its link if this persists)",
+                        stops.devices.join(", ")
+                    ));
                 }
                 if !self.inputs.all_devices_ok {
                     return Err("e-stop stays latched: a device is lost or reports a fault".into());
@@ -723,6 +760,34 @@ mod tests {
         g.observe(devices_ok(true));
         assert!(g.check(&OperatorCommand::ClearEStop).is_accepted());
         assert!(g.estopped().is_none());
+    }
+
+    #[test]
+    fn a_clear_is_refused_while_a_stop_is_unanswered_and_names_the_device() {
+        let mut g = gate();
+        g.estop("e-stop command");
+        g.stops_unanswered(UnansweredStops {
+            in_flight: true,
+            devices: Vec::new(),
+        });
+        let v = g.check(&OperatorCommand::ClearEStop);
+        assert!(
+            matches!(&v, Verdict::Refused(r) if r.contains("still going out")),
+            "{v:?}"
+        );
+        g.stops_unanswered(UnansweredStops {
+            in_flight: false,
+            devices: vec!["hub-rear".into(), "press".into()],
+        });
+        let v = g.check(&OperatorCommand::ClearEStop);
+        assert!(
+            matches!(&v, Verdict::Refused(r) if r.contains("hub-rear, press")),
+            "{v:?}"
+        );
+        assert!(g.estopped().is_some());
+        g.stops_unanswered(UnansweredStops::default());
+        assert!(g.check(&OperatorCommand::ClearEStop).is_accepted());
+        assert!(g.tick(0.0).contains(&DeviceCommand::EnableDrives));
     }
 
     #[test]

@@ -36,7 +36,7 @@ pub mod rs485;
 pub mod sim;
 pub mod sim_control;
 
-pub use gate::{DeviceCommand, GateInputs, OperatorCommand, SafetyGate, Verdict};
+pub use gate::{DeviceCommand, GateInputs, OperatorCommand, SafetyGate, UnansweredStops, Verdict};
 pub use robot::{
     DeviceReading, EstopReport, HwError, LinkHealth, Robot, RobotState, SharedLog, Transports,
 };

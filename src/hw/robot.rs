@@ -5,6 +5,7 @@
 //! a limit (the gate does).
 
 use std::collections::{BTreeMap, BTreeSet, HashMap, HashSet};
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
@@ -14,7 +15,7 @@ use tokio::sync::watch;
 
 use super::can::{CanBus, SlcanBus, SocketCanBus};
 use super::devices::*;
-use super::gate::{DeviceCommand, OperatorCommand, SafetyGate, Verdict};
+use super::gate::{DeviceCommand, OperatorCommand, SafetyGate, UnansweredStops, Verdict};
 use super::rs485::{open_serial, BusErrorKind, PortSpec, Priority, Rs485Handle, Rs485Settings};
 use super::sim::{SimHandle, SimRobot};
 use crate::profile::hardware::{CanKind, HardwareConfig};
@@ -112,8 +113,28 @@ pub(super) struct Inner {
     pub(super) watchdogs: HashMap<String, Option<u32>>,
     /// Devices whose link is lost (their stop frames go out last).
     pub(super) lost: Mutex<HashSet<String>>,
-    /// Devices whose last stop frame was not answered: re-sent until it is.
+    /// Devices whose last stop frame was not answered: re-sent until it is. The e-stop
+    /// latch is not released while it holds a device (see [`Inner::unanswered_stops_now`]).
     pub(super) unanswered_stops: Mutex<BTreeSet<String>>,
+    /// E-stops whose stop frames are still going out (their answers not all in).
+    stops_in_flight: Arc<AtomicUsize>,
+}
+
+/// One e-stop's stop frames going out, from the latch (taken under the gate's lock, so no
+/// ClearEStop comes between) until [`Inner::stop_all`] has settled `unanswered_stops`.
+struct StopsInFlight(Arc<AtomicUsize>);
+
+impl StopsInFlight {
+    fn new(count: &Arc<AtomicUsize>) -> StopsInFlight {
+        count.fetch_add(1, Ordering::SeqCst);
+        StopsInFlight(count.clone())
+    }
+}
+
+impl Drop for StopsInFlight {
+    fn drop(&mut self) {
+        self.0.fetch_sub(1, Ordering::SeqCst);
+    }
 }
 
 /// A device a stop frame goes to.
@@ -281,6 +302,7 @@ impl Robot {
             watchdogs,
             lost: Mutex::new(HashSet::new()),
             unanswered_stops: Mutex::new(BTreeSet::new()),
+            stops_in_flight: Arc::new(AtomicUsize::new(0)),
         });
         let (shutdown, shutdown_rx) = watch::channel(false);
         tokio::spawn(super::control::run(inner.clone(), shutdown_rx));
@@ -297,12 +319,20 @@ impl Robot {
     /// next control tick; an e-stop is sent at once.
     pub fn send(&self, cmd: OperatorCommand) -> Verdict {
         *lock(&self.inner.last_operator) = Instant::now();
+        let mut in_flight = None;
         let verdict = {
             let mut g = lock(&self.inner.gate);
+            if cmd == OperatorCommand::ClearEStop {
+                g.stops_unanswered(self.inner.unanswered_stops_now());
+            }
             let v = g.check(&cmd);
-            // Under the gate's lock, so no motion request slips between latch and inhibit.
+            // Under the gate's lock, so no motion request slips between latch and inhibit,
+            // and no ClearEStop between latch and stop frames.
             match &cmd {
-                OperatorCommand::EStop => self.inner.inhibit_motion(true),
+                OperatorCommand::EStop => {
+                    self.inner.inhibit_motion(true);
+                    in_flight = Some(StopsInFlight::new(&self.inner.stops_in_flight));
+                }
                 OperatorCommand::ClearEStop if v.is_accepted() && g.estopped().is_none() => {
                     self.inner.inhibit_motion(false)
                 }
@@ -311,9 +341,12 @@ impl Robot {
             v
         };
         // The stop frames go out before anything is written to the log.
-        if cmd == OperatorCommand::EStop {
+        if let Some(in_flight) = in_flight {
             let inner = self.inner.clone();
-            self.rt.spawn(async move { inner.stop_all().await });
+            self.rt.spawn(async move {
+                inner.stop_all().await;
+                drop(in_flight);
+            });
         }
         let t_s = self.inner.now_s();
         if cmd != OperatorCommand::Heartbeat {
@@ -519,12 +552,14 @@ impl Inner {
         // (a panic hook); and again under the lock, as `Robot::send` does: a ClearEStop that
         // came between (the gate not yet latched) must not leave the latch uninhibited.
         self.inhibit_motion(true);
-        {
+        let in_flight = {
             let mut g = lock(&self.gate);
             latch(&mut g, reason);
             self.inhibit_motion(true);
-        }
+            StopsInFlight::new(&self.stops_in_flight)
+        };
         let report = self.stop_all().await;
+        drop(in_flight);
         self.fault("robot", format!("e-stop: {reason}"));
         for d in &report.unanswered {
             self.fault(
@@ -533,6 +568,15 @@ impl Inner {
             );
         }
         report
+    }
+
+    /// The stops not answered yet, for the gate to judge a ClearEStop on: an e-stop's frames
+    /// still going out, and the devices that did not answer theirs.
+    pub(super) fn unanswered_stops_now(&self) -> UnansweredStops {
+        UnansweredStops {
+            in_flight: self.stops_in_flight.load(Ordering::SeqCst) > 0,
+            devices: lock(&self.unanswered_stops).iter().cloned().collect(),
+        }
     }
 
     /// Drop motion requests at every bus queue's head (while the e-stop is latched), or let

@@ -46,6 +46,9 @@ pub enum SimFault {
     /// It keeps answering well-formed frames, but with the values frozen at the moment the
     /// fault was injected (encoders, speed, position stop changing; the physics goes on).
     Stale,
+    /// It obeys every frame and answers its polls, but its reply to a stop frame (a hub
+    /// driver's e-stop word, an actuator's stop word) is lost on the line.
+    StopReplyLost,
 }
 
 pub fn modbus_crc(data: &[u8]) -> u16 {
@@ -614,9 +617,11 @@ impl SimWorld {
                         return Some(pdu);
                     }
                 }
+                let mut stop = false;
                 for (i, v) in values.iter().enumerate() {
-                    s.write(&hw, addr + i as u16, *v);
+                    stop |= s.write(&hw, addr + i as u16, *v);
                 }
+                let reply_lost = stop && s.faults.contains(&SimFault::StopReplyLost);
                 let device = s.name.clone();
                 for (i, v) in values.iter().enumerate() {
                     self.log_event(BusEvent::Write {
@@ -624,6 +629,9 @@ impl SimWorld {
                         addr: addr + i as u16,
                         value: *v,
                     });
+                }
+                if reply_lost {
+                    return None;
                 }
                 pdu.extend(&frame[1..6]);
                 if fc == 0x06 {
@@ -749,12 +757,14 @@ impl SimSlave {
         self.regs.get(&a).copied().unwrap_or(0)
     }
 
-    fn write(&mut self, hw: &HardwareConfig, addr: u16, v: u16) {
+    /// Store one register write and act on it; whether it was a stop frame (a hub driver's
+    /// e-stop word, an actuator's stop word).
+    fn write(&mut self, hw: &HardwareConfig, addr: u16, v: u16) -> bool {
         self.regs.insert(addr, v);
         match self.kind {
             Kind::Hub => {
                 let Some(h) = hw.hubs.iter().find(|h| h.name == self.name) else {
-                    return;
+                    return false;
                 };
                 let r = &h.registers;
                 if addr == r.control {
@@ -767,20 +777,24 @@ impl SimSlave {
                         for c in &mut self.hub {
                             c.rpm = 0.0;
                         }
+                        return true;
                     }
                 }
+                false
             }
             Kind::Actuator => {
                 let mut all = vec![&hw.press];
                 all.extend(hw.arm_pitch.iter().map(|j| &j.actuator));
                 let Some(a) = all.into_iter().find(|a| a.name == self.name) else {
-                    return;
+                    return false;
                 };
                 if addr == a.registers.control {
                     self.moving = v == a.registers.cmd_move;
+                    return v == a.registers.cmd_stop;
                 }
+                false
             }
-            Kind::Gimbal | Kind::Cutter => {}
+            Kind::Gimbal | Kind::Cutter => false,
         }
     }
 }

@@ -23,7 +23,7 @@ use super::sim::{BusEvent, SimFault, SimHandle, SimRobot};
 
 /// The fault kinds a spec or a `fault` command may name.
 pub const FAULT_KINDS: &str =
-    "silent, garbage, bad-crc, fault-bits=0xNNNN, over-current, slip=FACTOR, stale";
+    "silent, garbage, bad-crc, fault-bits=0xNNNN, over-current, slip=FACTOR, stale, stop-reply-lost";
 
 /// What a `--fault` spec does to its device.
 #[derive(Debug, Clone, PartialEq)]
@@ -49,7 +49,7 @@ pub struct SimHwOptions {
 }
 
 /// Parse a fault kind: `silent`, `garbage`, `bad-crc`, `fault-bits=0xNNNN` (or decimal),
-/// `over-current`, `slip=FACTOR`, `stale`.
+/// `over-current`, `slip=FACTOR`, `stale`, `stop-reply-lost`.
 pub fn parse_fault_kind(s: &str) -> Result<SimFault, String> {
     let (kind, arg) = match s.split_once('=') {
         Some((k, a)) => (k, Some(a)),
@@ -65,6 +65,7 @@ pub fn parse_fault_kind(s: &str) -> Result<SimFault, String> {
         "bad-crc" => no_arg(SimFault::BadCrc),
         "over-current" => no_arg(SimFault::OverCurrent),
         "stale" => no_arg(SimFault::Stale),
+        "stop-reply-lost" => no_arg(SimFault::StopReplyLost),
         "fault-bits" => {
             let a = arg.ok_or("fault-bits needs a value: fault-bits=0xNNNN")?;
             let v = match a.strip_prefix("0x").or_else(|| a.strip_prefix("0X")) {
