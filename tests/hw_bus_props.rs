@@ -137,6 +137,8 @@ fn any_fault() -> impl Strategy<Value = SimFault> {
         Just(SimFault::OverCurrent),
         (0.0..3.0f64).prop_map(SimFault::SlipLeft),
         Just(SimFault::Stale),
+        // Obeys every frame but its stop's answer is lost: a clear must wait for it.
+        Just(SimFault::StopReplyLost),
     ]
 }
 

@@ -48,6 +48,11 @@ fn any_inputs() -> impl Strategy<Value = GateInputs> {
             max_wheel_rpm: if w < 25.0 { 0.0 } else { w },
             press_stroke_mm: p,
             all_devices_ok: ok,
+            unhealthy_devices: if ok {
+                Vec::new()
+            } else {
+                vec!["hub-front".into()]
+            },
         })
 }
 
@@ -224,6 +229,7 @@ fn the_checker_sees_every_kind_of_set_point() {
         max_wheel_rpm: 0.0,
         press_stroke_mm: Some(300.0),
         all_devices_ok: true,
+        unhealthy_devices: Vec::new(),
     };
     let steps = vec![
         Step::Observe(ok),

@@ -545,8 +545,15 @@ impl ControlLoop {
             }
         }
         self.odometry.update(&counts);
-        let all_ok = self.health.values().all(|h| !h.lost && h.faults.is_empty())
-            && self.health.len() >= inner.hubs.len() + inner.arm.len() + 4;
+        let mut unhealthy: Vec<String> = self
+            .health
+            .iter()
+            .filter(|(_, h)| h.lost || !h.faults.is_empty())
+            .map(|(name, _)| name.clone())
+            .collect();
+        unhealthy.sort();
+        let all_ok =
+            unhealthy.is_empty() && self.health.len() >= inner.hubs.len() + inner.arm.len() + 4;
         let max_wheel_rpm = p
             .hubs
             .iter()
@@ -641,6 +648,7 @@ impl ControlLoop {
             max_wheel_rpm,
             press_stroke_mm: state.press.state.as_ref().map(|s| s.stroke_mm),
             all_devices_ok: all_ok,
+            unhealthy_devices: unhealthy,
         });
         if self.ticks.is_multiple_of(10) {
             inner.log(Record::Actuators {

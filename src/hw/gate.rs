@@ -95,6 +95,8 @@ pub struct GateInputs {
     pub press_stroke_mm: Option<f64>,
     /// Every device answers and none reports a fatal fault.
     pub all_devices_ok: bool,
+    /// The devices lost or reporting a fatal fault, by name (what a refusal names).
+    pub unhealthy_devices: Vec<String>,
 }
 
 /// The stops the robot sent and has not had answered, as it last told the gate (see
@@ -437,7 +439,15 @@ impl SafetyGate {
                     ));
                 }
                 if !self.inputs.all_devices_ok {
-                    return Err("e-stop stays latched: a device is lost or reports a fault".into());
+                    return Err(match self.inputs.unhealthy_devices.as_slice() {
+                        [] => "e-stop stays latched: the devices have not all answered since \
+                               the fault"
+                            .into(),
+                        names => format!(
+                            "e-stop stays latched: {} lost or reporting a fault",
+                            names.join(", ")
+                        ),
+                    });
                 }
                 self.estop = None;
                 self.pending.push(DeviceCommand::EnableDrives);
@@ -565,6 +575,7 @@ mod tests {
             max_wheel_rpm: 0.0,
             press_stroke_mm: Some(0.0),
             all_devices_ok: true,
+            unhealthy_devices: Vec::new(),
         });
         g
     }
@@ -606,12 +617,14 @@ mod tests {
             max_wheel_rpm: 12.0,
             press_stroke_mm: Some(0.0),
             all_devices_ok: true,
+            unhealthy_devices: Vec::new(),
         });
         assert!(!g.check(&OperatorCommand::ArmCutter).is_accepted());
         g.observe(GateInputs {
             max_wheel_rpm: 0.0,
             press_stroke_mm: Some(0.0),
             all_devices_ok: true,
+            unhealthy_devices: Vec::new(),
         });
         assert!(g.check(&OperatorCommand::ArmCutter).is_accepted());
     }
@@ -730,6 +743,7 @@ mod tests {
             max_wheel_rpm: 0.0,
             press_stroke_mm: Some(200.0),
             all_devices_ok: true,
+            unhealthy_devices: Vec::new(),
         });
         assert!(g.check(&cut).is_accepted());
         let drive = OperatorCommand::Drive {
@@ -749,13 +763,23 @@ mod tests {
             matches!(&v, Verdict::Refused(r) if r.contains("latched")),
             "{v:?}"
         );
-        let devices_ok = |all_devices_ok| GateInputs {
+        let devices_ok = |all_devices_ok: bool| GateInputs {
             max_wheel_rpm: 0.0,
             press_stroke_mm: Some(0.0),
             all_devices_ok,
+            unhealthy_devices: if all_devices_ok {
+                Vec::new()
+            } else {
+                vec!["hub-rear".into()]
+            },
         };
         g.observe(devices_ok(false));
-        assert!(!g.check(&OperatorCommand::ClearEStop).is_accepted());
+        // The refusal names the device, as the drives screen does.
+        let v = g.check(&OperatorCommand::ClearEStop);
+        assert!(
+            matches!(&v, Verdict::Refused(r) if r.contains("hub-rear lost or reporting")),
+            "{v:?}"
+        );
         // The device answers again, observed after the latch: the operator may clear.
         g.observe(devices_ok(true));
         assert!(g.check(&OperatorCommand::ClearEStop).is_accepted());
