@@ -13,6 +13,18 @@ fn pipescout(args: &[&str]) -> Output {
     Command::new(BIN).args(args).output().unwrap()
 }
 
+/// Run pipescout and insist it succeeds.
+fn pipescout_ok(args: &[&str]) -> Output {
+    let out = pipescout(args);
+    assert!(
+        out.status.success(),
+        "pipescout {}: {}",
+        args.join(" "),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
 fn lines(path: &Path) -> Vec<Value> {
     std::fs::read_to_string(path)
         .unwrap()
@@ -25,9 +37,8 @@ fn lines(path: &Path) -> Vec<Value> {
 fn surveyed(dir: &Path) -> (String, String) {
     let run = dir.join("run").display().to_string();
     let log = dir.join("live.jsonl").display().to_string();
-    let synth = pipescout(&["synth", "--out", &run, "--seed", "3", "--max-length", "6"]);
-    assert!(synth.status.success());
-    let survey = pipescout(&[
+    pipescout_ok(&["synth", "--out", &run, "--seed", "3", "--max-length", "6"]);
+    pipescout_ok(&[
         "survey",
         "--headless",
         "--profile",
@@ -37,11 +48,6 @@ fn surveyed(dir: &Path) -> (String, String) {
         "--log",
         &log,
     ]);
-    assert!(
-        survey.status.success(),
-        "{}",
-        String::from_utf8_lossy(&survey.stderr)
-    );
     (run, log)
 }
 
@@ -58,7 +64,7 @@ fn a_log_is_smoothed_into_a_new_log_with_the_same_records() {
     let (_, live) = surveyed(dir.path());
     let out = dir.path().join("smoothed.jsonl");
     let o = out.display().to_string();
-    let res = pipescout(&[
+    pipescout_ok(&[
         "relocalize",
         "--profile",
         &demo(),
@@ -67,11 +73,6 @@ fn a_log_is_smoothed_into_a_new_log_with_the_same_records() {
         "--out",
         &o,
     ]);
-    assert!(
-        res.status.success(),
-        "{}",
-        String::from_utf8_lossy(&res.stderr)
-    );
     let (a, b) = (lines(Path::new(&live)), lines(&out));
     assert_eq!(b[0]["type"], "header");
     assert_eq!(b[1]["type"], "smoothed");

@@ -161,8 +161,6 @@ impl ParticleFilter {
     /// Move every hypothesis by `dt` seconds, with the odometry increment when there is one.
     pub fn predict(&mut self, dt: f64, odometry_step_m: Option<f64>) {
         let p = self.p.clone();
-        let mut sum = 0.0;
-        let mut sum2 = 0.0;
         for i in 0..self.particles.len() {
             let mut q = self.particles[i];
             let step = match odometry_step_m {
@@ -194,8 +192,6 @@ impl ParticleFilter {
             };
             q.x += step;
             q.moved = step;
-            sum += step;
-            sum2 += step * step;
             let seg = self.map.segment_index(q.x).unwrap_or(0);
             if seg != q.seg {
                 let (u1, u2) = (self.rng.gen::<f64>(), self.rng.gen::<f64>());
@@ -212,7 +208,6 @@ impl ParticleFilter {
             }
             self.particles[i] = q;
         }
-        let _ = (sum, sum2);
         let noise = match odometry_step_m {
             Some(d) => p.odometry_noise_frac * d.abs() + 0.001,
             None => 0.002 + p.speed_change_m_s * dt.sqrt() * dt,
