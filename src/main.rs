@@ -158,6 +158,10 @@ enum Command {
         /// Joint detector (default: the profile's detection.detector).
         #[arg(long, value_enum)]
         detector: Option<DetectorArg>,
+        /// When the run has `boxes/` labels: also write one row per labelled frame (what was
+        /// labelled, what the ring detector claimed) to this CSV.
+        #[arg(long)]
+        frames_csv: Option<PathBuf>,
     },
     /// Start the simulated robot alone on pty pairs and print its port names (Ctrl-C ends).
     SimHw {
@@ -213,6 +217,9 @@ enum Command {
         /// Joint detector (default: the profile's detection.detector).
         #[arg(long, value_enum)]
         detector: Option<DetectorArg>,
+        /// Also write each image with what was found drawn on it, as DIR/<name>.png.
+        #[arg(long, value_name = "DIR")]
+        draw: Option<PathBuf>,
         /// Images to inspect.
         #[arg(required = true)]
         images: Vec<PathBuf>,
@@ -519,6 +526,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
             run,
             model,
             detector,
+            frames_csv,
         } => {
             let profile = cmd::load_profile(Some(&profile))?;
             let model = model
@@ -527,20 +535,14 @@ fn run(cli: Cli) -> Result<ExitCode> {
             let det = detector
                 .map(Into::into)
                 .unwrap_or(profile.detection.detector);
-            let rows = pipescout::eval::frame_detection_table(&profile, model.as_ref(), det, &run)?;
-            println!("| detector | setting | accuracy | precision | recall | F1 |\n|---|---|---|---|---|---|");
-            let f = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.2}"));
-            for r in rows {
-                println!(
-                    "| {} | {} | {:.1} % | {} | {:.2} | {} |",
-                    r.detector,
-                    r.setting,
-                    r.accuracy * 100.0,
-                    f(r.precision),
-                    r.recall,
-                    f(r.f1)
-                );
-            }
+            cmd::detect_eval::run(
+                &profile,
+                model.as_ref(),
+                det,
+                &run,
+                frames_csv.as_deref(),
+                &mut std::io::stdout(),
+            )?;
             Ok(ExitCode::SUCCESS)
         }
         Command::SimHw {
@@ -598,6 +600,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
             profile,
             model,
             detector,
+            draw,
             images,
         } => {
             let profile = cmd::load_profile(Some(&profile))?;
@@ -612,6 +615,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 model.as_ref(),
                 detector,
                 &images,
+                draw.as_deref(),
                 &mut std::io::stdout(),
             )?;
             Ok(if failed == 0 {

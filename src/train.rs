@@ -3,13 +3,17 @@
 //! over all sampled features, and a linear soft-margin SVM on bag-of-words histograms
 //! (OpenCV's kmeans and SVM), scored by 10-fold cross-validation. Runs without
 //! manhole-labelled frames still give a joint model; the manhole classifier is skipped.
+//! Runs labelled with YOLO boxes (`boxes/`, class 0 = joint) instead of, or besides,
+//! labels.csv give joint labels (a ring boxed in the counting band) and the ring prior:
+//! where real rings' radii and centres lie, which the ring detector then searches.
 
 use crate::perception::features::FeatureExtractor;
 use crate::perception::manhole::frame_vector;
 use crate::perception::model::{Centres, ClassifierMetrics, ManholeModel, Model, MODEL_FORMAT};
 use crate::perception::to_working_grey;
 use crate::profile::Profile;
-use crate::source::{read_labels, FrameSource, RunDirSource};
+use crate::source::boxes::{read_boxes, YoloBox, JOINT_CLASS};
+use crate::source::{list_frames, read_labels, FrameSource, Labels, RunDirSource};
 use anyhow::{bail, Context, Result};
 use opencv::core::{Mat, TermCriteria};
 use opencv::ml::{SVMTrait, SVMTraitConst, StatModelTrait};
@@ -175,7 +179,19 @@ fn metrics(tp: usize, fp: usize, tn: usize, fn_: usize, folds: usize) -> Classif
     }
 }
 
+fn has_any_boxes(runs: &[PathBuf]) -> bool {
+    runs.iter().any(|r| r.join("boxes").is_dir())
+}
+
 pub fn train(profile: &Profile, runs: &[PathBuf], seed: u64) -> Result<TrainReport> {
+    // A profile without a camera size takes the training frames'.
+    let adopted = match runs.first() {
+        Some(r) => RunDirSource::open(r)?
+            .frame_size()
+            .and_then(|s| profile.adopting_frame_size(s)),
+        None => None,
+    };
+    let profile = adopted.as_ref().unwrap_or(profile);
     let d = &profile.detection;
     let mut ext = FeatureExtractor::new(d.features.extractor, d.features.max_features)?;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
@@ -187,9 +203,26 @@ pub fn train(profile: &Profile, runs: &[PathBuf], seed: u64) -> Result<TrainRepo
     let mut messages = Vec::new();
     let mut grey = Mat::default();
     let mut scratch = Mat::default();
+    let mut ring_boxes: Vec<(YoloBox, u32, u32)> = Vec::new();
+    let band = (d.ring.band_frac[0], d.ring.band_frac[1]);
     for run in runs {
-        let labels = read_labels(&run.join("labels.csv"))
-            .with_context(|| format!("{}: training needs labels.csv", run.display()))?;
+        let has_boxes = run.join("boxes").is_dir();
+        let labels = if run.join("labels.csv").exists() || !has_boxes {
+            read_labels(&run.join("labels.csv")).with_context(|| {
+                format!(
+                    "{}: training needs labels.csv or boxes/ (CONTRACT section 1)",
+                    run.display()
+                )
+            })?
+        } else {
+            // Joint labels from the boxes alone; no manhole labels.
+            messages.push(format!(
+                "{}: no labels.csv, joints labelled from boxes/ (no manhole labels)",
+                run.display()
+            ));
+            Labels::default()
+        };
+        let names = list_frames(run)?;
         let mut src = RunDirSource::open(run)?;
         let positives = labels.manhole.iter().filter(|b| **b).count();
         // Balanced manhole set: every positive frame and about as many negatives.
@@ -202,7 +235,19 @@ pub fn train(profile: &Profile, runs: &[PathBuf], seed: u64) -> Result<TrainRepo
             let f = f?;
             let i = f.index as usize;
             let Some(img) = &f.image else { continue };
-            let is_joint = labels.joint.get(i).copied().unwrap_or(false);
+            let boxes = match (has_boxes, names.get(i)) {
+                (true, Some(name)) => read_boxes(run, name)?.unwrap_or_default(),
+                _ => Vec::new(),
+            };
+            let (w, h) = (img.cols() as u32, img.rows() as u32);
+            // A joint ring boxed in the counting band labels the frame as a joint frame
+            // when labels.csv does not say.
+            let boxed_joint = boxes.iter().any(|b| {
+                let r = b.ring_radius_px(w as f64, h as f64) / (h as f64 / 2.0);
+                b.class == JOINT_CLASS && r >= band.0 && r <= band.1
+            });
+            ring_boxes.extend(boxes.iter().map(|b| (*b, w, h)));
+            let is_joint = labels.joint.get(i).copied().unwrap_or(boxed_joint);
             let is_mh = labels.manhole.get(i).copied().unwrap_or(false);
             let take_mh = is_mh || rand::Rng::gen_bool(&mut rng, neg_rate);
             // Joint frames are many and alike: every other one is plenty.
@@ -233,7 +278,7 @@ pub fn train(profile: &Profile, runs: &[PathBuf], seed: u64) -> Result<TrainRepo
         messages.push(format!(
             "{}: {} frames, {positives} manhole-labelled",
             run.display(),
-            labels.joint.len()
+            names.len()
         ));
     }
     if dim == 0 || joint_rows.is_empty() {
@@ -317,6 +362,18 @@ pub fn train(profile: &Profile, runs: &[PathBuf], seed: u64) -> Result<TrainRepo
             cross_validation: cv,
         })
     };
+    let ring_prior = crate::perception::ring_prior::learn(&ring_boxes);
+    match &ring_prior {
+        Some(p) => messages.push(format!(
+            "ring prior from {} labelled rings: radii {:.2}–{:.2} of the half-height, centres {:+.2}, {:+.2} (sd {:.2}) from the image centre",
+            p.rings, p.radius_frac[0], p.radius_frac[1], p.centre_offset_frac[0], p.centre_offset_frac[1], p.centre_sd_frac
+        )),
+        None if has_any_boxes(runs) => messages.push(format!(
+            "fewer than {} whole joint rings boxed: no ring prior learned",
+            crate::perception::ring_prior::MIN_RINGS
+        )),
+        None => {}
+    }
     let model = Model {
         format: MODEL_FORMAT.into(),
         tool_version: env!("CARGO_PKG_VERSION").into(),
@@ -328,6 +385,7 @@ pub fn train(profile: &Profile, runs: &[PathBuf], seed: u64) -> Result<TrainRepo
         trained_on: runs.iter().map(|r| r.display().to_string()).collect(),
         joint_frames,
         notes: Vec::new(),
+        ring_prior,
     };
     Ok(TrainReport { model, messages })
 }

@@ -29,18 +29,22 @@ pub fn run(args: SurveyArgs) -> anyhow::Result<(SurveySummary, PathBuf)> {
         Some(p) => Some(Model::load(p)?),
         None => None,
     };
-    let detector = args.detector.unwrap_or(args.profile.detection.detector);
     let mut source = open_source(args.source)?;
+    let adopted = source
+        .frame_size()
+        .and_then(|size| args.profile.adopting_frame_size(size));
+    let profile = adopted.as_ref().unwrap_or(args.profile);
+    let detector = args.detector.unwrap_or(profile.detection.detector);
     let log_path = match args.log {
         Some(l) => l,
-        None => new_default_log_path(&args.log_dir, &args.profile.pipe.name, chrono::Utc::now())?,
+        None => new_default_log_path(&args.log_dir, &profile.pipe.name, chrono::Utc::now())?,
     };
     let log = crate::surveylog::LogHandle::spawn(SurveyLogWriter::create(&log_path)?)?;
     let recorder = match &args.record {
         Some(dir) => {
             let started = chrono::Local::now();
             Some(
-                RunRecorder::for_survey(dir, args.profile, args.record_overlay, started)
+                RunRecorder::for_survey(dir, profile, args.record_overlay, started)
                     .with_context(|| format!("--record {}", dir.display()))?,
             )
         }
@@ -50,8 +54,8 @@ pub fn run(args: SurveyArgs) -> anyhow::Result<(SurveySummary, PathBuf)> {
     // Dropped when this function returns, however it returns: the robot is stopped then.
     let live = match args.drive_m_s {
         Some(v) => Some((
-            crate::hw::exit::LiveRobot::start(args.profile, Some(log.clone()))?,
-            crate::hw::intent::wheel_rpm(v, &args.profile.hardware),
+            crate::hw::exit::LiveRobot::start(profile, Some(log.clone()))?,
+            crate::hw::intent::wheel_rpm(v, &profile.hardware),
         )),
         None => None,
     };
@@ -61,7 +65,7 @@ pub fn run(args: SurveyArgs) -> anyhow::Result<(SurveySummary, PathBuf)> {
         wheel_rpm: *rpm,
     });
     let summary = run_headless(
-        args.profile,
+        profile,
         model.as_ref().zip(model_name.as_deref()),
         detector,
         source.as_mut(),

@@ -9,6 +9,7 @@ pub mod keypoints;
 pub mod manhole;
 pub mod model;
 pub mod ring;
+pub mod ring_prior;
 
 use crate::profile::{DetectorKind, Profile};
 use features::{FeatureExtractor, Features};
@@ -68,6 +69,16 @@ impl FramePerception {
     }
 }
 
+/// Where the ring search starts, × half-height: from half the counting band's inner edge
+/// (where the next joint shows first), or, when a model learned from labelled boxes where
+/// real rings appear, from the smallest of them (never inside the band).
+fn ring_search_from(band_lo_frac: f64, prior: Option<&ring_prior::RingPrior>) -> f64 {
+    match prior {
+        Some(p) => p.radius_frac[0].clamp(0.1, band_lo_frac * 0.9),
+        None => band_lo_frac * 0.5,
+    }
+}
+
 /// Image geometry at the working scale.
 #[derive(Debug, Clone, Copy)]
 pub struct Geometry {
@@ -123,6 +134,8 @@ pub struct Perceiver {
     detector: DetectorKind,
     geometry: Geometry,
     band_px: (f64, f64),
+    /// Rings are searched from this radius up (the next joint coming shows first there).
+    far_from_px: f64,
     ring: ring::RingDetector,
     extractor: Option<FeatureExtractor>,
     keypoints: Option<keypoints::KeypointJointDetector>,
@@ -184,6 +197,7 @@ impl Perceiver {
             .map(manhole::ManholeClassifier::new);
         let geometry = Geometry::for_profile(profile);
         let half_h = geometry.height as f64 / 2.0;
+        let prior = model.and_then(|m| m.ring_prior.as_ref());
         let undistort = if d.features.undistort && cam.dist.iter().any(|v| *v != 0.0) {
             let s = geometry.width as f64 / cam.width as f64;
             let scaled = crate::profile::Camera {
@@ -203,7 +217,13 @@ impl Perceiver {
             detector,
             geometry,
             band_px: (d.ring.band_frac[0] * half_h, d.ring.band_frac[1] * half_h),
-            ring: ring::RingDetector::new(&d.ring),
+            far_from_px: ring_search_from(d.ring.band_frac[0], prior) * half_h,
+            ring: ring::RingDetector::new(&d.ring).with_usual_centre(prior.map(|p| {
+                (
+                    geometry.width as f64 / 2.0 + p.centre_offset_frac[0] * half_h,
+                    geometry.height as f64 / 2.0 + p.centre_offset_frac[1] * half_h,
+                )
+            })),
             extractor,
             keypoints,
             hough: hough::HoughDetector::new(&d.hough),
@@ -218,6 +238,13 @@ impl Perceiver {
             last_manhole_score: None,
             times: PerceptionTimes::default(),
         })
+    }
+
+    /// Forget what earlier frames told the detectors (the next image is unrelated).
+    pub fn reset(&mut self) {
+        self.ring.reset();
+        self.last_manhole_score = None;
+        self.frame_counter = 0;
     }
 
     pub fn geometry(&self) -> Geometry {
@@ -294,7 +321,9 @@ impl Perceiver {
                 // Search from well inside the band so the next ring is seen early (for
                 // interpolation); only a ring inside the band counts as J_k.
                 let (lo, hi) = self.band_px;
-                let (near, far) = self.ring.detect_pair(&self.grey, lo * 0.5, lo, hi)?;
+                let (near, far) = self
+                    .ring
+                    .detect_pair(&self.grey, self.far_from_px, lo, hi)?;
                 out.ring = near;
                 out.ring_far = far;
                 out.apply_rings(&self.geometry, self.band_px, self.min_coherence);

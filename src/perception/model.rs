@@ -62,6 +62,9 @@ pub struct Model {
     pub joint_frames: usize,
     #[serde(default)]
     pub notes: Vec<String>,
+    /// Where labelled joint rings appear (from `boxes/` labels), when the runs had them.
+    #[serde(default)]
+    pub ring_prior: Option<super::ring_prior::RingPrior>,
 }
 
 pub const MODEL_FORMAT: &str = "pipescout-model-1";

@@ -40,12 +40,30 @@ impl Profile {
 
     /// Parse and validate profile text; `origin` names it in errors (a path or `<embedded demo>`).
     pub fn from_toml_str(text: &str, origin: &str) -> Result<Profile, ProfileError> {
-        let profile: Profile =
+        let mut profile: Profile =
             toml::from_str(text).map_err(|e| error::from_toml_error(e, text, origin))?;
+        // Parsing succeeded, so the text is valid TOML; only the keys' presence is asked.
+        let doc: toml::Value = toml::from_str(text).unwrap_or(toml::Value::Boolean(false));
+        let cam = doc.get("camera");
+        profile.camera.size_given =
+            cam.is_some_and(|c| c.get("width").is_some() || c.get("height").is_some());
         profile
             .validate()
             .map_err(|v| error::locate(v, text, origin))?;
         Ok(profile)
+    }
+
+    /// This profile for frames of `size` (width, height): when it gave no camera size, its
+    /// intrinsics are the frames' own and the size becomes theirs. None when nothing changes.
+    pub fn adopting_frame_size(&self, size: (u32, u32)) -> Option<Profile> {
+        let cam = &self.camera;
+        if cam.size_given || (cam.width, cam.height) == size {
+            return None;
+        }
+        let mut p = self.clone();
+        (p.camera.width, p.camera.height) = size;
+        p.camera.size_given = true;
+        Some(p)
     }
 
     /// The embedded demo profile (a synthetic pipe with simulated hardware).
@@ -58,7 +76,15 @@ impl Profile {
     /// Serialise back to TOML (used by `tune` and by the round-trip fuzz target).
     pub fn to_toml_string(&self) -> String {
         // Serialising plain data structs with string keys cannot fail.
-        toml::to_string_pretty(self).expect("profile serialises")
+        let mut doc = toml::Value::try_from(self).expect("profile serialises");
+        if !self.camera.size_given {
+            // A size the profile did not give stays ungiven (the frames' own).
+            if let Some(cam) = doc.get_mut("camera").and_then(|c| c.as_table_mut()) {
+                cam.remove("width");
+                cam.remove("height");
+            }
+        }
+        toml::to_string_pretty(&doc).expect("profile serialises")
     }
 
     /// Chainage at which a survey starts: the first manhole unless the profile says otherwise.

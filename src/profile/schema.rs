@@ -115,10 +115,15 @@ pub struct Camera {
     #[serde(default)]
     pub dist: [f64; 5],
     /// Image size the intrinsics were calibrated at; frames of another size are rescaled.
+    /// When the profile gives no size, the intrinsics are taken to be the frames' own, and
+    /// the size is the frames' (see [`Profile::adopting_frame_size`]); 320 × 240 until then.
     #[serde(default = "default_width")]
     pub width: u32,
     #[serde(default = "default_height")]
     pub height: u32,
+    /// Whether the profile gave `width` or `height` (set when the profile is read).
+    #[serde(skip)]
+    pub size_given: bool,
 }
 fn default_width() -> u32 {
     320
@@ -274,27 +279,29 @@ impl Default for WindowParams {
 pub struct RingParams {
     /// Angular sectors in the polar unwrap.
     pub sectors: u32,
-    /// Radial samples in the polar unwrap.
-    pub radial_bins: u32,
     /// Minimum fraction of sectors that agree on an edge at the ring's radius.
     pub min_coherence: f64,
     /// Minimum contrast of the ring against the wall's own radial variation (robust z-score).
     pub min_contrast: f64,
     /// Radius band, as fractions of the image half-height, where a joint is counted.
     pub band_frac: [f64; 2],
-    /// Count only the longest run of agreeing sectors (else all of them: joints hidden in
-    /// places by flow or debris show as several arcs).
-    pub contiguous: bool,
+    /// The accept test: how many rings as strong as the one claimed wall texture alone may
+    /// produce in a frame, over every centre, radius and polarity tried (the number of
+    /// false alarms; smaller is stricter).
+    pub max_false_alarms: f64,
+    /// How many centres, proposed by the image's edges, are searched for rings each frame
+    /// (besides the last ring's centre).
+    pub centre_proposals: u32,
 }
 impl Default for RingParams {
     fn default() -> Self {
         RingParams {
             sectors: 32,
-            radial_bins: 96,
             min_coherence: 0.35,
             min_contrast: 3.0,
             band_frac: [0.45, 0.95],
-            contiguous: true,
+            max_false_alarms: 0.01,
+            centre_proposals: 3,
         }
     }
 }
@@ -873,12 +880,6 @@ impl Profile {
                 "detection.ring.sectors must be 8..720",
             ));
         }
-        if r.radial_bins < 16 || r.radial_bins > 2048 {
-            e.push(invalid(
-                "detection.ring.radial_bins",
-                "detection.ring.radial_bins must be 16..2048",
-            ));
-        }
         in_range(
             "detection.ring.min_coherence",
             r.min_coherence,
@@ -887,6 +888,18 @@ impl Profile {
             &mut e,
         );
         finite_positive("detection.ring.min_contrast", r.min_contrast, &mut e);
+        if !(r.max_false_alarms > 0.0 && r.max_false_alarms <= 1e3) {
+            e.push(invalid(
+                "detection.ring.max_false_alarms",
+                "detection.ring.max_false_alarms must be in (0, 1000]",
+            ));
+        }
+        if r.centre_proposals < 1 || r.centre_proposals > 32 {
+            e.push(invalid(
+                "detection.ring.centre_proposals",
+                "detection.ring.centre_proposals must be 1..32",
+            ));
+        }
         if !(r.band_frac[0] >= 0.0 && r.band_frac[0] < r.band_frac[1] && r.band_frac[1] <= 1.5) {
             e.push(invalid(
                 "detection.ring.band_frac",

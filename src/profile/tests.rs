@@ -416,3 +416,36 @@ fn synth_variation_and_world_knobs_are_checked() {
         "{lines:?}"
     );
 }
+
+#[test]
+fn a_profile_without_a_camera_size_takes_the_frames_and_keeps_it_ungiven_when_written() {
+    let p = parse(BASE).unwrap();
+    assert!(!p.camera.size_given);
+    let pal = p
+        .adopting_frame_size((720, 576))
+        .expect("adopts the frames' size");
+    assert_eq!((pal.camera.width, pal.camera.height), (720, 576));
+    assert_eq!(
+        pal.camera.fx, 230.0,
+        "the intrinsics are the frames' own: not rescaled"
+    );
+    assert!(
+        p.adopting_frame_size((320, 240)).is_none(),
+        "nothing to change"
+    );
+    // Written back, the size stays ungiven.
+    let again = parse(&p.to_toml_string()).unwrap();
+    assert_eq!(again, p);
+
+    let given = parse(&with_line(
+        "cy = 120.0",
+        "cy = 120.0\nwidth = 320\nheight = 240",
+    ))
+    .unwrap();
+    assert!(given.camera.size_given);
+    assert!(
+        given.adopting_frame_size((720, 576)).is_none(),
+        "a given size stays: frames of another size are rescaled"
+    );
+    assert_eq!(parse(&given.to_toml_string()).unwrap(), given);
+}

@@ -3,13 +3,15 @@
 //! timestamp and odometry reading. A frame whose image is missing or corrupt still comes
 //! through, with `image: None` and the reason, so the survey logs it and keeps a pose for it.
 
+pub mod boxes;
 mod recorder;
 mod run_dir;
 mod video;
 
 pub use recorder::{FramePlace, RunRecorder};
 pub use run_dir::{
-    read_labels, read_run_csv, read_truth, Labels, ReadDecodeTimes, RunDirSource, RunRow, TruthRow,
+    list_frames, read_labels, read_run_csv, read_truth, Labels, ReadDecodeTimes, RunDirSource,
+    RunRow, TruthRow,
 };
 pub use video::VideoSource;
 
@@ -55,6 +57,11 @@ pub trait FrameSource: Send {
     /// clock and the robot's odometry. A recording keeps its own times and odometry.
     fn is_live(&self) -> bool {
         false
+    }
+    /// The size (width, height) of the frames to come, when the source can tell before
+    /// yielding one (a profile without a camera size takes it from here).
+    fn frame_size(&self) -> Option<(u32, u32)> {
+        None
     }
 }
 

@@ -241,6 +241,15 @@ impl RunDirSource {
 }
 
 impl FrameSource for RunDirSource {
+    fn frame_size(&self) -> Option<(u32, u32)> {
+        // The first image's size (decoded once; a run's frames share one size).
+        let first = self.images.first()?;
+        let bytes = std::fs::read(first).ok()?;
+        let img = decode_image(&bytes).ok()?;
+        use opencv::prelude::*;
+        Some((img.cols() as u32, img.rows() as u32))
+    }
+
     fn next_frame(&mut self) -> Option<Result<Frame, SourceError>> {
         let row = self.rows.next()?;
         let path = &self.images[row.frame as usize];

@@ -68,6 +68,12 @@ impl VideoSource {
 }
 
 impl FrameSource for VideoSource {
+    fn frame_size(&self) -> Option<(u32, u32)> {
+        let w = self.cap.get(opencv::videoio::CAP_PROP_FRAME_WIDTH).ok()?;
+        let h = self.cap.get(opencv::videoio::CAP_PROP_FRAME_HEIGHT).ok()?;
+        (w >= 1.0 && h >= 1.0).then_some((w as u32, h as u32))
+    }
+
     fn next_frame(&mut self) -> Option<Result<Frame, SourceError>> {
         let mut mat = Mat::default();
         match self.cap.read(&mut mat) {

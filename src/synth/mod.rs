@@ -99,6 +99,8 @@ pub fn synthesize(profile: &Profile, out: &Path, opts: &SynthOptions) -> Result<
     let is_world = variation == Variation::World;
     let wp = &params.world;
 
+    std::fs::create_dir_all(out.join("boxes"))
+        .with_context(|| format!("{}: cannot create", out.join("boxes").display()))?;
     std::fs::create_dir_all(out.join("frames"))
         .with_context(|| format!("{}: cannot create", out.display()))?;
     if out.join("run.csv").exists() {
@@ -179,6 +181,14 @@ pub fn synthesize(profile: &Profile, out: &Path, opts: &SynthOptions) -> Result<
             _ => format!("{odo:.4}"),
         };
         writeln!(run_csv, "{frame},{t:.4},{odo_txt}")?;
+        write_joint_boxes(
+            &world,
+            &pose,
+            &k,
+            half_h * MIN_BOXED_RADIUS_FRAC,
+            out,
+            frame,
+        )?;
         let joint_in_band = if is_world {
             // The ring as this tilted, off-axis camera sees it: its mean image radius.
             world.joints.iter().any(|j| {
@@ -343,6 +353,32 @@ fn finish_image(
 /// A joint shows "visibly" (counts in labels.csv) when at least this much of its ring can
 /// be seen: partial rings and rings under water still do.
 const MIN_VISIBLE_DEG: f64 = 90.0;
+
+/// Joint rings smaller than this fraction of the half-height are not boxed: a person
+/// labelling frames would not box the far pipe's specks either.
+const MIN_BOXED_RADIUS_FRAC: f64 = 0.2;
+
+/// `boxes/<frame>.txt` (CONTRACT section 1): every joint ring in view that is seen over at
+/// least MIN_VISIBLE_DEG and is at least `min_r_px` in radius, boxed where it is in the image.
+fn write_joint_boxes(
+    world: &World,
+    pose: &CameraPose,
+    k: &Intrinsics,
+    min_r_px: f64,
+    out: &Path,
+    frame: u64,
+) -> Result<()> {
+    let lines: Vec<String> = world
+        .joints
+        .iter()
+        .filter(|j| j.visible_deg >= MIN_VISIBLE_DEG)
+        .filter_map(|j| render::ring_box(pose, k, world.scene.radius_m, j.chainage_m, min_r_px))
+        .map(|b| b.to_line() + "\n")
+        .collect();
+    let path = out.join("boxes").join(format!("{frame:06}.txt"));
+    std::fs::write(&path, lines.concat())
+        .with_context(|| format!("{}: cannot write", path.display()))
+}
 
 /// Ground truth that is not per frame: joints, landmarks and defects with their 3D positions.
 fn write_truth_extras(params: &SynthParams, world: &World, out: &Path) -> Result<()> {

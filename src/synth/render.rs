@@ -740,6 +740,38 @@ pub fn ring_in_image(
     Some(RingImage { cx, cy, r })
 }
 
+/// The image box of the ring at `z_m`, as a YOLO joint label (class 0, normalised, clipped
+/// to the image); None when it is behind the camera, smaller than `min_r_px` or off the
+/// picture.
+pub fn ring_box(
+    cam: &CameraPose,
+    k: &Intrinsics,
+    radius_m: f64,
+    z_m: f64,
+    min_r_px: f64,
+) -> Option<crate::source::boxes::YoloBox> {
+    let ring = ring_in_image(cam, k, radius_m, z_m)?;
+    if ring.r < min_r_px {
+        return None;
+    }
+    const N: usize = 72;
+    let (mut x0, mut y0, mut x1, mut y1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
+    for i in 0..N {
+        let a = i as f64 / N as f64 * std::f64::consts::TAU;
+        let (x, y) = project(cam, k, [radius_m * a.cos(), radius_m * a.sin(), z_m])?;
+        (x0, y0, x1, y1) = (x0.min(x), y0.min(y), x1.max(x), y1.max(y));
+    }
+    let (w, h) = (k.width as f64, k.height as f64);
+    let (x0, y0, x1, y1) = (x0.max(0.0), y0.max(0.0), x1.min(w), y1.min(h));
+    (x1 - x0 >= 2.0 && y1 - y0 >= 2.0).then(|| crate::source::boxes::YoloBox {
+        class: crate::source::boxes::JOINT_CLASS,
+        cx: (x0 + x1) / 2.0 / w,
+        cy: (y0 + y1) / 2.0 / h,
+        w: (x1 - x0) / w,
+        h: (y1 - y0) / h,
+    })
+}
+
 #[derive(Debug, Clone, Copy)]
 pub struct RingImage {
     pub cx: f64,

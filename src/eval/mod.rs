@@ -8,6 +8,8 @@
 //! lines are spurious. The manhole the survey starts in is known, not recognised, and is
 //! not scored.
 
+pub mod rings;
+
 use crate::profile::Profile;
 use crate::source::read_truth;
 use crate::surveylog::{read_log, Record};

@@ -1,0 +1,674 @@
+//! The product's joint detector: a pipe joint is a ring about the pipe's axis, so it shows
+//! as a groove (a dark gap) or a ridge (mortar, a socket, a sealing ring) at one radius in
+//! most directions about the ring's centre. Wall texture, whatever the pipe is made of,
+//! puts its grooves at random radii. So:
+//! 1. centres are proposed from the image's edges (`centres`), never from where it is
+//!    darkest (a wet invert and debris are darker than the far pipe);
+//! 2. about each centre, each angular sector's radial profile of log intensity is searched
+//!    for grooves and ridges, darker (brighter) than *both* sides at a scale that follows
+//!    the ring's size, so the step to the dark far pipe and the wall's fall-off are not
+//!    rings; contrasts are measured against each sector's own noise;
+//! 3. a ring is claimed at the radius where so many sectors agree that wall texture alone
+//!    would rarely do it in all the hypotheses tried (`nfa`); sectors off the image are
+//!    unknown, not absent, and a ring hidden at the bottom by water or debris is judged on
+//!    the arc that shows;
+//! 4. a circle is fitted to the agreeing sectors, looked at again about its own centre
+//!    (the camera is rarely on the axis) and kept only if the points lie on it.
+//!
+//! No training and no look-specific thresholds.
+
+mod centres;
+mod nfa;
+
+use crate::profile::RingParams;
+use centres::CentreVoter;
+use nfa::LnFactorials;
+use opencv::core::Mat;
+use opencv::prelude::*;
+
+/// A fitted circle in image pixels.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Circle {
+    pub cx: f64,
+    pub cy: f64,
+    pub r: f64,
+}
+
+/// What the ring detector saw in one frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RingObservation {
+    pub circle: Circle,
+    /// Fraction of the sectors that could be seen at this radius that agree on the ring.
+    pub coherence: f64,
+    /// Median contrast of the agreeing sectors, in units of their noise.
+    pub contrast: f64,
+    /// Circle-fit residual, pixels.
+    pub residual_px: f64,
+    /// ln of the expected number of rings this strong in texture alone, over every
+    /// hypothesis tried this frame (negative: rarer than once a frame).
+    pub ln_false_alarms: f64,
+}
+
+pub struct RingDetector {
+    params: RingParams,
+    angle_rows: i32,
+    voter: CentreVoter,
+    /// The centre of the last ring found: the next frame's ring is near it.
+    last_centre: Option<(f64, f64)>,
+    /// Where labelled rings' centres usually are (a model's ring prior), tried every frame.
+    usual_centre: Option<(f64, f64)>,
+    /// Unit ray directions, one per angular row.
+    rays: Vec<(f64, f64)>,
+    /// ln(1 + v/8) for v in 0..=2040: mean intensities are kept in eighths.
+    log_lut: Vec<f32>,
+    ln_fact: LnFactorials,
+}
+
+const ROWS_PER_SECTOR: i32 = 8;
+/// Radius tolerance of the first search about a proposed centre, and of the second look
+/// about a fitted one: an off-axis camera makes a ring's radius wobble with angle.
+const FIRST_TOL: f64 = 0.12;
+const SECOND_TOL: f64 = 0.06;
+/// A sector whose profile varies less than this (log intensity) holds no information: it
+/// is black, saturated or flat water.
+const MIN_SECTOR_NOISE: f32 = 0.004;
+
+/// One sector's polar profile about a centre: its noise and how far its rays stay inside
+/// the image.
+struct SectorProfiles {
+    /// Groove (dip) and ridge (bump) responses in noise units, `sectors × nr`.
+    dip: Vec<f32>,
+    bump: Vec<f32>,
+    /// Radius (px) up to which each sector's rays are inside the image; 0 when the sector
+    /// carries no information.
+    reach: Vec<usize>,
+    nr: usize,
+}
+
+impl RingDetector {
+    pub fn new(params: &RingParams) -> RingDetector {
+        RingDetector {
+            params: params.clone(),
+            angle_rows: params.sectors as i32 * ROWS_PER_SECTOR,
+            voter: CentreVoter::default(),
+            last_centre: None,
+            usual_centre: None,
+            rays: Vec::new(),
+            log_lut: (0..=2040).map(|v| (1.0 + v as f32 / 8.0).ln()).collect(),
+            ln_fact: LnFactorials::new(params.sectors as usize + 1),
+        }
+    }
+
+    /// Also search about `centre` every frame (working pixels), e.g. where labelled rings'
+    /// centres usually are.
+    pub fn with_usual_centre(mut self, centre: Option<(f64, f64)>) -> RingDetector {
+        self.usual_centre = centre;
+        self
+    }
+
+    /// Forget the last ring's centre (a new, unrelated image follows).
+    pub fn reset(&mut self) {
+        self.last_centre = None;
+    }
+
+    /// The best ring in the counting band `[r_lo, r_hi]` and, separately, the best ring
+    /// further away (radius in `[r_far, r_lo)`), which is the next joint coming.
+    pub fn detect_pair(
+        &mut self,
+        grey: &Mat,
+        r_far: f64,
+        r_lo: f64,
+        r_hi: f64,
+    ) -> opencv::Result<(Option<RingObservation>, Option<RingObservation>)> {
+        let mut centres: Vec<(f64, f64)> = self
+            .voter
+            .propose(grey, r_far, r_hi, self.params.centre_proposals as usize)?
+            .into_iter()
+            .map(|p| (p.x, p.y))
+            .collect();
+        // The strongest vote is where the pipe's far end is: every wall edge and ring
+        // points there.
+        let far_end = centres.first().copied();
+        centres.extend(self.last_centre);
+        centres.extend(self.usual_centre);
+        let ranges = [(r_lo, r_hi), (r_far, r_lo)];
+        // Every centre and radius tried, both polarities, the second look included.
+        let radii = (r_hi - r_far).max(1.0).ceil() as usize;
+        let hypotheses = (centres.len() + 1) * radii * 2;
+        let mut best: [Option<RingObservation>; 2] = [None, None];
+        for &(cx, cy) in &centres {
+            let found = self.detect_about(grey, cx, cy, &ranges, FIRST_TOL, hypotheses)?;
+            for (b, f) in best.iter_mut().zip(found) {
+                let f = f.filter(|o| surrounds(o, far_end));
+                if f.is_some_and(|f| b.is_none_or(|b| f.ln_false_alarms < b.ln_false_alarms)) {
+                    *b = f;
+                }
+            }
+        }
+        let near = match best[0] {
+            Some(f) => {
+                let second = self.detect_about(
+                    grey,
+                    f.circle.cx,
+                    f.circle.cy,
+                    &ranges[..1],
+                    SECOND_TOL,
+                    hypotheses,
+                )?;
+                match second[0] {
+                    Some(s) if s.ln_false_alarms <= f.ln_false_alarms && surrounds(&s, far_end) => {
+                        Some(s)
+                    }
+                    _ => Some(f),
+                }
+            }
+            None => None,
+        };
+        let accept = self.params.max_false_alarms.max(1e-300).ln();
+        let near = near.filter(|o| o.ln_false_alarms < accept);
+        let far = best[1].filter(|o| o.ln_false_alarms < accept);
+        self.last_centre = near.or(far).map(|o| (o.circle.cx, o.circle.cy));
+        Ok((near, far))
+    }
+
+    /// The best ring whose radius lies in `[r_lo, r_hi]` pixels.
+    pub fn detect(
+        &mut self,
+        grey: &Mat,
+        r_lo: f64,
+        r_hi: f64,
+    ) -> opencv::Result<Option<RingObservation>> {
+        Ok(self.detect_pair(grey, r_lo, r_lo, r_hi)?.0)
+    }
+
+    /// Sector profiles of mean log intensity about (cx, cy), radius 0..nr, sampled straight
+    /// from the image (nearest pixel; eight rays a sector average the texture out), and how
+    /// far each sector's rays stay inside the image.
+    fn sector_means(
+        &mut self,
+        grey: &Mat,
+        cx: f64,
+        cy: f64,
+        nr: usize,
+    ) -> opencv::Result<(Vec<f32>, Vec<usize>)> {
+        let s = self.params.sectors as usize;
+        let rows = self.angle_rows as usize;
+        if self.rays.len() != rows {
+            self.rays = (0..rows)
+                .map(|i| {
+                    let a = (i as f64 + 0.5) / rows as f64 * std::f64::consts::TAU;
+                    (a.cos(), a.sin())
+                })
+                .collect();
+        }
+        let owned;
+        let img = if grey.is_continuous() {
+            grey
+        } else {
+            owned = grey.try_clone()?;
+            &owned
+        };
+        let (w, h) = (img.cols() as isize, img.rows() as isize);
+        let data = img.data_bytes()?;
+        let mut sum = vec![0u32; s * nr];
+        let mut cnt = vec![0u16; s * nr];
+        for (i, (c, sn)) in self.rays.iter().enumerate() {
+            let sec = i / ROWS_PER_SECTOR as usize;
+            let base = sec * nr;
+            for r in 0..nr {
+                let x = (cx + r as f64 * c) as isize;
+                let y = (cy + r as f64 * sn) as isize;
+                if x < 0 || y < 0 || x >= w || y >= h {
+                    break;
+                }
+                sum[base + r] += data[(y * w + x) as usize] as u32;
+                cnt[base + r] += 1;
+            }
+        }
+        let mut prof = vec![0f32; s * nr];
+        let mut reach = vec![0usize; s];
+        for (sec, sec_reach) in reach.iter_mut().enumerate() {
+            let mut last = 0f32;
+            for r in 0..nr {
+                let k = sec * nr + r;
+                // Past the image edge a sector keeps its last value: no false edge there.
+                // It counts as seen while at least half its rays are inside.
+                if cnt[k] > 0 {
+                    last = self.log_lut
+                        [((sum[k] * 8 / cnt[k] as u32) as usize).min(self.log_lut.len() - 1)];
+                }
+                if cnt[k] as i32 * 2 >= ROWS_PER_SECTOR {
+                    *sec_reach = r;
+                }
+                prof[k] = last;
+            }
+        }
+        Ok((prof, reach))
+    }
+
+    /// Groove and ridge responses about (cx, cy), in units of each sector's noise.
+    fn profiles(
+        &mut self,
+        grey: &Mat,
+        cx: f64,
+        cy: f64,
+        nr: usize,
+        noise_from: usize,
+    ) -> opencv::Result<SectorProfiles> {
+        let s = self.params.sectors as usize;
+        let (prof, mut reach) = self.sector_means(grey, cx, cy, nr)?;
+        let mut dip = vec![0f32; s * nr];
+        let mut bump = vec![0f32; s * nr];
+        let mut scratch = Vec::with_capacity(nr);
+        let blocks = noise_blocks(noise_from.max(3), nr.saturating_sub(3));
+        let mut sigma_at = vec![0f32; nr];
+        for sec in 0..s {
+            let p = &prof[sec * nr..(sec + 1) * nr];
+            // Robust noise of this sector, block by block of radius: the median absolute
+            // second difference at the finest scale. It changes with radius (log intensity
+            // is noisier where the picture is darker), so one figure per sector would see
+            // rings in the dark far pipe.
+            let mut informative = false;
+            for &(b0, b1) in &blocks {
+                scratch.clear();
+                scratch.extend((b0..b1).map(|r| (p[r] - 0.5 * (p[r - 2] + p[r + 2])).abs()));
+                let mid = scratch.len() / 2;
+                let mad = *scratch.select_nth_unstable_by(mid, |a, b| a.total_cmp(b)).1;
+                let sigma = 1.4826 * mad;
+                informative |= sigma >= MIN_SECTOR_NOISE;
+                sigma_at[b0..b1].fill(sigma.max(MIN_SECTOR_NOISE));
+            }
+            if !informative {
+                reach[sec] = 0;
+                continue;
+            }
+            // Below the first block the first block's noise holds; past the last, the last's.
+            if let (Some(first), Some(last)) = (blocks.first(), blocks.last()) {
+                let (lo_sigma, hi_sigma) = (sigma_at[first.0], sigma_at[last.1 - 1]);
+                sigma_at[..first.0].fill(lo_sigma);
+                sigma_at[last.1..].fill(hi_sigma);
+            }
+            for r in 3..nr {
+                // The groove's width grows with the ring's radius.
+                let half = ((r as f64 * 0.035).round() as usize).clamp(2, 6);
+                if r < half || r + half >= nr {
+                    continue;
+                }
+                let (a, b) = (p[r - half], p[r + half]);
+                let sigma = sigma_at[r];
+                dip[sec * nr + r] = (a.min(b) - p[r]) / sigma;
+                bump[sec * nr + r] = (p[r] - a.max(b)) / sigma;
+            }
+        }
+        Ok(SectorProfiles {
+            dip,
+            bump,
+            reach,
+            nr,
+        })
+    }
+
+    fn detect_about(
+        &mut self,
+        grey: &Mat,
+        cx: f64,
+        cy: f64,
+        ranges: &[(f64, f64)],
+        tol: f64,
+        hypotheses: usize,
+    ) -> opencv::Result<Vec<Option<RingObservation>>> {
+        let r_hi_all = ranges.iter().map(|r| r.1).fold(0.0, f64::max);
+        let r_lo_all = ranges.iter().map(|r| r.0).fold(f64::INFINITY, f64::min);
+        let nr = (r_hi_all * 1.25).ceil() as usize + 8;
+        let prof = self.profiles(grey, cx, cy, nr, (r_lo_all * 0.8) as usize)?;
+        let lo_all = (r_lo_all.floor() as usize).max(4);
+        let hi_all = (r_hi_all.ceil() as usize).min(nr.saturating_sub(8));
+        let mut out = Vec::with_capacity(ranges.len());
+        let k = self.params.min_contrast;
+        let scans: Vec<(RadiusScan, &[f32], f64)> = [&prof.dip, &prof.bump]
+            .into_iter()
+            .map(|z| {
+                (
+                    RadiusScan::new(z, &prof, lo_all, hi_all, tol, k),
+                    z.as_slice(),
+                    k,
+                )
+            })
+            .collect();
+        for &(r_lo, r_hi) in ranges {
+            let lo = (r_lo.floor() as usize).max(lo_all);
+            let hi = (r_hi.ceil() as usize).min(hi_all);
+            let mut best: Option<RingObservation> = None;
+            for (scan, z, kk) in &scans {
+                let Some((r, ln_nfa, coherence)) = scan.best(lo, hi, hypotheses, &self.ln_fact)
+                else {
+                    continue;
+                };
+                if best.is_some_and(|b| b.ln_false_alarms <= ln_nfa) {
+                    continue;
+                }
+                if let Some(obs) = self.fit(z, *kk, &prof, r, tol, (cx, cy), ln_nfa, coherence) {
+                    best = Some(obs);
+                }
+            }
+            out.push(best);
+        }
+        Ok(out)
+    }
+
+    /// The circle through the strongest response of each sector near radius `r`.
+    #[allow(clippy::too_many_arguments)]
+    fn fit(
+        &self,
+        z: &[f32],
+        contrast: f64,
+        prof: &SectorProfiles,
+        r: usize,
+        tol: f64,
+        (cx, cy): (f64, f64),
+        ln_false_alarms: f64,
+        coherence: f64,
+    ) -> Option<RingObservation> {
+        let k = contrast as f32;
+        let (s, nr) = (prof.reach.len(), prof.nr);
+        let (a, b) = window(r, tol, nr);
+        let mut pts = Vec::with_capacity(s);
+        let mut contrasts = Vec::with_capacity(s);
+        for sec in 0..s {
+            if prof.reach[sec] < b {
+                continue;
+            }
+            let (mut bz, mut br) = (0f32, 0usize);
+            for rr in a..=b {
+                let v = z[sec * nr + rr];
+                if v > bz {
+                    bz = v;
+                    br = rr;
+                }
+            }
+            if bz >= k {
+                let ang = (sec as f64 + 0.5) / s as f64 * std::f64::consts::TAU;
+                pts.push((cx + br as f64 * ang.cos(), cy + br as f64 * ang.sin()));
+                contrasts.push(bz);
+            }
+        }
+        let circle = fit_circle(&pts)?;
+        let residual = (pts
+            .iter()
+            .map(|(x, y)| {
+                let d = ((x - circle.cx).powi(2) + (y - circle.cy).powi(2)).sqrt() - circle.r;
+                d * d
+            })
+            .sum::<f64>()
+            / pts.len() as f64)
+            .sqrt();
+        if residual > (0.06 * circle.r).max(2.5) {
+            return None;
+        }
+        let mid = contrasts.len() / 2;
+        let contrast = *contrasts
+            .select_nth_unstable_by(mid, |a, b| a.total_cmp(b))
+            .1 as f64;
+        Some(RingObservation {
+            circle,
+            coherence,
+            contrast,
+            residual_px: residual,
+            ln_false_alarms,
+        })
+    }
+}
+
+/// How far from a ring's centre, as a fraction of its radius, the pipe's far end may be
+/// seen. A camera inside the pipe sees every joint ring around the pipe's far end: off
+/// the axis by a fifth of the radius and tilted a few degrees, the far end sits well inside
+/// the ring; a "ring" of wall texture beside it does not surround it.
+const FAR_END_INSIDE_FRAC: f64 = 0.5;
+
+/// Whether ring `o` surrounds the pipe's far end (when it is known).
+fn surrounds(o: &RingObservation, far_end: Option<(f64, f64)>) -> bool {
+    far_end.is_none_or(|(x, y)| {
+        let c = o.circle;
+        ((c.cx - x).powi(2) + (c.cy - y).powi(2)).sqrt() <= FAR_END_INSIDE_FRAC * c.r
+    })
+}
+
+/// Radius blocks `[a, b)` covering `[from, to)` for the noise estimate: each a quarter of
+/// its radius wide and at least 8 samples, so the noise follows the radius.
+fn noise_blocks(from: usize, to: usize) -> Vec<(usize, usize)> {
+    let mut out = Vec::new();
+    let mut a = from;
+    while a + 8 <= to {
+        let b = (a + (a / 4).max(8)).min(to);
+        // A short tail joins the block before it.
+        let b = if to - b < 8 { to } else { b };
+        out.push((a, b));
+        a = b;
+    }
+    out
+}
+
+/// The radii `[a, b]` a ring of radius `r` may cover with tolerance `tol`.
+fn window(r: usize, tol: f64, nr: usize) -> (usize, usize) {
+    let a = ((r as f64) * (1.0 - tol)).floor() as usize;
+    let b = (((r as f64) * (1.0 + tol)).ceil() as usize).min(nr - 1);
+    (a, b)
+}
+
+/// For one polarity about one centre: which sectors respond within each radius window,
+/// and how often a sector responds by chance.
+struct RadiusScan {
+    /// agree[(r - lo) * s + sec]: the sector responds within r's window (and is seen there).
+    agree: Vec<bool>,
+    seen: Vec<usize>,
+    lo: usize,
+    sectors: usize,
+    /// The share of (seen sector, radius) windows holding a response: the chance rate.
+    p_chance: f64,
+}
+
+impl RadiusScan {
+    fn new(z: &[f32], prof: &SectorProfiles, lo: usize, hi: usize, tol: f64, k: f64) -> RadiusScan {
+        let (s, nr) = (prof.reach.len(), prof.nr);
+        let k = k as f32;
+        // Per sector, prefix counts of responses for O(1) window tests.
+        let mut prefix = vec![0u16; s * (nr + 1)];
+        for sec in 0..s {
+            for r in 0..nr {
+                let hit = (z[sec * nr + r] >= k) as u16;
+                prefix[sec * (nr + 1) + r + 1] = prefix[sec * (nr + 1) + r] + hit;
+            }
+        }
+        let rows = hi.saturating_sub(lo) + 1;
+        let mut agree = vec![false; rows * s];
+        let mut seen = vec![0usize; rows];
+        let (mut cells, mut hits) = (0usize, 0usize);
+        for r in lo..=hi.max(lo) {
+            let (a, b) = window(r, tol, nr);
+            for sec in 0..s {
+                if prof.reach[sec] < b {
+                    continue;
+                }
+                let base = sec * (nr + 1);
+                let ag = prefix[base + b + 1] > prefix[base + a];
+                agree[(r - lo) * s + sec] = ag;
+                seen[r - lo] += 1;
+                cells += 1;
+                hits += ag as usize;
+            }
+        }
+        let p_chance = if cells == 0 {
+            1.0
+        } else {
+            (hits as f64 / cells as f64).clamp(0.02, 0.95)
+        };
+        RadiusScan {
+            agree,
+            seen,
+            lo,
+            sectors: s,
+            p_chance,
+        }
+    }
+
+    /// The radius in `[lo, hi]` least likely to be chance: (radius, ln NFA, coherence).
+    fn best(
+        &self,
+        lo: usize,
+        hi: usize,
+        hypotheses: usize,
+        f: &LnFactorials,
+    ) -> Option<(usize, f64, f64)> {
+        let mut best: Option<(usize, f64, f64)> = None;
+        for r in lo.max(self.lo)..=hi {
+            let row = r - self.lo;
+            if row >= self.seen.len() {
+                break;
+            }
+            let n = self.seen[row];
+            // Less than a quarter of the circle seen says nothing about a ring.
+            if n * 4 < self.sectors {
+                continue;
+            }
+            let k = self.agree[row * self.sectors..(row + 1) * self.sectors]
+                .iter()
+                .filter(|a| **a)
+                .count();
+            let ln_nfa = nfa::ln_false_alarms(f, hypotheses, n, k, self.p_chance);
+            if best.is_none_or(|b| ln_nfa < b.1) {
+                best = Some((r, ln_nfa, k as f64 / n as f64));
+            }
+        }
+        best
+    }
+}
+
+/// Algebraic (Kåsa) least-squares circle fit.
+pub fn fit_circle(pts: &[(f64, f64)]) -> Option<Circle> {
+    if pts.len() < 3 {
+        return None;
+    }
+    let n = pts.len() as f64;
+    let (mx, my) = pts.iter().fold((0.0, 0.0), |(a, b), (x, y)| (a + x, b + y));
+    let (mx, my) = (mx / n, my / n);
+    let (mut suu, mut svv, mut suv, mut suuu, mut svvv, mut suvv, mut svuu) =
+        (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+    for (x, y) in pts {
+        let (u, v) = (x - mx, y - my);
+        suu += u * u;
+        svv += v * v;
+        suv += u * v;
+        suuu += u * u * u;
+        svvv += v * v * v;
+        suvv += u * v * v;
+        svuu += v * u * u;
+    }
+    let m = nalgebra::Matrix2::new(suu, suv, suv, svv);
+    let rhs = nalgebra::Vector2::new(0.5 * (suuu + suvv), 0.5 * (svvv + svuu));
+    let sol = m.lu().solve(&rhs)?;
+    let r = (sol[0] * sol[0] + sol[1] * sol[1] + (suu + svv) / n).sqrt();
+    r.is_finite().then_some(Circle {
+        cx: sol[0] + mx,
+        cy: sol[1] + my,
+        r,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use opencv::core::{Point, Scalar, Size, CV_8UC1};
+    use rand::{Rng, SeedableRng};
+
+    /// A textured wall falling off towards a dark far pipe at (160, 100), with a dark joint
+    /// groove of radius `ring_r` about (cx, cy) seen over its top `arc_deg` only, and a
+    /// black wet invert across the bottom of the picture.
+    fn pipe_frame(seed: u64, ring: Option<(i32, i32, i32, f64)>) -> Mat {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let mut m = Mat::new_rows_cols_with_default(240, 320, CV_8UC1, Scalar::all(0.0)).unwrap();
+        {
+            let data = m.data_bytes_mut().unwrap();
+            for y in 0..240 {
+                for x in 0..320 {
+                    let d = (((x - 160) * (x - 160) + (y - 100) * (y - 100)) as f64).sqrt();
+                    let wall = 30.0 + 150.0 * (d / 160.0).min(1.0);
+                    data[y as usize * 320 + x as usize] =
+                        (wall + rng.gen_range(-12.0..12.0)).clamp(0.0, 255.0) as u8;
+                }
+            }
+        }
+        if let Some((cx, cy, r, arc_deg)) = ring {
+            let start = 270.0 - arc_deg / 2.0;
+            opencv::imgproc::ellipse(
+                &mut m,
+                Point::new(cx, cy),
+                Size::new(r, r),
+                0.0,
+                start,
+                start + arc_deg,
+                Scalar::all(20.0),
+                3,
+                opencv::imgproc::LINE_8,
+                0,
+            )
+            .unwrap();
+        }
+        opencv::imgproc::ellipse(
+            &mut m,
+            Point::new(160, 232),
+            Size::new(150, 30),
+            0.0,
+            0.0,
+            360.0,
+            Scalar::all(4.0),
+            -1,
+            opencv::imgproc::LINE_8,
+            0,
+        )
+        .unwrap();
+        m
+    }
+
+    #[test]
+    fn a_partial_off_centre_ring_over_a_dark_invert_is_found_about_its_own_centre() {
+        let mut det = RingDetector::new(&RingParams::default());
+        let img = pipe_frame(1, Some((172, 108, 80, 230.0)));
+        let (near, _) = det.detect_pair(&img, 27.0, 54.0, 114.0).unwrap();
+        let c = near.expect("the ring is found").circle;
+        assert!(
+            (c.cx - 172.0).abs() < 5.0 && (c.cy - 108.0).abs() < 5.0 && (c.r - 80.0).abs() < 5.0,
+            "{c:?}"
+        );
+    }
+
+    #[test]
+    fn joint_free_walls_claim_no_ring() {
+        let mut det = RingDetector::new(&RingParams::default());
+        let claimed = (0..20)
+            .filter(|&seed| {
+                let (near, far) = det
+                    .detect_pair(&pipe_frame(100 + seed, None), 27.0, 54.0, 114.0)
+                    .unwrap();
+                near.is_some() || far.is_some()
+            })
+            .count();
+        assert_eq!(
+            claimed, 0,
+            "rings claimed on {claimed} of 20 joint-free frames"
+        );
+    }
+
+    #[test]
+    fn circle_fit_recovers_a_known_circle() {
+        let pts: Vec<_> = (0..20)
+            .map(|i| {
+                let a = i as f64 * 0.3;
+                (100.0 + 40.0 * a.cos(), 80.0 + 40.0 * a.sin())
+            })
+            .collect();
+        let c = fit_circle(&pts).unwrap();
+        assert!(
+            (c.cx - 100.0).abs() < 1e-6 && (c.cy - 80.0).abs() < 1e-6 && (c.r - 40.0).abs() < 1e-6
+        );
+    }
+}
