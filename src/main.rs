@@ -51,6 +51,11 @@ enum Command {
         /// Frames per second (default: the profile's).
         #[arg(long)]
         fps: Option<f64>,
+        /// Write a defect detector's training set of N images instead of a run: each image
+        /// its own pipe with random defects, a YOLO label file per image (images/, labels/,
+        /// classes.txt, boxes.csv). --look forces the wall family.
+        #[arg(long, value_name = "N")]
+        defect_images: Option<u64>,
     },
     /// Survey a pipe: localize along it from the camera, write the survey log.
     Survey {
@@ -323,8 +328,26 @@ fn run(cli: Cli) -> Result<ExitCode> {
             variation,
             max_length,
             fps,
+            defect_images,
         } => {
             let profile = cmd::load_profile(profile.as_deref())?;
+            if let Some(n) = defect_images {
+                let s = pipescout::synth::dataset::write_defect_dataset(
+                    &profile,
+                    &out,
+                    seed,
+                    n,
+                    look.as_deref(),
+                )?;
+                eprintln!(
+                    "{}: {} images, {} defect boxes, {:.1} s",
+                    out.display(),
+                    s.images,
+                    s.boxes,
+                    s.seconds
+                );
+                return Ok(ExitCode::SUCCESS);
+            }
             let opts = pipescout::synth::SynthOptions {
                 seed,
                 look,

@@ -3,6 +3,7 @@
 //! computed once per frame and shared by the joint and manhole stages. Knows nothing of
 //! chainage, odometry, logs or screens.
 
+pub mod defects;
 pub mod features;
 pub mod hough;
 pub mod keypoints;

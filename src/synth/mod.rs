@@ -4,6 +4,7 @@
 //! a little different. Deterministic for a seed. The demo, the tests and training all use it.
 
 pub mod camera;
+pub mod dataset;
 pub mod look;
 pub mod render;
 pub mod world;
@@ -65,6 +66,7 @@ pub(crate) fn scene_defects(params: &crate::profile::SynthParams) -> Vec<SceneDe
             z_m: d.chainage_m,
             clock_rad: d.clock / 12.0 * std::f64::consts::TAU,
             size_m: d.size,
+            shade: 1.0,
         })
         .collect()
 }
@@ -302,7 +304,7 @@ pub fn synthesize(profile: &Profile, out: &Path, opts: &SynthOptions) -> Result<
 }
 
 /// Sensor noise, optional blur, JPEG.
-fn finish_image(
+pub(crate) fn finish_image(
     buf: &[u8],
     k: &Intrinsics,
     look: &Look,

@@ -12,6 +12,8 @@ pub struct SceneDefect {
     /// Angle around the pipe, radians, 0 = top (12 o'clock), clockwise looking downstream.
     pub clock_rad: f64,
     pub size_m: f64,
+    /// How light or dark this one is against its class's usual colour (1 = as usual).
+    pub shade: f32,
 }
 
 /// A manhole chamber: from `z0_m` (the incoming pipe's mouth) to `z1_m` (the outgoing one).
@@ -292,24 +294,29 @@ impl Scene {
             return;
         }
         let arc = clock_distance(x, y, d.clock_rad) * r;
+        let k = d.shade;
         match d.class.as_str() {
             "crack" => {
                 let wob = (value_noise(z * 12.0, 1.0, 2.0, 9) as f64 - 0.5) * 0.08 * r;
                 if dz.abs() < d.size_m / 2.0 && (arc - wob.abs()).abs() < 0.004 + 0.002 * r {
                     for a in alb.iter_mut() {
-                        *a *= 0.25;
+                        *a *= (0.25 * k).min(0.6);
                     }
                 }
             }
             "roots" if arc < 0.35 * d.size_m && dz.abs() < 0.5 * d.size_m => {
                 let strands = value_noise(x * 60.0, y * 60.0, z * 15.0, 21);
                 if strands > 0.45 {
-                    *alb = [0.10, 0.18, 0.28];
+                    *alb = [0.10 * k, 0.18 * k, 0.28 * k];
                 }
             }
             "attached_deposit" if arc < 0.3 * d.size_m && dz.abs() < 0.5 * d.size_m => {
                 let n = value_noise(x * 40.0, y * 40.0, z * 40.0, 31);
-                *alb = [0.45 + 0.3 * n, 0.60 + 0.3 * n, 0.66 + 0.3 * n];
+                *alb = [
+                    (0.45 + 0.3 * n) * k,
+                    (0.60 + 0.3 * n) * k,
+                    (0.66 + 0.3 * n) * k,
+                ];
             }
             "intruding_connection" => {
                 let hole = 0.35 * d.size_m * r.max(0.1);
@@ -317,7 +324,7 @@ impl Scene {
                 if rr < hole {
                     *alb = [0.03, 0.03, 0.03];
                 } else if rr < hole * 1.25 {
-                    *alb = [0.75, 0.75, 0.72];
+                    *alb = [0.75 * k, 0.75 * k, 0.72 * k];
                 }
             }
             _ => {}
@@ -508,7 +515,7 @@ impl Scene {
             match df.class.as_str() {
                 "settled_deposit" => consider(
                     r * (1.0 - 0.35 * df.size_m.min(1.0)),
-                    [0.42, 0.55, 0.62],
+                    [0.42 * df.shade, 0.55 * df.shade, 0.62 * df.shade],
                     0.0,
                     Some((df.z_m - df.size_m / 2.0, df.z_m + df.size_m / 2.0)),
                     &mut best,
@@ -517,7 +524,9 @@ impl Scene {
                     // A block on the invert: its top face and front face.
                     let h = 0.5 * r * df.size_m.min(1.0);
                     let (za, zb) = (df.z_m - 0.08, df.z_m + 0.08);
-                    consider(r - h, [0.35, 0.30, 0.25], 0.0, Some((za, zb)), &mut best);
+                    let k = df.shade;
+                    let top = [0.35 * k, 0.30 * k, 0.25 * k];
+                    consider(r - h, top, 0.0, Some((za, zb)), &mut best);
                     if d[2] > 1e-9 && o[2] < za {
                         let t = (za - o[2]) / d[2];
                         let y = o[1] + t * d[1];
@@ -529,7 +538,7 @@ impl Scene {
                             && best.as_ref().is_none_or(|b| b.dist > t)
                         {
                             best = Some(Hit {
-                                albedo: [0.30, 0.26, 0.22],
+                                albedo: [0.30 * k, 0.26 * k, 0.22 * k],
                                 dist: t,
                                 cos_in: d[2],
                                 gloss: 0.0,
