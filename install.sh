@@ -3,6 +3,9 @@
 #
 #   ./install.sh             install whatever is missing, build, run `pipescout demo`
 #   ./install.sh --no-demo   the same without the demo (CI, scripts)
+#   ./install.sh --training  also PyTorch, torchvision and onnx in .venv-train/ (only for
+#                            retraining the defect model with scripts/train_defects.py;
+#                            several GB; the tests never need it)
 #
 # Safe to run again: packages already installed are left alone, and cargo only rebuilds
 # what changed. Run as root, or as a user with sudo.
@@ -10,11 +13,13 @@ set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")"
 
 demo=1
+training=0
 for arg in "$@"; do
     case "$arg" in
         --no-demo) demo=0 ;;
+        --training) training=1 ;;
         -h | --help)
-            sed -n '2,8p' "$0" | sed 's/^# \{0,1\}//'
+            sed -n '2,11p' "$0" | sed 's/^# \{0,1\}//'
             exit 0
             ;;
         *)
@@ -40,6 +45,8 @@ fi
 # 1. System packages (OpenCV and clang for the opencv crate's bindings, tmux for the
 #    field TUI, Python for the hardware test peers).
 packages=(libopencv-dev clang libclang-dev pkg-config tmux python3 python3-pip)
+# Debian keeps venv apart from python3; only the training tools need it.
+[ "$training" -eq 1 ] && packages+=(python3-venv)
 missing=()
 for p in "${packages[@]}"; do
     if ! dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q 'install ok installed'; then
@@ -80,6 +87,17 @@ else
             printf '%s\n' "$pip_out" >&2
             exit 1
         fi
+    fi
+fi
+
+# 3b. Training tools for the defect model (opt-in): a venv, so the system Python is untouched.
+if [ "$training" -eq 1 ]; then
+    if .venv-train/bin/python -c 'import torch, torchvision, onnx' >/dev/null 2>&1; then
+        say "training tools present (.venv-train)"
+    else
+        say "installing training tools into .venv-train (torch torchvision onnx; large)"
+        python3 -m venv .venv-train
+        .venv-train/bin/python -m pip install --quiet --disable-pip-version-check torch torchvision onnx
     fi
 fi
 

@@ -53,6 +53,7 @@ fn state(screen: Screen) -> App {
             source: None,
             remark: None,
             continuous: None,
+            detected: Default::default(),
         }));
     }
     a.handle(AppEvent::Record(Record::Pose {

@@ -93,6 +93,13 @@ enum Command {
         /// Test hook: panic@FRAME or error@FRAME (every way out must stop the robot).
         #[arg(long, hide = true)]
         inject_failure: Option<pipescout::survey::InjectedFailure>,
+        /// Defect model (ONNX, YOLOv5 or YOLOv8 layout) with MODEL.classes.toml beside it;
+        /// default: the shipped models/defects.onnx.
+        #[arg(long, value_name = "ONNX")]
+        defect_model: Option<PathBuf>,
+        /// Do not look for defects.
+        #[arg(long, conflicts_with = "defect_model")]
+        no_defects: bool,
     },
     /// Train the joint keypoints and the manhole classifier from labelled runs.
     Train {
@@ -218,6 +225,12 @@ enum Command {
         /// Joint detector (default: the profile's detection.detector).
         #[arg(long, value_enum)]
         detector: Option<DetectorArg>,
+        /// Defect model (ONNX) with MODEL.classes.toml beside it; default: the shipped one.
+        #[arg(long, value_name = "ONNX")]
+        defect_model: Option<PathBuf>,
+        /// Do not look for defects (no `defects` field).
+        #[arg(long, conflicts_with = "defect_model")]
+        no_defects: bool,
         /// Images to inspect.
         #[arg(required = true)]
         images: Vec<PathBuf>,
@@ -380,7 +393,10 @@ fn run(cli: Cli) -> Result<ExitCode> {
             record_overlay,
             drive,
             inject_failure,
+            defect_model,
+            no_defects,
         } => {
+            let defects = cmd::DefectModel::from_args(defect_model, no_defects);
             let profile = cmd::load_profile(Some(&profile))?;
             if !headless && pipescout::tui::runner::have_terminal() {
                 let model = match &model {
@@ -425,6 +441,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
                     pace: true,
                     robot: Some(live.robot().clone()),
                     model,
+                    defects: defects.load()?,
                     profile,
                 };
                 let stats = pipescout::tui::survey::run_survey(console)?;
@@ -443,6 +460,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 record_overlay,
                 drive_m_s: drive,
                 inject: inject_failure,
+                defects,
             })?;
             cmd::survey::print_summary(&summary, &log);
             Ok(match &summary.ended_by {
@@ -621,9 +639,12 @@ fn run(cli: Cli) -> Result<ExitCode> {
             profile,
             model,
             detector,
+            defect_model,
+            no_defects,
             images,
         } => {
             let profile = cmd::load_profile(Some(&profile))?;
+            let mut defects = cmd::DefectModel::from_args(defect_model, no_defects).load()?;
             let model = model
                 .map(|m| pipescout::perception::model::Model::load(&m))
                 .transpose()?;
@@ -634,6 +655,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 &profile,
                 model.as_ref(),
                 detector,
+                defects.as_mut(),
                 &images,
                 &mut std::io::stdout(),
             )?;

@@ -41,6 +41,7 @@ fn vision_thread_sends_records_and_pictures_through_one_channel_and_logs_them() 
             pace: false,
             robot: None,
             clock: Default::default(),
+            defects: None,
         },
         tx,
         Arc::new(AtomicBool::new(false)),

@@ -75,6 +75,7 @@ fn defect(a: &mut App, t_s: f64, class: &str, code: &str, chainage_m: f64, clock
         source: None,
         remark: None,
         continuous: None,
+        detected: Default::default(),
     }));
 }
 

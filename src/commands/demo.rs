@@ -35,6 +35,7 @@ pub fn run(
         record_overlay,
         drive_m_s: None,
         inject: None,
+        defects: super::DefectModel::Shipped,
     })?;
     super::survey::print_summary(&summary, &log);
     Ok(())

@@ -19,6 +19,37 @@ pub fn load_profile(path: Option<&Path>) -> anyhow::Result<Profile> {
     })
 }
 
+/// Which defect model a survey or `inspect` uses.
+#[derive(Debug, Clone, Default)]
+pub enum DefectModel {
+    /// The project's own, compiled in (`models/defects.onnx`).
+    #[default]
+    Shipped,
+    /// A model file with its `MODEL.classes.toml` beside it.
+    File(std::path::PathBuf),
+    /// No defect detection.
+    Off,
+}
+
+impl DefectModel {
+    pub fn from_args(path: Option<std::path::PathBuf>, off: bool) -> DefectModel {
+        match (path, off) {
+            (_, true) => DefectModel::Off,
+            (Some(p), false) => DefectModel::File(p),
+            (None, false) => DefectModel::Shipped,
+        }
+    }
+
+    pub fn load(&self) -> anyhow::Result<Option<crate::perception::defects::DefectDetector>> {
+        use crate::perception::defects::DefectDetector;
+        Ok(match self {
+            DefectModel::Shipped => Some(DefectDetector::shipped()?),
+            DefectModel::File(p) => Some(DefectDetector::load(p)?),
+            DefectModel::Off => None,
+        })
+    }
+}
+
 /// Human-readable tracing on stderr; `RUST_LOG` overrides the level. OpenCV and FFmpeg are
 /// quietened first (see [`quiet_opencv`]).
 pub fn init_tracing(verbose: u8) {

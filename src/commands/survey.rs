@@ -22,6 +22,7 @@ pub struct SurveyArgs<'a> {
     /// Drive the robot forward at this ground speed (m/s) while surveying.
     pub drive_m_s: Option<f64>,
     pub inject: Option<crate::survey::InjectedFailure>,
+    pub defects: super::DefectModel,
 }
 
 pub fn run(args: SurveyArgs) -> anyhow::Result<(SurveySummary, PathBuf)> {
@@ -30,6 +31,7 @@ pub fn run(args: SurveyArgs) -> anyhow::Result<(SurveySummary, PathBuf)> {
         None => None,
     };
     let detector = args.detector.unwrap_or(args.profile.detection.detector);
+    let defects = args.defects.load()?;
     let mut source = open_source(args.source)?;
     let log_path = match args.log {
         Some(l) => l,
@@ -70,6 +72,7 @@ pub fn run(args: SurveyArgs) -> anyhow::Result<(SurveySummary, PathBuf)> {
             recorder,
             drive,
             inject: args.inject,
+            defects,
         },
     )?;
     if let Some((l, _)) = &live {
@@ -89,12 +92,13 @@ pub fn run(args: SurveyArgs) -> anyhow::Result<(SurveySummary, PathBuf)> {
 
 pub fn print_summary(s: &SurveySummary, log: &Path) {
     eprintln!(
-        "survey complete: {} frames in {:.1} s ({:.0} frames/s), {} joints counted, {} manholes recognised, final chainage {:.2} m\nlog: {}",
+        "survey complete: {} frames in {:.1} s ({:.0} frames/s), {} joints counted, {} manholes recognised, {} defects, final chainage {:.2} m\nlog: {}",
         s.frames,
         s.seconds,
         s.frames as f64 / s.seconds.max(1e-9),
         s.joints,
         s.manholes,
+        s.defects,
         s.final_chainage_m,
         log.display()
     );

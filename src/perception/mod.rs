@@ -146,6 +146,8 @@ pub enum PerceptionError {
     Model { model: String, message: String },
     #[error("opencv: {0}")]
     OpenCv(#[from] opencv::Error),
+    #[error("defect detector: {0}")]
+    Defects(String),
 }
 
 impl Perceiver {

@@ -14,6 +14,8 @@ use std::io::IsTerminal;
 use std::time::Instant;
 
 pub mod codes;
+pub mod defect_stage;
+pub mod defect_track;
 pub mod overlay;
 pub mod session;
 pub mod stages;
@@ -80,6 +82,7 @@ pub struct Pipeline {
     pub last_chainage_m: f64,
     last_t_s: f64,
     estimator_time: std::time::Duration,
+    defects: Option<defect_stage::DefectStage>,
 }
 
 impl Pipeline {
@@ -100,7 +103,27 @@ impl Pipeline {
             last_chainage_m: profile.start_chainage_m(),
             last_t_s: 0.0,
             estimator_time: std::time::Duration::ZERO,
+            defects: None,
         })
+    }
+
+    /// Also find defects, with this stage (detector, tracker, snapshots).
+    pub fn with_defects(mut self, stage: defect_stage::DefectStage) -> Pipeline {
+        self.defects = Some(stage);
+        self
+    }
+
+    /// The defect stage's figures: lines logged, detector runs, time spent.
+    pub fn defect_stage(&self) -> Option<&defect_stage::DefectStage> {
+        self.defects.as_ref()
+    }
+
+    /// The source is exhausted: the `defect` lines of the tracks still open.
+    pub fn finish_defects(&mut self) -> Vec<Record> {
+        self.defects
+            .as_mut()
+            .map(|d| d.finish())
+            .unwrap_or_default()
     }
 
     pub fn detector(&self) -> DetectorKind {
@@ -119,13 +142,22 @@ impl Pipeline {
                 FramePerception::default()
             }
         };
-        Ok(self.process_perception(
+        let mut out = self.process_perception(
             frame.index,
             frame.t_s,
             frame.odometry_m,
             perception,
             records,
-        ))
+        );
+        if let (Some(stage), Some(img)) = (self.defects.as_mut(), frame.image.as_ref()) {
+            let found = stage
+                .process(img, frame.index, frame.t_s, out.estimate.chainage_m)
+                .map_err(|e| PerceptionError::Defects(e.to_string()))?;
+            // Before the pose line, which stays last.
+            let at = out.records.len().saturating_sub(1);
+            out.records.splice(at..at, found);
+        }
+        Ok(out)
     }
 
     /// The part after perception; `tune` replays cached perceptions through it.
@@ -214,7 +246,7 @@ impl Pipeline {
             frames: self.frames,
             joints: self.joints_counted,
             manholes: self.manholes_recognised,
-            defects: 0,
+            defects: self.defects.as_ref().map_or(0, |d| d.logged),
             final_chainage_m: round3(self.last_chainage_m),
             joint_spacing_m: None,
         }
@@ -245,6 +277,8 @@ pub struct SurveySummary {
     pub frames: u64,
     pub joints: u64,
     pub manholes: u64,
+    /// `defect` lines the detector logged.
+    pub defects: u64,
     pub final_chainage_m: f64,
     pub seconds: f64,
     /// A terminating signal that ended the survey early (`SIGTERM`, …), if one did.
@@ -269,6 +303,8 @@ pub struct HeadlessOptions {
     pub recorder: Option<RunRecorder>,
     pub drive: Option<HeadlessDrive>,
     pub inject: Option<InjectedFailure>,
+    /// Find defects with this detector.
+    pub defects: Option<crate::perception::defects::DefectDetector>,
 }
 
 /// A failure made on purpose at a frame, to test that every way out stops the robot
@@ -330,6 +366,7 @@ pub fn run_headless(
         clock: SessionClock::default(),
         stop: Default::default(),
         exit,
+        defects: opts.defects,
     };
     let mut frames = 0u64;
     let summary = session.run(&mut |ev| {

@@ -93,6 +93,8 @@ pub struct Session<'a> {
     pub stop: Arc<AtomicBool>,
     /// A terminating signal's request to end.
     pub exit: Option<ExitRequest>,
+    /// Find defects with this detector (None: the survey logs none).
+    pub defects: Option<crate::perception::defects::DefectDetector>,
 }
 
 impl Session<'_> {
@@ -104,6 +106,10 @@ impl Session<'_> {
         on: &mut dyn FnMut(SessionEvent<'_>) -> Flow,
     ) -> anyhow::Result<SurveySummary> {
         let mut pipeline = Pipeline::new(self.profile, self.model.map(|m| m.0), self.detector)?;
+        if let Some(d) = self.defects.take() {
+            let stage = super::defect_stage::DefectStage::new(d, self.profile, self.log.path());
+            pipeline = pipeline.with_defects(stage);
+        }
         let mut h = header(
             self.profile,
             &self.source.describe(),
@@ -203,7 +209,7 @@ impl Session<'_> {
                 break;
             }
         }
-        self.finish(&pipeline, &ended_by, &failure, on)?;
+        self.finish(&mut pipeline, &ended_by, &failure, on)?;
         if let Some(e) = failure {
             return Err(e);
         }
@@ -211,6 +217,7 @@ impl Session<'_> {
             frames: pipeline.frames,
             joints: pipeline.joints_counted,
             manholes: pipeline.manholes_recognised,
+            defects: pipeline.defect_stage().map_or(0, |d| d.logged),
             final_chainage_m: pipeline.last_chainage_m,
             seconds: start.elapsed().as_secs_f64(),
             ended_by,
@@ -294,7 +301,7 @@ impl Session<'_> {
 
     fn finish(
         &self,
-        pipeline: &Pipeline,
+        pipeline: &mut Pipeline,
         ended_by: &Option<String>,
         failure: &Option<anyhow::Error>,
         on: &mut dyn FnMut(SessionEvent<'_>) -> Flow,
@@ -313,6 +320,7 @@ impl Session<'_> {
                 fault: format!("survey stopped: {e:#}"),
             });
         }
+        tail.extend(pipeline.finish_defects());
         tail.push(pipeline.summary());
         for r in &tail {
             // After a log failure there is nothing more to write; the error says why.

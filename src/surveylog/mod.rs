@@ -50,6 +50,36 @@ impl Evidence {
 }
 
 /// One line of the log. `type` is the tag; unknown types read back as [`Record::Other`].
+/// What a `defect` line from the detector carries beyond CONTRACT section 3's fields: the
+/// PACP code, the best view's box (image pixels, x0 y0 x1 y1), the chainages where a
+/// continuous defect starts and finishes, the snapshot's path (relative to the log's
+/// directory) and the views it was seen in (for ranging it from two of them later).
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct DetectedDefect {
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pacp: Option<String>,
+    #[serde(default, rename = "box", skip_serializing_if = "Option::is_none")]
+    pub bbox: Option<[f64; 4]>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub start_chainage_m: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub finish_chainage_m: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub snapshot: Option<String>,
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub views: Vec<DefectView>,
+}
+
+/// One frame a detected defect was seen in: the frame, the camera's chainage then, the box.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DefectView {
+    pub frame: u64,
+    pub chainage_m: f64,
+    #[serde(rename = "box")]
+    pub bbox: [f64; 4],
+    pub confidence: f64,
+}
+
 /// A joint ring in image pixels, as a pose line carries it.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct RingSeen {
@@ -181,6 +211,10 @@ pub enum Record {
         /// A defect running along the pipe: `"start"` or `"finish"` of it.
         #[serde(default, skip_serializing_if = "Option::is_none")]
         continuous: Option<String>,
+        /// What the detector adds (nothing on an operator's line); boxed, as most
+        /// records are not defects.
+        #[serde(flatten)]
+        detected: Box<DetectedDefect>,
     },
     /// The estimator learned the joint spacing from odometry (the profile did not give it).
     JointSpacing {

@@ -752,6 +752,7 @@ impl App {
             source: Some("operator".into()),
             remark: Some(e.remark.trim().to_string()).filter(|s| !s.is_empty()),
             continuous: continuous.map(str::to_string),
+            detected: Default::default(),
         };
         self.record(r.clone());
         vec![Effect::LogRecord(r)]

@@ -3,7 +3,7 @@
 //! that renders the pipe from where the simulated wheels have carried the robot, the robot
 //! is the hardware layer's simulated robot behind the real safety gate (drivers, Modbus RTU
 //! and SLCAN bytes over pty pairs), and the survey is the same [`crate::survey::Session`]
-//! as `pipescout survey`. Defects appear when a detector finds them (none is built in yet).
+//! as `pipescout survey`. Defects are what the shipped detector finds in the rendered frames.
 
 use super::app::Mode;
 use super::keys::KeyConfig;
@@ -79,6 +79,7 @@ pub fn run_demo(
         pace: false,
         robot: Some(live.robot().clone()),
         model: opts.model.clone(),
+        defects: Some(crate::perception::defects::DefectDetector::shipped()?),
         profile,
     });
     drop(live);

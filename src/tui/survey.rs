@@ -118,6 +118,8 @@ pub struct SurveyConsole {
     /// The running robot (`Robot::start` / `start_simulated`), or `None` for a camera-only
     /// survey (every intent but stop and e-stop is then refused, saying why).
     pub robot: Option<Arc<Robot>>,
+    /// Find defects with this detector (the console's defect list shows its events).
+    pub defects: Option<crate::perception::defects::DefectDetector>,
 }
 
 /// Everything the vision thread owns.
@@ -134,6 +136,8 @@ pub struct VisionFeed {
     pub robot: Option<Arc<Robot>>,
     /// The survey's clock (the console's operator records use it too).
     pub clock: SessionClock,
+    /// Find defects with this detector; its events fill the console's defect list.
+    pub defects: Option<crate::perception::defects::DefectDetector>,
 }
 
 /// Spawn the vision thread: a [`Session`] (source → pipeline → log) whose consumer sends
@@ -155,6 +159,7 @@ pub fn spawn_vision(
         pace,
         robot,
         clock,
+        defects,
     } = feed;
     std::thread::Builder::new()
         .name("survey-vision".into())
@@ -177,6 +182,7 @@ pub fn spawn_vision(
                 clock,
                 stop,
                 exit: None,
+                defects,
             };
             let mut view = ConsoleFeed {
                 tx: &tx,
@@ -291,6 +297,7 @@ pub fn run_survey(args: SurveyConsole) -> anyhow::Result<LoopStats> {
             recorder: args.recorder,
             pace: args.pace,
             robot: args.robot,
+            defects: args.defects,
         },
         tx.clone(),
         stop.clone(),

@@ -288,6 +288,32 @@ mod tests {
     }
 
     #[test]
+    fn the_yolov8_layout_export_of_the_same_network_finds_the_same_defects() {
+        let path = Path::new(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/models/defects-v8.onnx"
+        ));
+        let mut v8 = DefectDetector::load(path).expect("v8-layout model loads");
+        assert_eq!(v8.layout(), Layout::YoloV8);
+        let mut v5 = DefectDetector::shipped().unwrap();
+        let profile = crate::profile::Profile::demo();
+        let mut seen = 0;
+        for i in 0..6 {
+            let img = crate::synth::dataset::render_defect_image(&profile, 4242, i, None).unwrap();
+            let mat = crate::source::decode_image(&img.jpeg).unwrap();
+            let (a, b) = (v5.detect(&mat).unwrap(), v8.detect(&mat).unwrap());
+            assert_eq!(a.len(), b.len(), "image {i}");
+            for (x, y) in a.iter().zip(&b) {
+                assert_eq!(x.class_id, y.class_id);
+                assert!((x.confidence - y.confidence).abs() < 1e-3);
+                assert!(x.bbox.iou(&y.bbox) > 0.99);
+            }
+            seen += a.len();
+        }
+        assert!(seen > 0, "six images with defects should show some");
+    }
+
+    #[test]
     fn a_missing_model_or_side_file_is_named() {
         let e = DefectDetector::load(Path::new("/nonexistent/m.onnx"))
             .err()

@@ -1,0 +1,257 @@
+//! The shipped defect detector on synthetic frames it was not trained on: precision and
+//! recall against the renderer's truth boxes on a held-out seed; a short synthetic survey
+//! logs exactly one `defect` line per true defect, each near its true chainage; `inspect`
+//! prints CONTRACT section 4's `defects` list. Uses the committed ONNX only (no torch).
+
+mod common;
+
+use pipescout::perception::defects::decode::BoxPx;
+use pipescout::perception::defects::DefectDetector;
+use pipescout::profile::{Profile, SynthDefect};
+use pipescout::source::decode_image;
+use pipescout::synth::dataset::render_defect_image;
+use std::process::Command;
+
+/// Training used seed 1, validation seed 2 (docs/defects.md): this one is neither.
+const HELD_OUT_SEED: u64 = 9001;
+
+#[test]
+fn the_detector_finds_held_out_synthetic_defects_with_precision_and_recall() {
+    let profile = Profile::load(std::path::Path::new(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/profiles/pipe1-600mm-90m.toml"
+    )))
+    .expect("profile");
+    let mut det = DefectDetector::shipped().expect("shipped model");
+    let (mut tp, mut fp, mut truth) = (0usize, 0usize, 0usize);
+    for i in 0..120 {
+        let img = render_defect_image(&profile, HELD_OUT_SEED, i, None).expect("render");
+        let mat = decode_image(&img.jpeg).expect("decode");
+        let found = det.detect(&mat).expect("detect");
+        truth += img.boxes.len();
+        let mut used = vec![false; img.boxes.len()];
+        for f in &found {
+            let hit = img.boxes.iter().enumerate().position(|(j, b)| {
+                let tb = BoxPx {
+                    x0: b.x0 as f32,
+                    y0: b.y0 as f32,
+                    x1: b.x1 as f32,
+                    y1: b.y1 as f32,
+                };
+                !used[j] && b.class_id == f.class_id && tb.iou(&f.bbox) >= 0.5
+            });
+            match hit {
+                Some(j) => {
+                    used[j] = true;
+                    tp += 1;
+                }
+                None => fp += 1,
+            }
+        }
+    }
+    let precision = tp as f64 / (tp + fp).max(1) as f64;
+    let recall = tp as f64 / truth.max(1) as f64;
+    eprintln!(
+        "held-out: {truth} true boxes, {tp} found, {fp} false: P {precision:.3} R {recall:.3}"
+    );
+    assert!(
+        truth > 80,
+        "the held-out images hold too few defects: {truth}"
+    );
+    // Measured P and R are in docs/defects.md; these bounds sit below them so a worse
+    // model, a broken letterbox or decoder fails here.
+    assert!(precision >= MIN_PRECISION, "precision {precision:.3}");
+    assert!(recall >= MIN_RECALL, "recall {recall:.3}");
+}
+
+const MIN_PRECISION: f64 = 0.78;
+const MIN_RECALL: f64 = 0.45;
+
+/// The demo pipe with six defects, one of each class, in its first 20 m.
+fn profile_with_six_defects() -> Profile {
+    let mut p = Profile::demo();
+    let synth = p.synth.get_or_insert_with(Default::default);
+    synth.defects = [
+        ("roots", 3.5, 2.0, 0.5),
+        ("crack", 6.3, 11.0, 0.6),
+        ("attached_deposit", 9.0, 9.0, 0.5),
+        ("settled_deposit", 11.8, 6.0, 0.7),
+        ("obstacle", 14.6, 6.0, 0.5),
+        ("intruding_connection", 17.1, 3.0, 0.4),
+    ]
+    .into_iter()
+    .map(|(class, chainage_m, clock, size)| SynthDefect {
+        class: class.into(),
+        chainage_m,
+        clock,
+        size,
+    })
+    .collect();
+    p
+}
+
+#[test]
+fn a_short_survey_logs_one_defect_line_per_true_defect_near_its_chainage() {
+    let dir = tempfile::tempdir().unwrap();
+    let profile_path = dir.path().join("six.toml");
+    let profile = profile_with_six_defects();
+    std::fs::write(&profile_path, profile.to_toml_string()).unwrap();
+    let run = dir.path().join("run");
+    let res = Command::new(common::BIN)
+        .args(["synth", "--max-length", "19", "--seed", "21", "--profile"])
+        .arg(&profile_path)
+        .arg("--out")
+        .arg(&run)
+        .output()
+        .unwrap();
+    assert!(
+        res.status.success(),
+        "synth: {}",
+        String::from_utf8_lossy(&res.stderr)
+    );
+    let log = dir.path().join("survey.jsonl");
+    let res = Command::new(common::BIN)
+        .args(["survey", "--headless", "--profile"])
+        .arg(&profile_path)
+        .arg("--source")
+        .arg(&run)
+        .arg("--log")
+        .arg(&log)
+        .output()
+        .unwrap();
+    assert!(
+        res.status.success(),
+        "survey: {}",
+        String::from_utf8_lossy(&res.stderr)
+    );
+    let text = std::fs::read_to_string(&log).unwrap();
+    let lines: Vec<serde_json::Value> = text
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    let defects: Vec<&serde_json::Value> = lines.iter().filter(|l| l["type"] == "defect").collect();
+    let summary = lines
+        .iter()
+        .find(|l| l["type"] == "summary")
+        .expect("summary");
+    assert_eq!(summary["defects"], defects.len());
+    let l_m = profile.pipe.joint_spacing_m.unwrap_or(2.0);
+    let truth = &profile.synth.as_ref().unwrap().defects;
+    let mut report = String::new();
+    for d in &defects {
+        report += &format!(
+            "{} {} at {} (clock {}, conf {})\n",
+            d["class"], d["code"], d["chainage_m"], d["clock"], d["confidence"]
+        );
+    }
+    eprintln!("logged:\n{report}");
+    assert_eq!(defects.len(), truth.len(), "logged:\n{report}");
+    for t in truth {
+        let near = defects.iter().any(|d| {
+            d["class"] == t.class.as_str()
+                && (d["chainage_m"].as_f64().unwrap() - t.chainage_m).abs() <= l_m
+        });
+        assert!(
+            near,
+            "no {} within {l_m} m of {}; logged:\n{report}",
+            t.class, t.chainage_m
+        );
+    }
+    for d in &defects {
+        // CONTRACT section 3's fields, the range left for the two-view stage, and the
+        // best view's snapshot beside the log.
+        for k in [
+            "frame",
+            "t_s",
+            "class",
+            "confidence",
+            "chainage_m",
+            "code",
+            "pacp",
+            "box",
+        ] {
+            assert!(!d[k].is_null(), "{k} missing in {d}");
+        }
+        assert!(d["depth_m"].is_null());
+        assert!(d["views"].as_array().is_some_and(|v| v.len() >= 2), "{d}");
+        let snap = d["snapshot"].as_str().expect("snapshot");
+        assert!(dir.path().join(snap).is_file(), "{snap}");
+    }
+    let crack = defects.iter().find(|d| d["class"] == "crack").unwrap();
+    let (s, f) = (
+        crack["start_chainage_m"]
+            .as_f64()
+            .expect("a crack has a start"),
+        crack["finish_chainage_m"].as_f64().expect("and a finish"),
+    );
+    assert!(s <= crack["chainage_m"].as_f64().unwrap() && f >= s);
+}
+
+#[test]
+fn inspect_prints_each_images_defects_in_its_own_pixels() {
+    let dir = tempfile::tempdir().unwrap();
+    let profile = Profile::load(std::path::Path::new(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/profiles/pipe1-600mm-90m.toml"
+    )))
+    .unwrap();
+    // Held-out images with a large defect, and one with none.
+    let mut paths = Vec::new();
+    let mut want = Vec::new();
+    for i in 0..60 {
+        let img = render_defect_image(&profile, HELD_OUT_SEED, i, None).unwrap();
+        let big = img.boxes.iter().any(|b| b.pixels > 1500);
+        if (big && want.iter().filter(|w| **w).count() < 3)
+            || (img.boxes.is_empty() && !want.contains(&false))
+        {
+            let p = dir.path().join(format!("{i}.jpg"));
+            std::fs::write(&p, &img.jpeg).unwrap();
+            paths.push(p);
+            want.push(big);
+        }
+    }
+    let res = Command::new(common::BIN)
+        .args(["inspect", "--profile"])
+        .arg(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/profiles/pipe1-600mm-90m.toml"
+        ))
+        .args(&paths)
+        .output()
+        .unwrap();
+    assert!(
+        res.status.success(),
+        "{}",
+        String::from_utf8_lossy(&res.stderr)
+    );
+    let out = String::from_utf8(res.stdout).unwrap();
+    let lines: Vec<serde_json::Value> = out
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(lines.len(), paths.len());
+    let mut found_big = 0;
+    for (l, big) in lines.iter().zip(&want) {
+        let list = l["defects"]
+            .as_array()
+            .expect("a defects list on every line");
+        for d in list {
+            assert!(d["class"].is_string() && d["code"].is_string() && d["confidence"].is_f64());
+            let b: Vec<f64> = d["box"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|v| v.as_f64().unwrap())
+                .collect();
+            assert_eq!(b.len(), 4);
+            assert!(
+                b[0] < b[2] && b[1] < b[3] && b[2] <= 320.0 && b[3] <= 240.0,
+                "{b:?}"
+            );
+        }
+        if *big && !list.is_empty() {
+            found_big += 1;
+        }
+    }
+    assert!(found_big >= 2, "{out}");
+}
