@@ -12,6 +12,21 @@ use pipescout::source::decode_image;
 use pipescout::synth::dataset::render_defect_image;
 use std::process::Command;
 
+/// Run the binary with `args`; its stdout, after asserting it succeeded.
+fn pipescout(args: &[&std::ffi::OsStr]) -> String {
+    let res = Command::new(common::BIN).args(args).output().unwrap();
+    let what = args
+        .first()
+        .map(|a| a.to_string_lossy())
+        .unwrap_or_default();
+    assert!(
+        res.status.success(),
+        "{what}: {}",
+        String::from_utf8_lossy(&res.stderr)
+    );
+    String::from_utf8(res.stdout).unwrap()
+}
+
 /// Training used seed 1, validation seed 2 (docs/defects.md): this one is neither.
 const HELD_OUT_SEED: u64 = 9001;
 
@@ -97,33 +112,29 @@ fn a_short_survey_logs_one_defect_line_per_true_defect_near_its_chainage() {
     let profile = profile_with_six_defects();
     std::fs::write(&profile_path, profile.to_toml_string()).unwrap();
     let run = dir.path().join("run");
-    let res = Command::new(common::BIN)
-        .args(["synth", "--max-length", "19", "--seed", "21", "--profile"])
-        .arg(&profile_path)
-        .arg("--out")
-        .arg(&run)
-        .output()
-        .unwrap();
-    assert!(
-        res.status.success(),
-        "synth: {}",
-        String::from_utf8_lossy(&res.stderr)
-    );
+    let pp = profile_path.as_os_str();
+    pipescout(&[
+        "synth".as_ref(),
+        "--max-length".as_ref(),
+        "19".as_ref(),
+        "--seed".as_ref(),
+        "21".as_ref(),
+        "--profile".as_ref(),
+        pp,
+        "--out".as_ref(),
+        run.as_os_str(),
+    ]);
     let log = dir.path().join("survey.jsonl");
-    let res = Command::new(common::BIN)
-        .args(["survey", "--headless", "--profile"])
-        .arg(&profile_path)
-        .arg("--source")
-        .arg(&run)
-        .arg("--log")
-        .arg(&log)
-        .output()
-        .unwrap();
-    assert!(
-        res.status.success(),
-        "survey: {}",
-        String::from_utf8_lossy(&res.stderr)
-    );
+    pipescout(&[
+        "survey".as_ref(),
+        "--headless".as_ref(),
+        "--profile".as_ref(),
+        pp,
+        "--source".as_ref(),
+        run.as_os_str(),
+        "--log".as_ref(),
+        log.as_os_str(),
+    ]);
     let text = std::fs::read_to_string(&log).unwrap();
     let lines: Vec<serde_json::Value> = text
         .lines()
@@ -210,21 +221,14 @@ fn inspect_prints_each_images_defects_in_its_own_pixels() {
             want.push(big);
         }
     }
-    let res = Command::new(common::BIN)
-        .args(["inspect", "--profile"])
-        .arg(concat!(
-            env!("CARGO_MANIFEST_DIR"),
-            "/profiles/pipe1-600mm-90m.toml"
-        ))
-        .args(&paths)
-        .output()
-        .unwrap();
-    assert!(
-        res.status.success(),
-        "{}",
-        String::from_utf8_lossy(&res.stderr)
-    );
-    let out = String::from_utf8(res.stdout).unwrap();
+    let profile_arg = concat!(env!("CARGO_MANIFEST_DIR"), "/profiles/pipe1-600mm-90m.toml");
+    let mut args: Vec<&std::ffi::OsStr> = vec![
+        "inspect".as_ref(),
+        "--profile".as_ref(),
+        profile_arg.as_ref(),
+    ];
+    args.extend(paths.iter().map(|p| p.as_os_str()));
+    let out = pipescout(&args);
     let lines: Vec<serde_json::Value> = out
         .lines()
         .map(|l| serde_json::from_str(l).unwrap())

@@ -25,6 +25,10 @@ fn comparable(log: &std::path::Path) -> Vec<String> {
             if v["type"] == "header" {
                 v["started_at"] = serde_json::Value::Null;
             }
+            if v["type"] == "defect" {
+                // Snapshots go beside each log, named after it.
+                v["snapshot"] = serde_json::Value::Null;
+            }
             v.to_string()
         })
         .collect()
@@ -51,7 +55,8 @@ fn console_feed(
             pace,
             robot,
             clock: Default::default(),
-            defects: None,
+            // As `pipescout survey` gives the console: the shipped defect detector.
+            defects: Some(pipescout::perception::defects::DefectDetector::shipped().unwrap()),
         },
         tx,
         Arc::new(AtomicBool::new(false)),
