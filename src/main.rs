@@ -51,6 +51,11 @@ enum Command {
         /// Frames per second (default: the profile's).
         #[arg(long)]
         fps: Option<f64>,
+        /// Write a defect detector's training set of N images instead of a run: each image
+        /// its own pipe with random defects, a YOLO label file per image (images/, labels/,
+        /// classes.txt, boxes.csv). --look forces the wall family.
+        #[arg(long, value_name = "N")]
+        defect_images: Option<u64>,
     },
     /// Survey a pipe: localize along it from the camera, write the survey log.
     Survey {
@@ -88,6 +93,13 @@ enum Command {
         /// Test hook: panic@FRAME or error@FRAME (every way out must stop the robot).
         #[arg(long, hide = true)]
         inject_failure: Option<pipescout::survey::InjectedFailure>,
+        /// Defect model (ONNX, YOLOv5 or YOLOv8 layout) with MODEL.classes.toml beside it;
+        /// default: the shipped models/defects.onnx.
+        #[arg(long, value_name = "ONNX")]
+        defect_model: Option<PathBuf>,
+        /// Do not look for defects.
+        #[arg(long, conflicts_with = "defect_model")]
+        no_defects: bool,
     },
     /// Train the joint keypoints and the manhole classifier from labelled runs.
     Train {
@@ -220,6 +232,12 @@ enum Command {
         /// Also write each image with what was found drawn on it, as DIR/<name>.png.
         #[arg(long, value_name = "DIR")]
         draw: Option<PathBuf>,
+        /// Defect model (ONNX) with MODEL.classes.toml beside it; default: the shipped one.
+        #[arg(long, value_name = "ONNX")]
+        defect_model: Option<PathBuf>,
+        /// Do not look for defects (no `defects` field).
+        #[arg(long, conflicts_with = "defect_model")]
+        no_defects: bool,
         /// Images to inspect.
         #[arg(required = true)]
         images: Vec<PathBuf>,
@@ -330,8 +348,26 @@ fn run(cli: Cli) -> Result<ExitCode> {
             variation,
             max_length,
             fps,
+            defect_images,
         } => {
             let profile = cmd::load_profile(profile.as_deref())?;
+            if let Some(n) = defect_images {
+                let s = pipescout::synth::dataset::write_defect_dataset(
+                    &profile,
+                    &out,
+                    seed,
+                    n,
+                    look.as_deref(),
+                )?;
+                eprintln!(
+                    "{}: {} images, {} defect boxes, {:.1} s",
+                    out.display(),
+                    s.images,
+                    s.boxes,
+                    s.seconds
+                );
+                return Ok(ExitCode::SUCCESS);
+            }
             let opts = pipescout::synth::SynthOptions {
                 seed,
                 look,
@@ -364,7 +400,10 @@ fn run(cli: Cli) -> Result<ExitCode> {
             record_overlay,
             drive,
             inject_failure,
+            defect_model,
+            no_defects,
         } => {
+            let defects = cmd::DefectModel::from_args(defect_model, no_defects);
             let profile = cmd::load_profile(Some(&profile))?;
             if !headless && pipescout::tui::runner::have_terminal() {
                 let model = match &model {
@@ -409,6 +448,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
                     pace: true,
                     robot: Some(live.robot().clone()),
                     model,
+                    defects: defects.load()?,
                     profile,
                 };
                 let stats = pipescout::tui::survey::run_survey(console)?;
@@ -427,6 +467,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 record_overlay,
                 drive_m_s: drive,
                 inject: inject_failure,
+                defects,
             })?;
             cmd::survey::print_summary(&summary, &log);
             Ok(match &summary.ended_by {
@@ -601,9 +642,12 @@ fn run(cli: Cli) -> Result<ExitCode> {
             model,
             detector,
             draw,
+            defect_model,
+            no_defects,
             images,
         } => {
             let profile = cmd::load_profile(Some(&profile))?;
+            let mut defects = cmd::DefectModel::from_args(defect_model, no_defects).load()?;
             let model = model
                 .map(|m| pipescout::perception::model::Model::load(&m))
                 .transpose()?;
@@ -614,6 +658,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 &profile,
                 model.as_ref(),
                 detector,
+                defects.as_mut(),
                 &images,
                 draw.as_deref(),
                 &mut std::io::stdout(),

@@ -1,6 +1,7 @@
 //! `pipescout inspect`: one JSON object per image (CONTRACT section 4), for looking at
 //! single frames and for other tools.
 
+use crate::perception::defects::DefectDetector;
 use crate::perception::model::Model;
 use crate::perception::{Circle, Perceiver};
 use crate::profile::{DetectorKind, Profile};
@@ -72,6 +73,7 @@ pub fn run(
     profile: &Profile,
     model: Option<&Model>,
     detector: DetectorKind,
+    mut defects: Option<&mut DefectDetector>,
     images: &[PathBuf],
     draw_dir: Option<&Path>,
     out: &mut impl std::io::Write,
@@ -112,7 +114,7 @@ pub fn run(
                 if let Some(d) = draw_dir {
                     draw(d, path, &img, circle, p.joint)?;
                 }
-                json!({
+                let mut line = json!({
                     "image": name,
                     "joint": p.joint,
                     "circle": circle.map(|c| json!({"cx": round1(c.cx), "cy": round1(c.cy), "r": round1(c.r)})),
@@ -124,7 +126,11 @@ pub fn run(
                     "coherence": p.ring.map(|r| round1(r.coherence * 100.0) / 100.0),
                     "contrast": p.ring.map(|r| round1(r.contrast)),
                     "ln_false_alarms": p.ring.map(|r| round1(r.ln_false_alarms)),
-                })
+                });
+                if let Some(d) = defects.as_deref_mut() {
+                    line["defects"] = defects_json(d, &img)?;
+                }
+                line
             }
             Err(e) => {
                 failed += 1;
@@ -134,6 +140,30 @@ pub fn run(
         writeln!(out, "{line}")?;
     }
     Ok(failed)
+}
+
+/// CONTRACT section 4's `defects` list: class, code, confidence, box in image pixels.
+fn defects_json(
+    d: &mut DefectDetector,
+    img: &opencv::core::Mat,
+) -> anyhow::Result<serde_json::Value> {
+    let found = d.detect(img)?;
+    let classes = &d.classes().classes;
+    Ok(found
+        .iter()
+        .map(|f| {
+            let c = classes.get(f.class_id);
+            let b = f.bbox;
+            let bbox = [b.x0, b.y0, b.x1, b.y1].map(|v| round1(v as f64));
+            json!({
+                "class": c.map(|c| c.name.as_str()),
+                "code": c.map(|c| c.en13508.as_str()),
+                "pacp": c.map(|c| c.pacp.as_str()),
+                "confidence": (f.confidence as f64 * 1000.0).round() / 1000.0,
+                "box": bbox,
+            })
+        })
+        .collect())
 }
 
 fn round1(v: f64) -> f64 {

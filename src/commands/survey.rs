@@ -22,6 +22,7 @@ pub struct SurveyArgs<'a> {
     /// Drive the robot forward at this ground speed (m/s) while surveying.
     pub drive_m_s: Option<f64>,
     pub inject: Option<crate::survey::InjectedFailure>,
+    pub defects: super::DefectModel,
 }
 
 pub fn run(args: SurveyArgs) -> anyhow::Result<(SurveySummary, PathBuf)> {
@@ -29,6 +30,7 @@ pub fn run(args: SurveyArgs) -> anyhow::Result<(SurveySummary, PathBuf)> {
         Some(p) => Some(Model::load(p)?),
         None => None,
     };
+    let defects = args.defects.load()?;
     let mut source = open_source(args.source)?;
     let adopted = source
         .frame_size()
@@ -74,6 +76,7 @@ pub fn run(args: SurveyArgs) -> anyhow::Result<(SurveySummary, PathBuf)> {
             recorder,
             drive,
             inject: args.inject,
+            defects,
         },
     )?;
     if let Some((l, _)) = &live {
@@ -93,12 +96,13 @@ pub fn run(args: SurveyArgs) -> anyhow::Result<(SurveySummary, PathBuf)> {
 
 pub fn print_summary(s: &SurveySummary, log: &Path) {
     eprintln!(
-        "survey complete: {} frames in {:.1} s ({:.0} frames/s), {} joints counted, {} manholes recognised, final chainage {:.2} m\nlog: {}",
+        "survey complete: {} frames in {:.1} s ({:.0} frames/s), {} joints counted, {} manholes recognised, {} defects, final chainage {:.2} m\nlog: {}",
         s.frames,
         s.seconds,
         s.frames as f64 / s.seconds.max(1e-9),
         s.joints,
         s.manholes,
+        s.defects,
         s.final_chainage_m,
         log.display()
     );

@@ -3,6 +3,7 @@
 //! computed once per frame and shared by the joint and manhole stages. Knows nothing of
 //! chainage, odometry, logs or screens.
 
+pub mod defects;
 pub mod features;
 pub mod hough;
 pub mod keypoints;
@@ -158,6 +159,8 @@ pub enum PerceptionError {
     Model { model: String, message: String },
     #[error("opencv: {0}")]
     OpenCv(#[from] opencv::Error),
+    #[error("defect detector: {0}")]
+    Defects(String),
 }
 
 impl Perceiver {
