@@ -53,6 +53,9 @@ fn state(screen: Screen) -> App {
             source: None,
             remark: None,
             continuous: None,
+            snapshot: None,
+            intrusion_pct: None,
+            at_joint: None,
         }));
     }
     a.handle(AppEvent::Record(Record::Pose {

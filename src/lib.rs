@@ -11,6 +11,7 @@ pub mod eval;
 pub mod hw;
 pub mod perception;
 pub mod profile;
+pub mod report;
 pub mod source;
 pub mod survey;
 pub mod surveylog;

@@ -75,6 +75,9 @@ fn defect(a: &mut App, t_s: f64, class: &str, code: &str, chainage_m: f64, clock
         source: None,
         remark: None,
         continuous: None,
+        snapshot: None,
+        intrusion_pct: None,
+        at_joint: None,
     }));
 }
 

@@ -1,7 +1,8 @@
-//! The observation code table: which codes an observation may carry, with their names. The
-//! built-in table is EN 13508-2's main codes (`en13508-2.toml`, data beside this file); an
-//! operator's code is checked against it and refused with the reason (and the nearest code)
-//! rather than logged as typed.
+//! The observation code tables: which codes an observation may carry, with their names. The
+//! built-in tables are EN 13508-2's main codes (`en13508-2.toml`) and NASSCO PACP's
+//! (`pacp.toml`, with the EN code each stands for), data beside this file; an operator's or
+//! a log's code is checked against them and refused with the reason (and the nearest code)
+//! rather than logged or reported as typed.
 
 use serde::Deserialize;
 
@@ -11,6 +12,12 @@ pub struct CodeEntry {
     pub name: String,
     /// Whether a defect with this code may run along the pipe (start / finish).
     pub continuous: bool,
+    /// A node code: the survey's start or finish at a manhole (EN 13508-2 BCD/BCE, PACP AMH).
+    #[serde(default)]
+    pub node: bool,
+    /// PACP only: the EN 13508-2 main codes this code stands for in a PACP report.
+    #[serde(default)]
+    pub en13508: Vec<String>,
 }
 
 #[derive(Debug, Clone, PartialEq, Deserialize)]
@@ -20,6 +27,7 @@ pub struct CodeTable {
 }
 
 const EN13508_2: &str = include_str!("en13508-2.toml");
+const PACP: &str = include_str!("pacp.toml");
 
 impl CodeTable {
     /// EN 13508-2's main observation codes.
@@ -29,6 +37,21 @@ impl CodeTable {
         toml::from_str(EN13508_2).unwrap_or(CodeTable {
             entries: Vec::new(),
         })
+    }
+
+    /// NASSCO PACP's observation codes (the families the reference lists, and the node codes).
+    pub fn pacp() -> CodeTable {
+        // As above: compiled in, covered by `the_pacp_table_parses_and_maps_en_codes`.
+        toml::from_str(PACP).unwrap_or(CodeTable {
+            entries: Vec::new(),
+        })
+    }
+
+    /// The PACP entry standing for EN 13508-2 main code `en_code`, if any names it.
+    pub fn for_en13508(&self, en_code: &str) -> Option<&CodeEntry> {
+        self.entries
+            .iter()
+            .find(|e| e.en13508.iter().any(|c| c == en_code))
     }
 
     /// The entry for `code` (any case), or why it is refused.
@@ -60,6 +83,22 @@ mod tests {
         assert!(t.entries.len() >= 17);
         assert_eq!(t.lookup("bba").unwrap().name, "roots");
         assert!(t.lookup("BAB").unwrap().continuous);
+    }
+
+    #[test]
+    fn the_pacp_table_parses_and_maps_en_codes() {
+        let t: CodeTable = toml::from_str(PACP).expect("pacp.toml parses");
+        assert!(t.lookup("RMB").is_ok() && t.lookup("DAGS").is_ok());
+        assert_eq!(t.for_en13508("BBA").unwrap().code, "RMB");
+        assert_eq!(t.for_en13508("BCD").unwrap().code, "AMH");
+        assert!(t.for_en13508("BAA").is_none());
+        // Every EN code a PACP entry names is a real EN code.
+        let en = CodeTable::en13508_2();
+        for e in &t.entries {
+            for c in &e.en13508 {
+                assert!(en.lookup(c).is_ok(), "{} names unknown EN code {c}", e.code);
+            }
+        }
     }
 
     #[test]

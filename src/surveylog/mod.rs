@@ -181,6 +181,16 @@ pub enum Record {
         /// A defect running along the pipe: `"start"` or `"finish"` of it.
         #[serde(default, skip_serializing_if = "Option::is_none")]
         continuous: Option<String>,
+        /// The best view's image file, relative to the log's directory (or absolute).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        snapshot: Option<String>,
+        /// How far the defect intrudes into the bore, % of the diameter.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        intrusion_pct: Option<f64>,
+        /// The defect lies at a pipe joint (when the detector or operator says so; reports
+        /// otherwise judge it from the joints counted).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        at_joint: Option<bool>,
     },
     /// The estimator learned the joint spacing from odometry (the profile did not give it).
     JointSpacing {

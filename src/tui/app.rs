@@ -752,6 +752,9 @@ impl App {
             source: Some("operator".into()),
             remark: Some(e.remark.trim().to_string()).filter(|s| !s.is_empty()),
             continuous: continuous.map(str::to_string),
+            snapshot: None,
+            intrusion_pct: None,
+            at_joint: None,
         };
         self.record(r.clone());
         vec![Effect::LogRecord(r)]

@@ -1,0 +1,12 @@
+//! Survey reports: what the crew hands the client, made from a finished survey log and the
+//! profile. [`build_report`] turns log records into a plain [`Report`] (segment headers and
+//! observation rows, no I/O); one module per export writes it out (ISYBAU XML, the EN 13508-2
+//! exchange text, PACP tables, CSV, GeoJSON, HTML). The `report` command reads and writes
+//! the files (`commands::report`).
+
+mod build;
+pub mod codes;
+mod model;
+
+pub use build::{build_report, ReportError, ReportOptions, AT_JOINT_TOLERANCE_M};
+pub use model::*;
