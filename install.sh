@@ -38,8 +38,9 @@ else
 fi
 
 # 1. System packages (OpenCV and clang for the opencv crate's bindings, tmux for the
-#    field TUI, Python for the hardware test peers).
-packages=(libopencv-dev clang libclang-dev pkg-config tmux python3 python3-pip)
+#    field TUI, Python for the hardware test peers, xmllint and headless Chromium for the
+#    report tests: the ISYBAU XSD check's fallback and the HTML report's rendering).
+packages=(libopencv-dev clang libclang-dev pkg-config tmux python3 python3-pip libxml2-utils chromium)
 missing=()
 for p in "${packages[@]}"; do
     if ! dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q 'install ok installed'; then
@@ -67,12 +68,13 @@ if ! command -v cargo >/dev/null 2>&1; then
 fi
 say "using $(cargo --version)"
 
-# 3. Python peers the hardware tests talk to (Modbus RTU, serial, CAN simulators).
-if python3 -c 'import pymodbus, serial, can' >/dev/null 2>&1; then
+# 3. Python peers the tests talk to (Modbus RTU, serial, CAN simulators; xmlschema, which
+#    validates the report's ISYBAU XML against the official XSD).
+if python3 -c 'import pymodbus, serial, can, xmlschema' >/dev/null 2>&1; then
     say "python test peers present"
 else
-    say "installing python test peers (pymodbus pyserial python-can)"
-    pip_install() { python3 -m pip install --quiet --disable-pip-version-check "$@" pymodbus pyserial python-can; }
+    say "installing python test peers (pymodbus pyserial python-can xmlschema)"
+    pip_install() { python3 -m pip install --quiet --disable-pip-version-check "$@" pymodbus pyserial python-can xmlschema; }
     if ! pip_out=$(pip_install 2>&1); then
         if grep -q 'externally-managed-environment' <<<"$pip_out"; then
             pip_install --break-system-packages

@@ -202,6 +202,26 @@ enum Command {
         #[arg(long)]
         profile: Option<PathBuf>,
     },
+    /// Make the client's survey report from a finished log: per-segment observations in
+    /// EN 13508-2 or PACP codes, exchange files (ISYBAU XML, EN 13508-2 text, PACP tables),
+    /// CSV, GeoJSON and an HTML report.
+    Report {
+        /// The survey log (JSON Lines); a `relocalize`d log gives the smoothed chainages.
+        #[arg(long)]
+        log: PathBuf,
+        /// Profile of the pipe the survey used.
+        #[arg(long)]
+        profile: PathBuf,
+        /// Directory to write the report's files into (made if missing).
+        #[arg(long)]
+        out: PathBuf,
+        /// Coding standard of the observations.
+        #[arg(long, value_enum, default_value = "en13508")]
+        standard: StandardArg,
+        /// Name of the operator, for the segment headers.
+        #[arg(long)]
+        operator: Option<String>,
+    },
     /// Print one JSON line per image: joint, circle, features kept, manhole score.
     Inspect {
         /// Pipe profile (TOML).
@@ -275,6 +295,21 @@ impl From<DetectorArg> for pipescout::profile::DetectorKind {
             DetectorArg::Ring => Self::Ring,
             DetectorArg::Keypoints => Self::Keypoints,
             DetectorArg::Hough => Self::Hough,
+        }
+    }
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum StandardArg {
+    En13508,
+    Pacp,
+}
+
+impl From<StandardArg> for pipescout::report::Standard {
+    fn from(s: StandardArg) -> Self {
+        match s {
+            StandardArg::En13508 => Self::En13508,
+            StandardArg::Pacp => Self::Pacp,
         }
     }
 }
@@ -577,6 +612,33 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 r.mean_shift_m,
                 r.max_shift_m
             );
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Report {
+            log,
+            profile,
+            out,
+            standard,
+            operator,
+        } => {
+            let profile = cmd::load_profile(Some(&profile))?;
+            let args = cmd::report::ReportArgs {
+                log,
+                out,
+                standard: standard.into(),
+                operator,
+            };
+            let w = cmd::report::run(&profile, &args)?;
+            println!(
+                "{}: {} segments, {} observations; chainages: {}",
+                args.out.display(),
+                w.segments,
+                w.observations,
+                w.chainages
+            );
+            for f in &w.files {
+                println!("  {}", f.display());
+            }
             Ok(ExitCode::SUCCESS)
         }
         Command::Eval {

@@ -6,6 +6,7 @@ pub mod inspect;
 pub mod profile_check;
 pub mod relocalize;
 pub mod replay_headless;
+pub mod report;
 pub mod survey;
 
 use crate::profile::Profile;

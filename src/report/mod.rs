@@ -6,7 +6,9 @@
 
 mod build;
 pub mod codes;
+mod isybau;
 mod model;
 
 pub use build::{build_report, ReportError, ReportOptions, AT_JOINT_TOLERANCE_M};
+pub use isybau::{material_code, write_isybau};
 pub use model::*;

@@ -1,0 +1,68 @@
+//! `pipescout report --log LOG --profile P --out DIR [--standard en13508|pacp]`: the client's
+//! survey report from a finished log. Reads the log and the profile, builds the report model
+//! (`report::build_report`) and writes each export into DIR; says which chainages it used
+//! (the smoothed ones when the log came from `pipescout relocalize`).
+
+use crate::profile::Profile;
+use crate::report::{self, build_report, Report, ReportOptions, Standard};
+use crate::surveylog::read_log;
+use anyhow::{Context, Result};
+use std::path::{Path, PathBuf};
+
+/// What the command was asked.
+#[derive(Debug, Clone)]
+pub struct ReportArgs {
+    pub log: PathBuf,
+    pub out: PathBuf,
+    pub standard: Standard,
+    pub operator: Option<String>,
+}
+
+/// What was written.
+#[derive(Debug, Clone)]
+pub struct ReportWritten {
+    pub files: Vec<PathBuf>,
+    pub segments: usize,
+    pub observations: usize,
+    pub chainages: String,
+}
+
+/// Build the report of `args.log` under `profile` and write its exports into `args.out`.
+pub fn run(profile: &Profile, args: &ReportArgs) -> Result<ReportWritten> {
+    let contents = read_log(&args.log)?;
+    let opts = ReportOptions {
+        standard: args.standard,
+        operator: args.operator.clone(),
+        log_name: args.log.display().to_string(),
+    };
+    let report = build_report(&contents.records, profile, &opts)?;
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("{}: cannot make the report directory", args.out.display()))?;
+    let mut files = Vec::new();
+    let mut put = |name: &str, text: &str| -> Result<()> {
+        let path = args.out.join(name);
+        write_file(&path, text)?;
+        files.push(path);
+        Ok(())
+    };
+    if report.standard == Standard::En13508 {
+        put(
+            "isybau.xml",
+            &report::write_isybau(&report).map_err(anyhow::Error::msg)?,
+        )?;
+    }
+    Ok(ReportWritten {
+        files,
+        segments: report.segments.len(),
+        observations: observation_count(&report),
+        chainages: report.chainages.describe(),
+    })
+}
+
+fn observation_count(r: &Report) -> usize {
+    r.segments.iter().map(|s| s.observations.len()).sum()
+}
+
+fn write_file(path: &Path, text: &str) -> Result<()> {
+    std::fs::write(path, text).with_context(|| format!("{}: cannot write", path.display()))
+}

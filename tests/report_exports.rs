@@ -1,0 +1,127 @@
+//! Each export of `pipescout report`, made from the fixed fixture log
+//! (tests/fixtures/report/survey.jsonl) and the demo profile, checked by a parser nobody here
+//! wrote where one exists. A check whose tool is missing prints `SKIP (not run)` and returns;
+//! under CI (CI=true), where install.sh installs every tool, a missing tool fails instead.
+
+use pipescout::commands::report::{run, ReportArgs};
+use pipescout::profile::Profile;
+use pipescout::report::Standard;
+use pipescout::survey::codes::CodeTable;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+const DIR: &str = env!("CARGO_MANIFEST_DIR");
+
+fn fixture_log() -> PathBuf {
+    Path::new(DIR).join("tests/fixtures/report/survey.jsonl")
+}
+
+/// The report of the fixture log in `standard`, written into a fresh directory.
+fn make_report(standard: Standard) -> tempfile::TempDir {
+    let out = tempfile::tempdir().unwrap();
+    let args = ReportArgs {
+        log: fixture_log(),
+        out: out.path().to_path_buf(),
+        standard,
+        operator: Some("A. Crew".into()),
+    };
+    run(&Profile::demo(), &args).unwrap();
+    out
+}
+
+/// A check's tool is missing: fail under CI (install.sh installs it), else say it did not run.
+fn tool_missing(what: &str) {
+    if std::env::var_os("CI").is_some() {
+        panic!("{what} is missing under CI: install.sh should have installed it");
+    }
+    eprintln!("SKIP (not run): {what} is missing; run install.sh");
+}
+
+/// Validate `files` against the vendored ISYBAU 2013 XSD with Python's xmlschema, or with
+/// xmllint when xmlschema is absent. None when neither is installed.
+fn validate_isybau(files: &[&Path]) -> Option<(bool, String)> {
+    let xsd =
+        Path::new(DIR).join("tests/fixtures/isybau-2013/1302_ISYBAU_XML_Schema/1302-metadaten.xsd");
+    let py = Command::new("python3")
+        .arg(Path::new(DIR).join("tests/peers/isybau_validate.py"))
+        .arg(&xsd)
+        .args(files)
+        .output();
+    let out = match py {
+        Ok(o) if o.status.code() != Some(3) => o,
+        _ => Command::new("xmllint")
+            .arg("--noout")
+            .arg("--schema")
+            .arg(&xsd)
+            .args(files)
+            .output()
+            .ok()?,
+    };
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    Some((out.status.success(), text))
+}
+
+#[test]
+fn isybau_xml_validates_against_the_official_xsd_as_the_official_sample_does() {
+    let out = make_report(Standard::En13508);
+    let ours = out.path().join("isybau.xml");
+    let sample = Path::new(DIR).join(
+        "tests/fixtures/isybau-2013/1302_ISYBAU_XML_Beispieldaten/\
+         ISYBAU_XML-2013-Zustandsdaten_DIN_EN_13508-2_AH_Abwasser.xml",
+    );
+    // The control first, alone: a validator that rejects the official sample proves nothing.
+    let Some((ok, text)) = validate_isybau(&[&sample]) else {
+        return tool_missing("python3 with xmlschema, and xmllint");
+    };
+    assert!(ok, "the official sample does not validate: {text}");
+    let (ok, text) = validate_isybau(&[&ours]).unwrap();
+    assert!(ok, "{}: {text}", ours.display());
+    // And a broken document is rejected (the validator really looks).
+    let broken = out.path().join("broken.xml");
+    let xml = std::fs::read_to_string(&ours).unwrap();
+    std::fs::write(
+        &broken,
+        xml.replacen("<Station>0.00</Station>", "<Station>zero</Station>", 1),
+    )
+    .unwrap();
+    let (ok, text) = validate_isybau(&[&broken]).unwrap();
+    assert!(!ok, "a Station of `zero` validated: {text}");
+}
+
+/// The text of every `<name>` element in `xml`, read with quick-xml's reader.
+fn element_texts(xml: &str, name: &str) -> Vec<String> {
+    use quick_xml::events::Event;
+    let mut reader = quick_xml::Reader::from_str(xml);
+    let (mut inside, mut found) = (false, Vec::new());
+    loop {
+        match reader.read_event().unwrap() {
+            Event::Start(e) => inside = e.local_name().as_ref() == name,
+            Event::Text(t) if inside => found.push(t.into_inner().into_owned()),
+            Event::End(_) => inside = false,
+            Event::Eof => break,
+            _ => {}
+        }
+    }
+    found
+}
+
+#[test]
+fn isybau_observation_codes_are_all_in_the_en13508_table() {
+    let out = make_report(Standard::En13508);
+    let xml = std::fs::read_to_string(out.path().join("isybau.xml")).unwrap();
+    let codes = element_texts(&xml, "InspektionsKode");
+    assert_eq!(
+        codes,
+        ["BCD", "BBA", "BAB", "BAB", "BDB", "BCE", "BCD", "BBC", "BAG", "BCE"]
+    );
+    let table = CodeTable::en13508_2();
+    for c in &codes {
+        table.lookup(c).unwrap_or_else(|e| panic!("{c}: {e}"));
+    }
+    assert_eq!(element_texts(&xml, "Station")[1], "7.30");
+    assert_eq!(element_texts(&xml, "Streckenschaden"), ["A", "B"]);
+}
