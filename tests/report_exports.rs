@@ -125,3 +125,72 @@ fn isybau_observation_codes_are_all_in_the_en13508_table() {
     assert_eq!(element_texts(&xml, "Station")[1], "7.30");
     assert_eq!(element_texts(&xml, "Streckenschaden"), ["A", "B"]);
 }
+
+/// The report model of the fixture log, for comparing an export read back with it.
+fn model(standard: Standard) -> pipescout::report::Report {
+    let log = pipescout::surveylog::read_log(&fixture_log()).unwrap();
+    let opts = pipescout::report::ReportOptions {
+        standard,
+        operator: Some("A. Crew".into()),
+        log_name: "survey.jsonl".into(),
+    };
+    pipescout::report::build_report(&log.records, &Profile::demo(), &opts).unwrap()
+}
+
+#[test]
+fn en13508_text_reads_back_with_an_independent_reader() {
+    let out = make_report(Standard::En13508);
+    let text = out.path().join("en13508-2.txt");
+    let res = Command::new("python3")
+        .arg(Path::new(DIR).join("tests/peers/en13508_read.py"))
+        .arg(&text)
+        .output();
+    let Ok(res) = res else {
+        return tool_missing("python3");
+    };
+    assert!(
+        res.status.success(),
+        "{}",
+        String::from_utf8_lossy(&res.stderr)
+    );
+    let read: serde_json::Value = serde_json::from_slice(&res.stdout).unwrap();
+    assert_eq!(read["header"]["separator"], ",");
+    let r = model(Standard::En13508);
+    let sections = read["sections"].as_array().unwrap();
+    assert_eq!(sections.len(), r.segments.len());
+    for (sec, seg) in sections.iter().zip(&r.segments) {
+        let h = &seg.header;
+        assert_eq!(sec["header"]["AAA"], h.id.as_str());
+        assert_eq!(sec["header"]["AAB"], h.start_node.as_str());
+        assert_eq!(sec["header"]["AAD"], h.upstream_manhole.as_str());
+        assert_eq!(sec["header"]["AAF"], h.downstream_manhole.as_str());
+        assert_eq!(sec["header"]["AAK"], "A");
+        assert_eq!(sec["header"]["ABH"], "A. Crew");
+        let obs = sec["observations"].as_array().unwrap();
+        assert_eq!(obs.len(), seg.observations.len());
+        for (o, m) in obs.iter().zip(&seg.observations) {
+            assert!((o["position"].as_f64().unwrap() - m.distance_m).abs() < 0.005);
+            assert_eq!(o["code"], m.code.as_str());
+            let clock = m.clock_from.map(|c| c.to_string()).unwrap_or_default();
+            assert_eq!(o["clock1"], clock.as_str());
+            assert_eq!(o["joint"], if m.at_joint { "A" } else { "" });
+            let cont = m.continuous.map(|c| c.code()).unwrap_or_default();
+            assert_eq!(o["continuous"], cont.as_str());
+            assert_eq!(o["video"], m.video_hms().as_str());
+            assert_eq!(o["photo"], m.snapshot.clone().unwrap_or_default().as_str());
+        }
+    }
+    // The reader refuses what is not the format (it really parses).
+    let bad = out.path().join("bad.txt");
+    let broken = std::fs::read_to_string(&text)
+        .unwrap()
+        .replace(",BBA,", ",XYZ,");
+    std::fs::write(&bad, broken).unwrap();
+    let res = Command::new("python3")
+        .arg(Path::new(DIR).join("tests/peers/en13508_read.py"))
+        .arg(&bad)
+        .output()
+        .unwrap();
+    assert!(!res.status.success());
+    assert!(String::from_utf8_lossy(&res.stderr).contains("'XYZ' is not an EN 13508-2 main code"));
+}

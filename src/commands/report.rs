@@ -50,6 +50,10 @@ pub fn run(profile: &Profile, args: &ReportArgs) -> Result<ReportWritten> {
             "isybau.xml",
             &report::write_isybau(&report).map_err(anyhow::Error::msg)?,
         )?;
+        put(
+            "en13508-2.txt",
+            &report::write_en13508_text(&report).map_err(anyhow::Error::msg)?,
+        )?;
     }
     Ok(ReportWritten {
         files,

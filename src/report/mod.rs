@@ -6,9 +6,11 @@
 
 mod build;
 pub mod codes;
+mod en13508_text;
 mod isybau;
 mod model;
 
 pub use build::{build_report, ReportError, ReportOptions, AT_JOINT_TOLERANCE_M};
+pub use en13508_text::write_en13508_text;
 pub use isybau::{material_code, write_isybau};
 pub use model::*;
