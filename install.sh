@@ -39,8 +39,9 @@ fi
 
 # 1. System packages (OpenCV and clang for the opencv crate's bindings, tmux for the
 #    field TUI, Python for the hardware test peers, xmllint and headless Chromium for the
-#    report tests: the ISYBAU XSD check's fallback and the HTML report's rendering).
-packages=(libopencv-dev clang libclang-dev pkg-config tmux python3 python3-pip libxml2-utils chromium)
+#    report tests: the ISYBAU XSD check's fallback, the HTML report's rendering, GDAL to
+#    read the GeoJSON as QGIS does).
+packages=(libopencv-dev clang libclang-dev pkg-config tmux python3 python3-pip libxml2-utils chromium gdal-bin)
 missing=()
 for p in "${packages[@]}"; do
     if ! dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q 'install ok installed'; then

@@ -194,3 +194,142 @@ fn en13508_text_reads_back_with_an_independent_reader() {
     assert!(!res.status.success());
     assert!(String::from_utf8_lossy(&res.stderr).contains("'XYZ' is not an EN 13508-2 main code"));
 }
+
+/// Rows of a CSV text, as maps from column name to value.
+fn csv_rows(text: &str) -> Vec<std::collections::HashMap<String, String>> {
+    let mut r = csv::Reader::from_reader(text.as_bytes());
+    let header = r.headers().unwrap().clone();
+    r.records()
+        .map(|rec| {
+            let rec = rec.unwrap();
+            header
+                .iter()
+                .zip(rec.iter())
+                .map(|(h, v)| (h.to_string(), v.to_string()))
+                .collect()
+        })
+        .collect()
+}
+
+#[test]
+fn pacp_tables_carry_nassco_fields_and_pacp_codes() {
+    let out = make_report(Standard::Pacp);
+    let dir = out.path().join("pacp");
+    let inspections = csv_rows(&std::fs::read_to_string(dir.join("Inspections.csv")).unwrap());
+    assert_eq!(inspections.len(), 2);
+    assert_eq!(inspections[0]["Upstream_MH"], "MH1");
+    assert_eq!(inspections[0]["Direction"], "D");
+    assert_eq!(inspections[1]["Length_Surveyed"], "20.00");
+    let conditions = csv_rows(&std::fs::read_to_string(dir.join("Conditions.csv")).unwrap());
+    let codes: Vec<&str> = conditions.iter().map(|c| c["PACP_Code"].as_str()).collect();
+    assert_eq!(
+        codes,
+        ["AMH", "RMB", "CM", "CM", "MGO", "AMH", "AMH", "DSZ", "TFI", "AMH"]
+    );
+    let table = CodeTable::pacp();
+    for c in &codes {
+        table.lookup(c).unwrap_or_else(|e| panic!("{c}: {e}"));
+    }
+    assert_eq!(conditions[2]["Continuous"], "S01");
+    assert_eq!(conditions[7]["Joint"], "Y");
+    assert_eq!(conditions[8]["Value_Percent"], "20");
+    let media = csv_rows(&std::fs::read_to_string(dir.join("Media_Conditions.csv")).unwrap());
+    assert_eq!(media.len(), 1);
+    assert_eq!(media[0]["ConditionID"], "2");
+    // An EN 13508-2 report writes no PACP tables.
+    assert!(!make_report(Standard::En13508).path().join("pacp").exists());
+}
+
+#[test]
+fn the_observation_csv_has_one_row_per_observation() {
+    let out = make_report(Standard::En13508);
+    let rows = csv_rows(&std::fs::read_to_string(out.path().join("observations.csv")).unwrap());
+    let r = model(Standard::En13508);
+    let n: usize = r.segments.iter().map(|s| s.observations.len()).sum();
+    assert_eq!(rows.len(), n);
+    assert_eq!(rows[1]["code"], "BBA");
+    assert_eq!(rows[1]["source"], "detector:roots");
+    assert_eq!(rows[4]["remark"], "water level about 10 %");
+}
+
+/// `(kind, WKT)` of every feature, as GDAL (what QGIS reads GeoJSON with) reads the file.
+fn gdal_features(path: &Path) -> Option<Vec<(String, String, String)>> {
+    let out = Command::new("ogr2ogr")
+        .args(["-f", "CSV", "/vsistdout/"])
+        .arg(path)
+        .args(["-lco", "GEOMETRY=AS_WKT"])
+        .output()
+        .ok()?;
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let rows = csv_rows(&String::from_utf8(out.stdout).unwrap());
+    Some(
+        rows.into_iter()
+            .map(|r| {
+                let id = r.get("id").cloned().unwrap_or_default() + &r["code"];
+                (r["kind"].clone(), id, r["WKT"].clone())
+            })
+            .collect(),
+    )
+}
+
+#[test]
+fn geojson_opens_in_gdal_with_the_profile_geometry() {
+    let out = make_report(Standard::En13508);
+    let path = out.path().join("report.geojson");
+    // A real GeoJSON parser (not ours) reads it first; then GDAL, as QGIS does.
+    let text = std::fs::read_to_string(&path).unwrap();
+    let parsed: geojson::GeoJson = text.parse().unwrap();
+    let geojson::GeoJson::FeatureCollection(fc) = parsed else {
+        panic!("not a FeatureCollection");
+    };
+    assert_eq!(fc.features.len(), 3 + 2 + 10);
+    let Some(features) = gdal_features(&path) else {
+        return tool_missing("ogr2ogr (gdal-bin)");
+    };
+    let profile = Profile::demo();
+    for m in &profile.manholes {
+        let wkt = format!("POINT ({} {})", m.easting.unwrap(), m.northing.unwrap());
+        assert!(
+            features
+                .iter()
+                .any(|(k, id, w)| k == "manhole" && id == &m.id && w == &wkt),
+            "{} at {wkt} not in {features:?}",
+            m.id
+        );
+    }
+    let lines: Vec<&String> = features
+        .iter()
+        .filter(|(k, _, _)| k == "segment")
+        .map(|(_, _, w)| w)
+        .collect();
+    assert_eq!(
+        lines,
+        [
+            "LINESTRING (435120 387310,435139 387316)",
+            "LINESTRING (435139 387316,435158 387322)"
+        ]
+    );
+    // The roots at 7.3 m lie 7.3/20 of the way from MH1 to MH2.
+    let roots = features.iter().find(|(_, id, _)| id == "BBA").unwrap();
+    let f = 7.3 / 20.0;
+    let (x, y) = (435120.0 + f * 19.0, 387310.0 + f * 6.0);
+    let xy: Vec<f64> = roots.2["POINT (".len()..roots.2.len() - 1]
+        .split(' ')
+        .map(|v| v.parse().unwrap())
+        .collect();
+    assert!(
+        (xy[0] - x).abs() < 1e-6 && (xy[1] - y).abs() < 1e-6,
+        "{roots:?}"
+    );
+    // GDAL takes the profile's coordinate system from the file.
+    let info = Command::new("ogrinfo")
+        .args(["-al", "-so"])
+        .arg(&path)
+        .output()
+        .unwrap();
+    assert!(String::from_utf8_lossy(&info.stdout).contains("British National Grid"));
+}

@@ -55,6 +55,19 @@ pub fn run(profile: &Profile, args: &ReportArgs) -> Result<ReportWritten> {
             &report::write_en13508_text(&report).map_err(anyhow::Error::msg)?,
         )?;
     }
+    if report.standard == Standard::Pacp {
+        let dir = args.out.join("pacp");
+        std::fs::create_dir_all(&dir)
+            .with_context(|| format!("{}: cannot make the directory", dir.display()))?;
+        for (name, text) in report::write_pacp_tables(&report).map_err(anyhow::Error::msg)? {
+            put(&format!("pacp/{name}"), &text)?;
+        }
+    }
+    put(
+        "observations.csv",
+        &report::write_observations_csv(&report).map_err(anyhow::Error::msg)?,
+    )?;
+    put("report.geojson", &report::write_geojson(&report))?;
     Ok(ReportWritten {
         files,
         segments: report.segments.len(),

@@ -59,6 +59,10 @@ pub struct Pipe {
     /// Where the survey starts when it does not start at the first manhole.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub start_chainage_m: Option<f64>,
+    /// The map coordinate system of the manholes' `easting` / `northing`, as `EPSG:N`
+    /// (reports' GeoJSON names it so GIS places the pipe).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub crs: Option<String>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -678,6 +682,15 @@ impl Profile {
             in_range("pipe.joint_spacing_m", l, 0.1, 20.0, &mut e);
         }
         in_range("pipe.length_m", p.length_m, 0.5, 10_000.0, &mut e);
+        if let Some(crs) = &p.crs {
+            let code = crs.strip_prefix("EPSG:").unwrap_or("");
+            if code.is_empty() || !code.bytes().all(|b| b.is_ascii_digit()) {
+                e.push(invalid(
+                    "pipe.crs",
+                    format!("pipe.crs must be EPSG:<number> (EPSG:27700), found {crs:?}"),
+                ));
+            }
+        }
         if self.manholes.is_empty() {
             e.push(invalid(
                 "manholes",

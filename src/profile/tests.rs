@@ -416,3 +416,15 @@ fn synth_variation_and_world_knobs_are_checked() {
         "{lines:?}"
     );
 }
+
+#[test]
+fn a_crs_that_is_not_an_epsg_code_is_refused_naming_the_key() {
+    let text = BASE.replace("[pipe]\n", "[pipe]\ncrs = \"British grid\"\n");
+    let e = parse(&text).unwrap_err().to_string();
+    assert!(e.contains("pipe.crs must be EPSG:<number>"), "{e}");
+    let text = BASE.replace("[pipe]\n", "[pipe]\ncrs = \"EPSG:27700\"\n");
+    assert_eq!(
+        parse(&text).unwrap().pipe.crs.as_deref(),
+        Some("EPSG:27700")
+    );
+}

@@ -248,6 +248,7 @@ pub fn build_report(
                 depth_m: m.depth_m,
             })
             .collect(),
+        crs: profile.pipe.crs.clone(),
         track: parts.track.clone(),
         evidence: parts.evidence.clone(),
         notes,

@@ -7,10 +7,14 @@
 mod build;
 pub mod codes;
 mod en13508_text;
+mod geo;
 mod isybau;
 mod model;
+mod tables;
 
 pub use build::{build_report, ReportError, ReportOptions, AT_JOINT_TOLERANCE_M};
 pub use en13508_text::write_en13508_text;
+pub use geo::{along, write_geojson};
 pub use isybau::{material_code, write_isybau};
 pub use model::*;
+pub use tables::{write_observations_csv, write_pacp_tables};

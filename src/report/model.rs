@@ -228,6 +228,8 @@ pub struct Report {
     pub log_tool: String,
     pub segments: Vec<SegmentReport>,
     pub manholes: Vec<ManholePoint>,
+    /// The profile's map coordinate system of the manholes (`EPSG:N`).
+    pub crs: Option<String>,
     pub track: Vec<TrackPoint>,
     pub evidence: LocalizationEvidence,
     /// Things the client should know that are not errors (a continuous defect with no
