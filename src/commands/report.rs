@@ -68,6 +68,13 @@ pub fn run(profile: &Profile, args: &ReportArgs) -> Result<ReportWritten> {
         &report::write_observations_csv(&report).map_err(anyhow::Error::msg)?,
     )?;
     put("report.geojson", &report::write_geojson(&report))?;
+    // Snapshot paths in the log are relative to the log's directory (or absolute).
+    let log_dir = args.log.parent().unwrap_or(Path::new(".")).to_path_buf();
+    let read = |p: &str| std::fs::read(log_dir.join(p)).ok();
+    put(
+        "report.html",
+        &report::write_html(&report, &read).map_err(anyhow::Error::msg)?,
+    )?;
     Ok(ReportWritten {
         files,
         segments: report.segments.len(),
