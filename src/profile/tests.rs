@@ -449,3 +449,15 @@ fn a_profile_without_a_camera_size_takes_the_frames_and_keeps_it_ungiven_when_wr
     );
     assert_eq!(parse(&given.to_toml_string()).unwrap(), given);
 }
+
+#[test]
+fn a_crs_that_is_not_an_epsg_code_is_refused_naming_the_key() {
+    let text = BASE.replace("[pipe]\n", "[pipe]\ncrs = \"British grid\"\n");
+    let e = parse(&text).unwrap_err().to_string();
+    assert!(e.contains("pipe.crs must be EPSG:<number>"), "{e}");
+    let text = BASE.replace("[pipe]\n", "[pipe]\ncrs = \"EPSG:27700\"\n");
+    assert_eq!(
+        parse(&text).unwrap().pipe.crs.as_deref(),
+        Some("EPSG:27700")
+    );
+}

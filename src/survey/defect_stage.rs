@@ -211,6 +211,9 @@ impl DefectStage {
                 finish_chainage_m: continuous.then(|| round3(e.finish_m)),
                 snapshot,
                 views,
+                // Measured by the two-view stage when it runs; unknown until then.
+                intrusion_pct: None,
+                at_joint: None,
             }),
         }
     }

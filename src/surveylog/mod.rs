@@ -64,10 +64,18 @@ pub struct DetectedDefect {
     pub start_chainage_m: Option<f64>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub finish_chainage_m: Option<f64>,
+    /// The best view's image file, relative to the log's directory (or absolute).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub snapshot: Option<String>,
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub views: Vec<DefectView>,
+    /// How far the defect intrudes into the bore, % of the diameter.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub intrusion_pct: Option<f64>,
+    /// The defect lies at a pipe joint (when the detector or operator says so; reports
+    /// otherwise judge it from the joints counted).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub at_joint: Option<bool>,
 }
 
 /// One frame a detected defect was seen in: the frame, the camera's chainage then, the box.
