@@ -18,6 +18,11 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// The arm's forward and inverse kinematics (docs/arm.md).
+    Arm {
+        #[command(subcommand)]
+        action: ArmAction,
+    },
     /// Check pipe profiles and print a summary of each.
     Profile {
         #[command(subcommand)]
@@ -280,6 +285,32 @@ impl From<DetectorArg> for pipescout::profile::DetectorKind {
 }
 
 #[derive(Subcommand)]
+enum ArmAction {
+    /// Where the tool is for joint angles: prints {"x_mm":…,"y_mm":…,"z_mm":…} (arm base
+    /// frame, docs/arm.md).
+    Fk {
+        #[arg(long)]
+        profile: PathBuf,
+        /// J1 (roll), J2, J3 in degrees.
+        #[arg(long, num_args = 3, value_names = ["J1", "J2", "J3"], allow_negative_numbers = true, required = true)]
+        deg: Vec<f64>,
+    },
+    /// Joint angles for a tool point: prints {"deg":[J1,J2,J3]} (the solution nearest the
+    /// park pose), or exits non-zero with the reason (unreachable, outside a limit, too
+    /// close to the pipe wall).
+    Ik {
+        #[arg(long)]
+        profile: PathBuf,
+        /// x y z of the tool in the arm base frame, mm.
+        #[arg(long, num_args = 3, value_names = ["X", "Y", "Z"], allow_negative_numbers = true, required = true)]
+        mm: Vec<f64>,
+        /// The pipe at this chainage (its diameter); default: the survey's start.
+        #[arg(long)]
+        chainage: Option<f64>,
+    },
+}
+
+#[derive(Subcommand)]
 enum ProfileAction {
     /// Validate profiles: errors name file, line, column and key.
     Check {
@@ -300,6 +331,11 @@ fn main() -> ExitCode {
     }
 }
 
+/// Three numbers from a `num_args = 3` option (clap has already counted them).
+fn three(v: &[f64]) -> Result<[f64; 3]> {
+    <[f64; 3]>::try_from(v).map_err(|_| anyhow::anyhow!("expected 3 numbers, found {}", v.len()))
+}
+
 fn run(cli: Cli) -> Result<ExitCode> {
     use pipescout::commands as cmd;
     match cli.command {
@@ -313,6 +349,24 @@ fn run(cli: Cli) -> Result<ExitCode> {
             } else {
                 ExitCode::FAILURE
             })
+        }
+        Command::Arm { action } => {
+            let value = match action {
+                ArmAction::Fk { profile, deg } => {
+                    let profile = cmd::load_profile(Some(&profile))?;
+                    cmd::arm::fk(&profile, three(&deg)?)?
+                }
+                ArmAction::Ik {
+                    profile,
+                    mm,
+                    chainage,
+                } => {
+                    let profile = cmd::load_profile(Some(&profile))?;
+                    cmd::arm::ik(&profile, three(&mm)?, chainage)?
+                }
+            };
+            println!("{value}");
+            Ok(ExitCode::SUCCESS)
         }
         Command::Synth {
             profile,

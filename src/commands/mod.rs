@@ -1,6 +1,7 @@
 //! What each subcommand does, as plain functions of already-parsed arguments, so that
 //! `main.rs` stays a command-line parser and tests can call the work directly.
 
+pub mod arm;
 pub mod demo;
 pub mod inspect;
 pub mod profile_check;

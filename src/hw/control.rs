@@ -10,6 +10,7 @@ use std::time::{Duration, Instant};
 use futures::future::join_all;
 use tokio::sync::watch;
 
+use super::arm::geometry::angle_for_stroke_deg;
 use super::boot_clock_s;
 use super::devices::*;
 use super::gate::{DeviceCommand, GateInputs};
@@ -19,7 +20,6 @@ use super::robot::{
     can_news, lock, news, DeviceReading, Inner, LinkHealth, RobotState, StopTarget, SKIPPED,
 };
 use super::rs485::Priority;
-use crate::profile::hardware::angle_for_stroke_deg;
 use crate::surveylog::Record;
 
 /// An unchanged wheel set-point is re-sent every this many ticks: a keep-alive for drives

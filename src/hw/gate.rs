@@ -6,7 +6,8 @@
 
 use serde::Serialize;
 
-use crate::profile::hardware::{stroke_for_angle_mm, HardwareConfig};
+use super::arm::geometry::stroke_for_angle_mm;
+use crate::profile::hardware::HardwareConfig;
 
 /// What an operator (key, TUI, script) asks for.
 #[derive(Debug, Clone, PartialEq, Serialize)]

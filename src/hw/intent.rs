@@ -7,34 +7,7 @@ use super::gate::OperatorCommand;
 use super::robot::RobotState;
 use crate::profile::hardware::HardwareConfig;
 
-/// The tools the robot can carry at the arm.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub enum Tool {
-    /// Camera only: survey.
-    #[default]
-    Camera,
-    /// Milling cutter (roots, intruding connections, deposits).
-    Cutter,
-    /// Brush head (loose deposits).
-    Brush,
-}
-
-impl Tool {
-    pub fn word(self) -> &'static str {
-        match self {
-            Tool::Camera => "camera",
-            Tool::Cutter => "cutter",
-            Tool::Brush => "brush",
-        }
-    }
-    pub fn next(self) -> Tool {
-        match self {
-            Tool::Camera => Tool::Cutter,
-            Tool::Cutter => Tool::Brush,
-            Tool::Brush => Tool::Camera,
-        }
-    }
-}
+pub use crate::profile::arm::Tool;
 
 /// A step of the cleaning workflow at a targeted defect, in the order a crew works.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -23,6 +23,7 @@
 //! `Robot::install_panic_estop` covers panics; when the process is killed only the drivers'
 //! own comm-loss timeouts remain (see docs/hardware.md for which devices have one).
 
+pub mod arm;
 pub mod can;
 mod control;
 pub mod devices;

@@ -15,11 +15,12 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use tokio::io::{AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt};
 
+use super::arm::geometry::stroke_for_angle_mm;
 use super::can::{slcan_decode, slcan_encode, CanFrame};
 use super::devices::{
     RMD_ABS_POSITION, RMD_COMM_TIMEOUT, RMD_MOTOR_OFF, RMD_STATUS1, RMD_STATUS2, RMD_STOP,
 };
-use crate::profile::hardware::{stroke_for_angle_mm, ArmJointConfig, HardwareConfig};
+use crate::profile::hardware::{ArmJointConfig, HardwareConfig};
 
 /// ZLAC8015D "communication offline time" register (ms, 0 = off): on expiry both channels
 /// decelerate to 0 and the drive stays disabled until an enable control word arrives.
@@ -172,9 +173,9 @@ impl SimWorld {
                 SimSlave::new(&h.name, Kind::Hub, regs),
             );
         }
-        // The press starts retracted; each arm joint parked at 0° (or the nearest angle its
-        // limits allow), as a crew leaves the arm: a retracted arm actuator would put the
-        // joint outside its limits, where the gate refuses every jog.
+        // The press starts retracted; each arm joint at its park angle, as a crew leaves the
+        // arm: a retracted arm actuator would put the joint outside its limits, where the
+        // gate refuses every jog.
         let mut actuators = vec![(&hw.press, hw.press.min_stroke_mm.max(0.0))];
         actuators.extend(
             hw.arm_pitch
@@ -730,10 +731,10 @@ impl SimWorld {
     }
 }
 
-/// The stroke at which an arm joint stands at 0°, or at the limit nearest to it, within the
-/// actuator's travel.
+/// The stroke at which an arm joint stands at its park angle (`park_deg`, kept within the
+/// limits), within the actuator's travel.
 fn parked_stroke_mm(j: &ArmJointConfig) -> f64 {
-    let angle = 0.0_f64.clamp(j.min_angle_deg, j.max_angle_deg);
+    let angle = j.park_deg.clamp(j.min_angle_deg, j.max_angle_deg);
     stroke_for_angle_mm(j, angle).clamp(j.actuator.min_stroke_mm, j.actuator.max_stroke_mm)
 }
 

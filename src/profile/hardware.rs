@@ -1,21 +1,21 @@
 //! The profile's `[hardware]` section: which devices the robot has, on which bus, with which
 //! register map, CAN id, scaling and limit. Every register address and scaling is data with a
-//! built-in preset (ZLAC8015D hub drivers, MyActuator RMD-X roll motor, placeholder maps for the
-//! actuator, gimbal and cutter controllers), so another driver model is a profile change.
+//! built-in preset (ZLAC8015D hub drivers, MyActuator RMD-X roll motor, INVENTED maps for the
+//! actuator, gimbal and cutter controllers: no source for them has been found yet), so another driver model is a profile change.
 //! This module only parses, defaults (to the simulated SCR robot) and validates; the drivers in
 //! `crate::hw` read it. It never opens a port.
 
 use super::schema::Invalid;
 use serde::{Deserialize, Serialize};
 
-fn invalid(key: impl Into<String>, message: impl Into<String>) -> Invalid {
+pub(super) fn invalid(key: impl Into<String>, message: impl Into<String>) -> Invalid {
     Invalid {
         key: key.into(),
         message: message.into(),
     }
 }
 
-fn range(key: &str, v: f64, lo: f64, hi: f64, e: &mut Vec<Invalid>) {
+pub(super) fn range(key: &str, v: f64, lo: f64, hi: f64, e: &mut Vec<Invalid>) {
     if !v.is_finite() || v < lo || v > hi {
         e.push(invalid(
             key,
@@ -87,8 +87,10 @@ impl Default for HardwareConfig {
                     n_mm: 260.0,
                     phi_deg: 58.0,
                     retracted_length_mm: 280.0,
-                    min_angle_deg: -10.0,
-                    max_angle_deg: 60.0,
+                    // SCR section 3.3: J3 0..90°.
+                    min_angle_deg: 0.0,
+                    max_angle_deg: 90.0,
+                    park_deg: 85.0,
                 },
             ],
             roll: RollConfig::default(),
@@ -343,8 +345,8 @@ impl Default for HubConfig {
 }
 
 /// Register map of an RS485 linear-actuator controller. There is no common standard; the
-/// default is a placeholder map (32-bit big-endian positions in 0.01 mm) that the simulator
-/// speaks. Set the real controller's map here.
+/// default is an INVENTED map (32-bit big-endian positions in 0.01 mm; no source found yet)
+/// that the simulator speaks. Set the real controller's map here.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ActuatorRegisters {
@@ -421,9 +423,12 @@ impl Default for ActuatorConfig {
     }
 }
 
-/// A pitch joint driven by (a synchronous pair of) linear actuators. Actuator length
+/// A pitch joint driven by (a synchronous pair of) linear actuators: `arm_pitch[0]` is J2
+/// (arm elevation), `arm_pitch[1]` J3 (tool axis). Actuator length
 /// `l = retracted_length_mm + stroke_mm` and joint angle θ obey the law of cosines in the
-/// triangle (m, n, l): `l² = m² + n² − 2·m·n·cos(φ + θ)`.
+/// triangle (m, n, l): `l² = m² + n² − 2·m·n·cos(φ + θ)` (`crate::hw::arm::geometry`).
+/// The m, n, φ and retracted lengths are not in the SCR paper: the defaults are a plausible
+/// mechanism whose 0..400 mm stroke covers the paper's joint ranges, until measured.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ArmJointConfig {
@@ -435,6 +440,9 @@ pub struct ArmJointConfig {
     pub retracted_length_mm: f64,
     pub min_angle_deg: f64,
     pub max_angle_deg: f64,
+    /// Where the joint is stowed while the robot drives (and where the simulator starts
+    /// it): inside the limits, off their ends, with the arm folded clear of the wall.
+    pub park_deg: f64,
 }
 
 impl Default for ArmJointConfig {
@@ -450,8 +458,10 @@ impl Default for ArmJointConfig {
             n_mm: 300.0,
             phi_deg: 62.7,
             retracted_length_mm: 350.0,
-            min_angle_deg: -15.0,
-            max_angle_deg: 70.0,
+            // SCR section 3.3: J2 0..40°.
+            min_angle_deg: 0.0,
+            max_angle_deg: 40.0,
+            park_deg: 35.0,
         }
     }
 }
@@ -509,7 +519,7 @@ impl Default for RollConfig {
     }
 }
 
-/// The cutting motor's driver behind an RS485 I/O module (placeholder register map).
+/// The cutting motor's driver behind an RS485 I/O module (INVENTED register map: no source found yet).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct CutterConfig {
@@ -559,7 +569,7 @@ impl Default for CutterConfig {
     }
 }
 
-/// The camera gimbal's DC servo (placeholder register map, 0.1° units).
+/// The camera gimbal's DC servo (INVENTED register map, 0.1° units: no source found yet).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct GimbalConfig {
@@ -588,20 +598,6 @@ impl Default for GimbalConfig {
             angle_unit_deg: 0.1,
         }
     }
-}
-
-/// Actuator length for a joint angle (law of cosines), in mm of stroke.
-pub fn stroke_for_angle_mm(j: &ArmJointConfig, angle_deg: f64) -> f64 {
-    let a = (j.phi_deg + angle_deg).to_radians();
-    let l2 = j.m_mm * j.m_mm + j.n_mm * j.n_mm - 2.0 * j.m_mm * j.n_mm * a.cos();
-    l2.max(0.0).sqrt() - j.retracted_length_mm
-}
-
-/// Joint angle for a stroke (inverse of [`stroke_for_angle_mm`] on the branch 0 < φ+θ < 180°).
-pub fn angle_for_stroke_deg(j: &ArmJointConfig, stroke_mm: f64) -> f64 {
-    let l = j.retracted_length_mm + stroke_mm;
-    let c = (j.m_mm * j.m_mm + j.n_mm * j.n_mm - l * l) / (2.0 * j.m_mm * j.n_mm);
-    c.clamp(-1.0, 1.0).acos().to_degrees() - j.phi_deg
 }
 
 /// A motion device's drive-side watchdog: the device stops by itself when pipescout's
@@ -1035,6 +1031,13 @@ impl HardwareConfig {
                 j.max_angle_deg,
                 &mut e,
             );
+            range(
+                &format!("{k}.park_deg"),
+                j.park_deg,
+                j.min_angle_deg,
+                j.max_angle_deg,
+                &mut e,
+            );
             let lo = j.phi_deg + j.min_angle_deg;
             let hi = j.phi_deg + j.max_angle_deg;
             if lo <= 0.0 || hi >= 180.0 {
@@ -1050,7 +1053,7 @@ impl HardwareConfig {
                     ("min_angle_deg", j.min_angle_deg),
                     ("max_angle_deg", j.max_angle_deg),
                 ] {
-                    let s = stroke_for_angle_mm(j, angle);
+                    let s = crate::hw::arm::geometry::stroke_for_angle_mm(j, angle);
                     if s < j.actuator.min_stroke_mm - 1e-6 || s > j.actuator.max_stroke_mm + 1e-6 {
                         e.push(invalid(
                             format!("{k}.{name}"),
@@ -1147,31 +1150,7 @@ mod tests {
     use super::*;
 
     #[test]
-    fn stroke_and_angle_are_inverse_over_the_joint_range() {
-        let j = ArmJointConfig::default();
-        let mut a = j.min_angle_deg;
-        while a <= j.max_angle_deg {
-            let s = stroke_for_angle_mm(&j, a);
-            assert!((angle_for_stroke_deg(&j, s) - a).abs() < 1e-6, "angle {a}");
-            a += 0.5;
-        }
-    }
-
-    #[test]
     fn default_hardware_is_valid() {
         assert!(HardwareConfig::default().validate().is_empty());
-    }
-
-    #[test]
-    fn law_of_cosines_matches_a_right_angle() {
-        // φ+θ = 90°: l = sqrt(m²+n²).
-        let j = ArmJointConfig {
-            phi_deg: 90.0,
-            retracted_length_mm: 0.0,
-            m_mm: 3.0,
-            n_mm: 4.0,
-            ..ArmJointConfig::default()
-        };
-        assert!((stroke_for_angle_mm(&j, 0.0) - 5.0).abs() < 1e-9);
     }
 }

@@ -3,6 +3,7 @@
 //! problem into an error that names the file, line, column and key. It never opens a camera
 //! or a bus; everything downstream takes a validated [`Profile`].
 
+pub mod arm;
 mod error;
 pub mod hardware;
 pub mod keys;

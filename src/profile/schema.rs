@@ -1,6 +1,7 @@
 //! The profile's data types, their defaults and their semantic checks. Serde does the shape
 //! (types, unknown keys); [`Profile::validate`] does the meaning (ranges, order, references).
 
+use super::arm::{ArmConfig, CleaningConfig};
 use super::hardware::HardwareConfig;
 use super::keys::KeyConfig;
 use serde::{Deserialize, Serialize};
@@ -36,6 +37,12 @@ pub struct Profile {
     pub synth: Option<SynthParams>,
     #[serde(default)]
     pub hardware: HardwareConfig,
+    /// The arm's links and base position in the pipe, and the tool's wall margin.
+    #[serde(default)]
+    pub arm: ArmConfig,
+    /// The cleaning workflow: tool ↔ defect classes, pressing, approach speeds.
+    #[serde(default)]
+    pub cleaning: CleaningConfig,
     /// Console key bindings (docs/tui.md): only the keys named change. Plain key names,
     /// parsed and checked for clashes here with the rest ([`super::keys`]).
     #[serde(default, skip_serializing_if = "KeyConfig::is_default")]
@@ -1101,6 +1108,8 @@ impl Profile {
             }
         }
         e.extend(self.hardware.validate());
+        e.extend(self.arm.validate());
+        e.extend(self.cleaning.validate());
         if let Err(k) = self.keys.bindings() {
             e.push(invalid(self.keys.error_key(&k), k.to_string()));
         }
