@@ -25,6 +25,7 @@
 
 pub mod arm;
 pub mod can;
+pub mod cleaning;
 mod control;
 pub mod devices;
 pub mod exit;

@@ -219,6 +219,20 @@ pub enum Record {
         t_s: f64,
         action: String,
     },
+    /// The outcome of the cleaning workflow at a defect (`crate::hw::cleaning`): the defect by
+    /// its frame, class, code and chainage; `outcome` is `cleaned` or `abandoned`.
+    Cleaning {
+        t_s: f64,
+        defect_frame: u64,
+        class: String,
+        code: String,
+        chainage_m: f64,
+        outcome: String,
+        tool: String,
+        duration_s: f64,
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        reason: Option<String>,
+    },
     Summary {
         frames: u64,
         joints: u64,

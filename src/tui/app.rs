@@ -657,6 +657,19 @@ impl App {
                 self.push_event(t_s, EventKind::Fault, format!("FAULT {device}: {fault}"))
             }
             Record::Operator { t_s, action } => self.push_event(t_s, EventKind::Operator, action),
+            Record::Cleaning {
+                t_s,
+                class,
+                chainage_m,
+                outcome,
+                tool,
+                duration_s,
+                ..
+            } => self.push_event(
+                t_s,
+                EventKind::Operator,
+                format!("{class} at {chainage_m:.2} m {outcome} ({tool}, {duration_s:.0} s)"),
+            ),
             Record::Summary {
                 joints,
                 defects,

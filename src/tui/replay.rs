@@ -28,7 +28,8 @@ pub fn record_time(r: &Record) -> Option<f64> {
         | Record::Refused { t_s, .. }
         | Record::Fault { t_s, .. }
         | Record::Actuators { t_s, .. }
-        | Record::Operator { t_s, .. } => Some(*t_s),
+        | Record::Operator { t_s, .. }
+        | Record::Cleaning { t_s, .. } => Some(*t_s),
         _ => None,
     }
 }
