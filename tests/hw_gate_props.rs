@@ -53,6 +53,7 @@ fn any_inputs() -> impl Strategy<Value = GateInputs> {
             } else {
                 vec!["hub-front".into()]
             },
+            joint_angles_deg: Vec::new(),
         })
 }
 
@@ -230,6 +231,7 @@ fn the_checker_sees_every_kind_of_set_point() {
         press_stroke_mm: Some(300.0),
         all_devices_ok: true,
         unhealthy_devices: Vec::new(),
+        joint_angles_deg: Vec::new(),
     };
     let steps = vec![
         Step::Observe(ok),

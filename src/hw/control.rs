@@ -649,6 +649,7 @@ impl ControlLoop {
             press_stroke_mm: state.press.state.as_ref().map(|s| s.stroke_mm),
             all_devices_ok: all_ok,
             unhealthy_devices: unhealthy,
+            joint_angles_deg: state.joint_angles_deg.clone(),
         });
         if self.ticks.is_multiple_of(10) {
             inner.log(Record::Actuators {

@@ -98,6 +98,9 @@ pub struct GateInputs {
     pub all_devices_ok: bool,
     /// The devices lost or reporting a fatal fault, by name (what a refusal names).
     pub unhealthy_devices: Vec<String>,
+    /// Each pitch joint's angle as its actuator reports it (a joint found outside its
+    /// limits may be moved back towards them).
+    pub joint_angles_deg: Vec<Option<f64>>,
 }
 
 /// The stops the robot sent and has not had answered, as it last told the gate (see
@@ -315,13 +318,23 @@ impl SafetyGate {
                 let Some(j) = self.hw.arm_pitch.get(*joint) else {
                     return Err(format!("no {}", self.hw.arm_joint_name(*joint)));
                 };
-                within(
+                if let Err(why) = within(
                     &format!("{} angle", j.actuator.name),
                     *angle_deg,
                     j.min_angle_deg,
                     j.max_angle_deg,
                     "°",
-                )?;
+                ) {
+                    // A joint found outside its limits (moved by hand, a fault) may go back
+                    // towards them, never further out; the stroke check below still holds.
+                    let out = |a: f64| (j.min_angle_deg - a).max(a - j.max_angle_deg);
+                    let now = self.inputs.joint_angles_deg.get(*joint).copied().flatten();
+                    let back = angle_deg.is_finite()
+                        && now.is_some_and(|n| out(n) > 0.0 && out(*angle_deg) < out(n));
+                    if !back {
+                        return Err(why);
+                    }
+                }
                 let stroke = stroke_for_angle_mm(j, *angle_deg);
                 within(
                     &format!("{} stroke", j.actuator.name),
@@ -577,8 +590,32 @@ mod tests {
             press_stroke_mm: Some(0.0),
             all_devices_ok: true,
             unhealthy_devices: Vec::new(),
+            joint_angles_deg: Vec::new(),
         });
         g
+    }
+
+    #[test]
+    fn a_joint_outside_its_limits_may_move_back_towards_them_only() {
+        let mut g = gate();
+        let joint = |angle_deg: f64| OperatorCommand::Joint {
+            joint: 0,
+            angle_deg,
+        };
+        // No reading: the limits hold.
+        assert!(!g.check(&joint(-1.0)).is_accepted());
+        g.observe(GateInputs {
+            press_stroke_mm: Some(0.0),
+            all_devices_ok: true,
+            joint_angles_deg: vec![Some(-3.0), Some(45.0)],
+            ..GateInputs::default()
+        });
+        assert_eq!(g.check(&joint(-1.0)), Verdict::Accepted);
+        assert_eq!(g.check(&joint(5.0)), Verdict::Accepted);
+        assert!(!g.check(&joint(-3.0)).is_accepted(), "no nearer");
+        assert!(!g.check(&joint(-4.0)).is_accepted(), "further out");
+        assert!(!g.check(&joint(50.0)).is_accepted(), "out the other side");
+        assert!(!g.check(&joint(f64::NAN)).is_accepted());
     }
 
     #[test]
@@ -591,7 +628,7 @@ mod tests {
         let Verdict::Refused(why) = v else {
             panic!("accepted")
         };
-        assert!(why.contains("-19.17°") && why.contains("-15..70°"), "{why}");
+        assert!(why.contains("-19.17°") && why.contains("0..40°"), "{why}");
         assert_eq!(short(3.0), "3");
         assert_eq!(short(-0.001), "0");
     }
@@ -619,6 +656,7 @@ mod tests {
             press_stroke_mm: Some(0.0),
             all_devices_ok: true,
             unhealthy_devices: Vec::new(),
+            joint_angles_deg: Vec::new(),
         });
         assert!(!g.check(&OperatorCommand::ArmCutter).is_accepted());
         g.observe(GateInputs {
@@ -626,6 +664,7 @@ mod tests {
             press_stroke_mm: Some(0.0),
             all_devices_ok: true,
             unhealthy_devices: Vec::new(),
+            joint_angles_deg: Vec::new(),
         });
         assert!(g.check(&OperatorCommand::ArmCutter).is_accepted());
     }
@@ -745,6 +784,7 @@ mod tests {
             press_stroke_mm: Some(200.0),
             all_devices_ok: true,
             unhealthy_devices: Vec::new(),
+            joint_angles_deg: Vec::new(),
         });
         assert!(g.check(&cut).is_accepted());
         let drive = OperatorCommand::Drive {
@@ -773,6 +813,7 @@ mod tests {
             } else {
                 vec!["hub-rear".into()]
             },
+            joint_angles_deg: Vec::new(),
         };
         g.observe(devices_ok(false));
         // The refusal names the device, as the drives screen does.
