@@ -558,3 +558,76 @@ fn best_standoff(
     };
     Ok((z, qa, qt))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn roots_at(chainage_m: f64) -> CleaningTarget {
+        CleaningTarget {
+            frame: 1,
+            class: "roots".into(),
+            code: "BBA".into(),
+            chainage_m,
+            clock: 3.0,
+        }
+    }
+
+    fn pipe(diameter_mm: f64) -> Profile {
+        let mut p = Profile::demo();
+        p.pipe.diameter_mm = diameter_mm;
+        for s in &mut p.segments {
+            s.diameter_mm = None;
+        }
+        p.arm.base_above_invert_mm = diameter_mm / 2.0;
+        p
+    }
+
+    #[test]
+    fn a_pipe_too_small_for_the_arm_is_refused_at_planning_with_the_reason() {
+        let e = Cleaning::plan(&pipe(450.0), roots_at(5.0), Tool::Cutter).unwrap_err();
+        assert!(
+            e.contains("cannot reach the defect at 3.0 o'clock in this pipe (450 mm)"),
+            "{e}"
+        );
+        // The 450 mm pipe's 200 mm allowed radius is inside the elbow's 274 mm minimum.
+        let arm = Arm::at(&pipe(450.0), 5.0).unwrap();
+        assert!(arm.section.check_pose(&arm.model, &arm.park_deg).is_err());
+    }
+
+    #[test]
+    fn a_class_outside_the_table_and_the_camera_clean_nothing() {
+        let mut t = roots_at(5.0);
+        t.class = "crack".into();
+        let e = Cleaning::plan(&pipe(780.0), t, Tool::Cutter).unwrap_err();
+        assert!(e.contains("crack is not in the cleaning table"), "{e}");
+        let e = Cleaning::plan(&pipe(780.0), roots_at(5.0), Tool::Camera).unwrap_err();
+        assert_eq!(e, "roots needs the cutter; the camera is fitted");
+    }
+
+    #[test]
+    fn the_drive_slows_on_approach_and_stops_inside_the_tolerance() {
+        let p = pipe(780.0);
+        let w = Cleaning::plan(&p, roots_at(5.0), Tool::Cutter).unwrap();
+        let s = RobotState::default();
+        let speed = |chainage_m: f64| -> f64 {
+            let o = Observation {
+                t_s: 0.0,
+                chainage_m,
+                robot: &s,
+            };
+            match w.drive(&o).as_slice() {
+                [OperatorCommand::Drive { left_rpm, .. }] => *left_rpm,
+                [OperatorCommand::Stop] => 0.0,
+                other => panic!("{other:?}"),
+            }
+        };
+        let work = w.plan.work_chainage_m;
+        let far = speed(work - 3.0);
+        let near = speed(work - 0.5);
+        assert!((far - wheel_rpm(p.cleaning.travel_speed_m_s, &p.hardware)).abs() < 1e-9);
+        assert!(near > 0.0 && near < far / 2.0, "{near} vs {far}");
+        assert_eq!(speed(work - 0.01), 0.0);
+        assert!(speed(work + 0.5) < 0.0, "back after an overshoot");
+    }
+}
