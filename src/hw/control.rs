@@ -10,6 +10,7 @@ use std::time::{Duration, Instant};
 use futures::future::join_all;
 use tokio::sync::watch;
 
+use super::arm::geometry::angle_for_stroke_deg;
 use super::boot_clock_s;
 use super::devices::*;
 use super::gate::{DeviceCommand, GateInputs};
@@ -19,7 +20,6 @@ use super::robot::{
     can_news, lock, news, DeviceReading, Inner, LinkHealth, RobotState, StopTarget, SKIPPED,
 };
 use super::rs485::Priority;
-use crate::profile::hardware::angle_for_stroke_deg;
 use crate::surveylog::Record;
 
 /// An unchanged wheel set-point is re-sent every this many ticks: a keep-alive for drives
@@ -649,6 +649,7 @@ impl ControlLoop {
             press_stroke_mm: state.press.state.as_ref().map(|s| s.stroke_mm),
             all_devices_ok: all_ok,
             unhealthy_devices: unhealthy,
+            joint_angles_deg: state.joint_angles_deg.clone(),
         });
         if self.ticks.is_multiple_of(10) {
             inner.log(Record::Actuators {
