@@ -4,6 +4,7 @@
 //! chainage, odometry, logs or screens.
 
 pub mod features;
+pub mod geometry;
 pub mod hough;
 pub mod keypoints;
 pub mod manhole;

@@ -1,0 +1,866 @@
+//! A defect's 3-D position from two views of it, as the SCR paper (Xiong et al., section 3):
+//! Canny edges inside the defect's box, ORB keypoints on that edge image, Hamming matching
+//! (ratio test and cross check), a RANSAC fundamental matrix, E = KᵀFK, `recoverPose`,
+//! `triangulatePoints`; the unit translation is scaled by the distance the camera travelled
+//! between the views, which makes the points metric. The defect's place is the median of the
+//! triangulated inliers. Every way this can fail is a [`TwoViewFailure`]; there is no fallback
+//! position.
+
+use nalgebra::{Matrix3, Vector3};
+use opencv::calib3d;
+use opencv::core::{self, DMatch, KeyPoint, Mat, Point2f, Scalar, Vector};
+use opencv::features2d::{BFMatcher, ORB};
+use opencv::imgproc;
+use opencv::prelude::*;
+
+use super::{CameraModel, PixelBox};
+
+/// Tuning of the two-view measurement. The defaults suit the 320×240 working frames.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TwoViewParams {
+    /// Canny hysteresis thresholds on the grey frame.
+    pub canny_low: f64,
+    pub canny_high: f64,
+    /// Fewest edge pixels a box must hold to describe anything.
+    pub min_edge_px: usize,
+    /// ORB keypoints kept per view (inside the box).
+    pub orb_features: i32,
+    /// Lowe's ratio: a match is kept when its distance is below this fraction of the
+    /// second-best candidate's.
+    pub ratio: f32,
+    /// RANSAC distance of a point to its epipolar line, pixels.
+    pub ransac_px: f64,
+    pub min_matches: usize,
+    /// Fewest RANSAC inliers (and triangulated points in front of both cameras).
+    pub min_inliers: usize,
+    /// Rays of a point from the two views must differ by at least this median angle after the
+    /// rotation is taken out, degrees: below it depth is noise (the camera barely moved, or
+    /// moved straight at the defect).
+    pub min_parallax_deg: f64,
+    /// With no box in the second view, the first view's box grown by this fraction of its size
+    /// on every side is searched (the defect grows and drifts outwards as the camera nears it).
+    pub search_grow_frac: f64,
+    /// Largest rotation between the views the robot can have made, degrees. A robot driving
+    /// a straight pipe turns a degree or two over the distances triangulated from; a larger
+    /// rotation out of E means the motion was not recovered (on a small wall patch rotation
+    /// and translation trade off) and the position would be wrong, so it is refused.
+    pub max_rotation_deg: f64,
+    /// Refine matched keypoints to the sub-pixel corner (`cornerSubPix`) before fitting.
+    pub subpixel: bool,
+    /// What RANSAC fits to the matches (see [`MotionModel`]).
+    pub model: MotionModel,
+    /// Which matches the fundamental matrix is fitted to (see [`PoseSupport`]).
+    pub pose_support: PoseSupport,
+}
+
+/// The model RANSAC fits to the matches before E is decomposed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum MotionModel {
+    /// The paper's: a fundamental matrix (8-point RANSAC, 7 degrees of freedom), then
+    /// E = KᵀFK.
+    Fundamental,
+    /// Nistér's five-point essential matrix with K known (5 degrees of freedom): the same E,
+    /// fitted with the intrinsics used as constraints, which is better conditioned on the
+    /// nearly flat patch of wall a defect's box covers.
+    Essential,
+}
+
+/// The matches the camera's motion is estimated from. The defect's own position always
+/// comes from the box's matches alone.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PoseSupport {
+    /// Only the box's (the paper's way). A defect's box covers a small, nearly flat patch
+    /// of wall: few points, narrow field, so rotation and translation trade off and F is
+    /// poorly conditioned (measured in docs/defects-geometry.md).
+    Box,
+    /// The whole frame's edge features as well: the pipe wall around the defect spans the
+    /// field of view and many depths, which pins the motion down.
+    Frame,
+}
+
+impl Default for TwoViewParams {
+    fn default() -> Self {
+        TwoViewParams {
+            canny_low: 40.0,
+            canny_high: 120.0,
+            min_edge_px: 30,
+            orb_features: 500,
+            ratio: 0.85,
+            ransac_px: 1.0,
+            min_matches: 15,
+            min_inliers: 10,
+            min_parallax_deg: 1.0,
+            search_grow_frac: 0.6,
+            max_rotation_deg: 2.0,
+            subpixel: true,
+            model: MotionModel::Fundamental,
+            pose_support: PoseSupport::Frame,
+        }
+    }
+}
+
+/// Why no position was measured.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum TwoViewFailure {
+    #[error("bad input: {0}")]
+    BadInput(String),
+    #[error("no distance travelled between the views ({travelled_m} m): the scale is unknown")]
+    NoBaseline { travelled_m: f64 },
+    #[error("too few edges in the box of view {view}: {found} edge pixels, need {needed}")]
+    TooFewEdges {
+        view: u8,
+        found: usize,
+        needed: usize,
+    },
+    #[error("too few matches between the views: {found}, need {needed}")]
+    TooFewMatches { found: usize, needed: usize },
+    #[error(
+        "too few inliers to a fundamental matrix: {found} of {matches} matches, need {needed}"
+    )]
+    TooFewInliers {
+        found: usize,
+        matches: usize,
+        needed: usize,
+    },
+    #[error("degenerate motion: {0}")]
+    DegenerateMotion(String),
+    #[error("the defect triangulates behind the camera: {in_front} of {total} points in front of both views, need {needed}")]
+    BehindCamera {
+        in_front: usize,
+        total: usize,
+        needed: usize,
+    },
+    #[error("OpenCV failed: {0}")]
+    OpenCv(String),
+}
+
+impl From<opencv::Error> for TwoViewFailure {
+    fn from(e: opencv::Error) -> Self {
+        TwoViewFailure::OpenCv(e.to_string())
+    }
+}
+
+/// One view of the defect: a grey 8-bit frame and, when the detector gave one, its box.
+#[derive(Clone, Copy)]
+pub struct View<'a> {
+    pub grey: &'a Mat,
+    pub bbox: Option<PixelBox>,
+}
+
+/// A measured defect position.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DefectPosition {
+    /// In the first view's camera frame (x right, y down, z forward), metres: the median of
+    /// the triangulated points.
+    pub position_m: Vector3<f64>,
+    /// Camera to defect in the first view, metres.
+    pub range_m: f64,
+    /// The same point in the second view's camera frame, and its range there.
+    pub position_second_m: Vector3<f64>,
+    pub range_second_m: f64,
+    /// Every triangulated inlier, first view's camera frame, metres.
+    pub points_m: Vec<Vector3<f64>>,
+    pub matches: usize,
+    pub inliers: usize,
+    /// The camera's motion from the first view to the second, in the first view's frame
+    /// (unit; metric length is the distance travelled), and its rotation, degrees.
+    pub motion_dir: Vector3<f64>,
+    pub rotation_deg: f64,
+    /// Median angle between a point's two rays once the rotation is removed, degrees.
+    pub parallax_deg: f64,
+}
+
+/// Measure the defect boxed in `first` from it and `second`, taken `travelled_m` apart.
+/// `second.bbox` may be None: the first box, grown, is searched there.
+pub fn measure(
+    first: View<'_>,
+    second: View<'_>,
+    cam: &CameraModel,
+    travelled_m: f64,
+    params: &TwoViewParams,
+) -> Result<DefectPosition, TwoViewFailure> {
+    check_baseline(travelled_m)?;
+    let box1 = first
+        .bbox
+        .ok_or_else(|| TwoViewFailure::BadInput("the first view has no box".into()))?;
+    check_frame(first.grey, "first")?;
+    check_frame(second.grey, "second")?;
+    let (w, h) = (second.grey.cols(), second.grey.rows());
+    let box2 = second
+        .bbox
+        .unwrap_or_else(|| box1.grown(params.search_grow_frac, w, h));
+    let f1 = box_features(first.grey, box1, 1, params)?;
+    let f2 = box_features(second.grey, box2, 2, params)?;
+    let (p1, p2) = mutual_matches(&f1, &f2, params.ratio)?;
+    let (p1, p2) = if params.subpixel {
+        (refined(first.grey, &p1)?, refined(second.grey, &p2)?)
+    } else {
+        (p1, p2)
+    };
+    if p1.len() < params.min_matches {
+        return Err(TwoViewFailure::TooFewMatches {
+            found: p1.len(),
+            needed: params.min_matches,
+        });
+    }
+    let (p1, p2) = (undistorted(&p1, cam)?, undistorted(&p2, cam)?);
+    let support = match params.pose_support {
+        PoseSupport::Box => None,
+        PoseSupport::Frame => {
+            let whole = |g: &Mat| PixelBox::new(0.0, 0.0, g.cols() as f64, g.rows() as f64);
+            let g1 = box_features(first.grey, whole(first.grey), 1, params)?;
+            let g2 = box_features(second.grey, whole(second.grey), 2, params)?;
+            let (q1, q2) = mutual_matches(&g1, &g2, params.ratio)?;
+            Some((undistorted(&q1, cam)?, undistorted(&q2, cam)?))
+        }
+    };
+    from_matches(&p1, &p2, support.as_ref(), cam, travelled_m, params)
+}
+
+/// The geometric half of [`measure`]: from the box's matched points (undistorted pixels,
+/// first view and second) and, when given, more matches to fit the motion to, to the
+/// defect's metric position.
+pub fn from_matches(
+    p1: &[Point2f],
+    p2: &[Point2f],
+    support: Option<&(Vec<Point2f>, Vec<Point2f>)>,
+    cam: &CameraModel,
+    travelled_m: f64,
+    params: &TwoViewParams,
+) -> Result<DefectPosition, TwoViewFailure> {
+    check_baseline(travelled_m)?;
+    let matches = p1.len();
+    let (mut s1, mut s2) = support.cloned().unwrap_or_default();
+    s1.extend_from_slice(p1);
+    s2.extend_from_slice(p2);
+    let support = fundamental_inliers(&s1, &s2, cam, params)?;
+    let inl = box_inliers(&support.f, p1, p2, params)?;
+    let k = cam.k_mat()?;
+    let mut pose = relative_pose(&support, cam, &k)?;
+    // The parallax that matters is the defect's own.
+    pose.parallax_deg = median_parallax_deg(&inl, cam, &pose.r);
+    let rotation_deg = rotation_angle_deg(&pose.r);
+    if rotation_deg > params.max_rotation_deg {
+        return Err(TwoViewFailure::DegenerateMotion(format!(
+            "the recovered rotation {rotation_deg:.1}° exceeds {:.1}°: the motion is not \
+             determined by these matches",
+            params.max_rotation_deg
+        )));
+    }
+    if pose.parallax_deg < params.min_parallax_deg {
+        return Err(TwoViewFailure::DegenerateMotion(format!(
+            "median parallax {:.2}° is below {:.2}°: too little motion across the rays",
+            pose.parallax_deg, params.min_parallax_deg
+        )));
+    }
+    let points = triangulate(&inl, &k, &pose, travelled_m)?;
+    if points.len() < params.min_inliers {
+        return Err(TwoViewFailure::BehindCamera {
+            in_front: points.len(),
+            total: inl.p1.len(),
+            needed: params.min_inliers,
+        });
+    }
+    let position_m = median_point(&points);
+    let position_second_m = pose.r * position_m + pose.t * travelled_m;
+    Ok(DefectPosition {
+        range_m: position_m.norm(),
+        position_m,
+        range_second_m: position_second_m.norm(),
+        position_second_m,
+        matches,
+        inliers: points.len(),
+        points_m: points,
+        // x2 = R x1 + t: the second camera's centre in the first frame is -Rᵀt.
+        motion_dir: -(pose.r.transpose() * pose.t),
+        rotation_deg,
+        parallax_deg: pose.parallax_deg,
+    })
+}
+
+fn check_baseline(travelled_m: f64) -> Result<(), TwoViewFailure> {
+    if travelled_m.is_finite() && travelled_m > 0.0 {
+        Ok(())
+    } else {
+        Err(TwoViewFailure::NoBaseline { travelled_m })
+    }
+}
+
+fn check_frame(grey: &Mat, which: &str) -> Result<(), TwoViewFailure> {
+    if grey.empty() || grey.typ() != core::CV_8UC1 {
+        return Err(TwoViewFailure::BadInput(format!(
+            "the {which} frame must be a grey 8-bit image (found type {}, {}×{})",
+            grey.typ(),
+            grey.cols(),
+            grey.rows()
+        )));
+    }
+    Ok(())
+}
+
+/// ORB keypoints and descriptors of the edge image inside a box (frame coordinates).
+struct BoxFeatures {
+    keypoints: Vector<KeyPoint>,
+    descriptors: Mat,
+}
+
+fn box_features(
+    grey: &Mat,
+    bbox: PixelBox,
+    view: u8,
+    params: &TwoViewParams,
+) -> Result<BoxFeatures, TwoViewFailure> {
+    let (w, h) = (grey.cols(), grey.rows());
+    let rect = bbox.rect(w, h);
+    if rect.width < 8 || rect.height < 8 {
+        return Err(TwoViewFailure::BadInput(format!(
+            "the box of view {view} ({:.0},{:.0} {:.0}×{:.0} px) is not inside the {w}×{h} frame",
+            bbox.x_px, bbox.y_px, bbox.w_px, bbox.h_px
+        )));
+    }
+    // Edges of the whole frame, so the box's border cuts no edge short, then only those
+    // inside the box: the descriptors describe the defect, not the wall around it.
+    let mut edges_all = Mat::default();
+    imgproc::canny(
+        grey,
+        &mut edges_all,
+        params.canny_low,
+        params.canny_high,
+        3,
+        true,
+    )?;
+    let mut mask = Mat::zeros(h, w, core::CV_8UC1)?.to_mat()?;
+    imgproc::rectangle(&mut mask, rect, Scalar::all(255.0), -1, imgproc::LINE_8, 0)?;
+    let mut edges = Mat::zeros(h, w, core::CV_8UC1)?.to_mat()?;
+    edges_all.copy_to_masked(&mut edges, &mask)?;
+    let found = core::count_non_zero(&edges)? as usize;
+    if found < params.min_edge_px {
+        return Err(TwoViewFailure::TooFewEdges {
+            view,
+            found,
+            needed: params.min_edge_px,
+        });
+    }
+    let mut orb = ORB::create(
+        params.orb_features,
+        1.2,
+        6,
+        15,
+        0,
+        2,
+        opencv::features2d::ORB_ScoreType::HARRIS_SCORE,
+        15,
+        5,
+    )?;
+    let mut keypoints = Vector::new();
+    let mut descriptors = Mat::default();
+    // Keypoints where the edge image has corners (the paper's ORB on edges); described on
+    // the lightly smoothed grey frame, whose patches tell one stretch of edge from another
+    // far better than the binary edge image does.
+    orb.detect(&edges, &mut keypoints, &mask)?;
+    let mut smooth = Mat::default();
+    imgproc::gaussian_blur_def(grey, &mut smooth, core::Size::new(3, 3), 0.8)?;
+    orb.compute(&smooth, &mut keypoints, &mut descriptors)?;
+    Ok(BoxFeatures {
+        keypoints,
+        descriptors,
+    })
+}
+
+/// Matches that pass the ratio test both ways and are each other's best (cross check), as
+/// point pairs (first view, second view).
+fn mutual_matches(
+    a: &BoxFeatures,
+    b: &BoxFeatures,
+    ratio: f32,
+) -> Result<(Vec<Point2f>, Vec<Point2f>), TwoViewFailure> {
+    if a.keypoints.len() < 2 || b.keypoints.len() < 2 {
+        return Ok((Vec::new(), Vec::new()));
+    }
+    let matcher = BFMatcher::create(core::NORM_HAMMING, false)?;
+    let forward = ratio_matches(&matcher, &a.descriptors, &b.descriptors, ratio)?;
+    let backward = ratio_matches(&matcher, &b.descriptors, &a.descriptors, ratio)?;
+    let mut best_back = vec![None; b.keypoints.len()];
+    for m in &backward {
+        best_back[m.query_idx as usize] = Some(m.train_idx);
+    }
+    let (mut p1, mut p2) = (Vec::new(), Vec::new());
+    for m in &forward {
+        if best_back[m.train_idx as usize] == Some(m.query_idx) {
+            p1.push(a.keypoints.get(m.query_idx as usize)?.pt());
+            p2.push(b.keypoints.get(m.train_idx as usize)?.pt());
+        }
+    }
+    Ok((p1, p2))
+}
+
+fn ratio_matches(
+    matcher: &core::Ptr<BFMatcher>,
+    query: &Mat,
+    train: &Mat,
+    ratio: f32,
+) -> Result<Vec<DMatch>, TwoViewFailure> {
+    let mut knn: Vector<Vector<DMatch>> = Vector::new();
+    matcher.knn_train_match(query, train, &mut knn, 2, &core::no_array(), false)?;
+    Ok(knn
+        .iter()
+        .filter_map(|pair| match (pair.get(0), pair.get(1)) {
+            (Ok(m0), Ok(m1)) if m0.distance < ratio * m1.distance => Some(m0),
+            (Ok(m0), Err(_)) => Some(m0),
+            _ => None,
+        })
+        .collect())
+}
+
+/// Keypoints moved to the sub-pixel corner of the grey image near them: ORB places a
+/// keypoint on its pyramid level's grid (up to 1.2⁵ px coarse), and at the box's few pixels
+/// of parallax a pixel is a large share of the depth.
+fn refined(grey: &Mat, points: &[Point2f]) -> Result<Vec<Point2f>, TwoViewFailure> {
+    if points.is_empty() {
+        return Ok(Vec::new());
+    }
+    let mut v: Vector<Point2f> = points.iter().copied().collect();
+    let criteria = core::TermCriteria::new(
+        core::TermCriteria_Type::COUNT as i32 | core::TermCriteria_Type::EPS as i32,
+        20,
+        0.01,
+    )?;
+    imgproc::corner_sub_pix(
+        grey,
+        &mut v,
+        core::Size::new(3, 3),
+        core::Size::new(-1, -1),
+        criteria,
+    )?;
+    // A point that wandered off (no corner near it) keeps its ORB place.
+    Ok(v.iter()
+        .zip(points)
+        .map(|(r, p)| {
+            if (r.x - p.x).hypot(r.y - p.y) <= 2.0 {
+                r
+            } else {
+                *p
+            }
+        })
+        .collect())
+}
+
+/// Pixel points with the lens distortion removed (still in pixels, through the same K).
+fn undistorted(points: &[Point2f], cam: &CameraModel) -> Result<Vec<Point2f>, TwoViewFailure> {
+    if !cam.distorted() {
+        return Ok(points.to_vec());
+    }
+    let k = cam.k_mat()?;
+    let d = Mat::from_slice(&cam.dist)?;
+    let src: Vector<Point2f> = points.iter().copied().collect();
+    let mut dst: Vector<Point2f> = Vector::new();
+    calib3d::undistort_points(&src, &mut dst, &k, &d, &core::no_array(), &k)?;
+    Ok(dst.to_vec())
+}
+
+/// Matched points kept by the fundamental matrix's RANSAC, and that matrix.
+struct Inliers {
+    f: Matrix3<f64>,
+    p1: Vec<Point2f>,
+    p2: Vec<Point2f>,
+}
+
+fn fundamental_inliers(
+    p1: &[Point2f],
+    p2: &[Point2f],
+    cam: &CameraModel,
+    params: &TwoViewParams,
+) -> Result<Inliers, TwoViewFailure> {
+    let (v1, v2): (Vector<Point2f>, Vector<Point2f>) =
+        (p1.iter().copied().collect(), p2.iter().copied().collect());
+    let mut mask = Mat::default();
+    let f = match params.model {
+        MotionModel::Fundamental => calib3d::find_fundamental_mat(
+            &v1,
+            &v2,
+            calib3d::FM_RANSAC,
+            params.ransac_px,
+            0.999,
+            2000,
+            &mut mask,
+        )?,
+        MotionModel::Essential => {
+            let k = cam.k_mat()?;
+            let e = calib3d::find_essential_mat(
+                &v1,
+                &v2,
+                &k,
+                calib3d::RANSAC,
+                0.999,
+                params.ransac_px,
+                2000,
+                &mut mask,
+            )?;
+            if e.rows() != 3 || e.cols() != 3 {
+                e
+            } else {
+                // F = K⁻ᵀ E K⁻¹, so that E = KᵀFK below gives this E back.
+                let ki = cam.k_inverse();
+                let f = ki.transpose() * mat3(&e)? * ki;
+                Mat::from_slice_2d(&[
+                    [f[(0, 0)], f[(0, 1)], f[(0, 2)]],
+                    [f[(1, 0)], f[(1, 1)], f[(1, 2)]],
+                    [f[(2, 0)], f[(2, 1)], f[(2, 2)]],
+                ])?
+            }
+        }
+    };
+    if f.rows() != 3 || f.cols() != 3 {
+        return Err(TwoViewFailure::DegenerateMotion(format!(
+            "no unique fundamental matrix from {} matches",
+            p1.len()
+        )));
+    }
+    let keep: Vec<bool> = (0..p1.len())
+        .map(|i| mask.at::<u8>(i as i32).map(|v| *v != 0))
+        .collect::<Result<_, _>>()?;
+    let found = keep.iter().filter(|k| **k).count();
+    if found < params.min_inliers {
+        return Err(TwoViewFailure::TooFewInliers {
+            found,
+            matches: p1.len(),
+            needed: params.min_inliers,
+        });
+    }
+    let pick = |p: &[Point2f]| -> Vec<Point2f> {
+        p.iter()
+            .zip(&keep)
+            .filter(|(_, k)| **k)
+            .map(|(p, _)| *p)
+            .collect()
+    };
+    let (q1, q2) = (pick(p1), pick(p2));
+    // RANSAC's F is the best minimal sample's; the normalised 8-point fit to all of its
+    // inliers is what their number buys (an order of magnitude in the pose, measured).
+    let f = match params.model {
+        MotionModel::Fundamental => {
+            let (v1, v2): (Vector<Point2f>, Vector<Point2f>) =
+                (q1.iter().copied().collect(), q2.iter().copied().collect());
+            let refit = calib3d::find_fundamental_mat(
+                &v1,
+                &v2,
+                calib3d::FM_8POINT,
+                params.ransac_px,
+                0.999,
+                1,
+                &mut core::no_array(),
+            )?;
+            if refit.rows() == 3 && refit.cols() == 3 {
+                refit
+            } else {
+                f
+            }
+        }
+        MotionModel::Essential => f,
+    };
+    Ok(Inliers {
+        f: mat3(&f)?,
+        p1: q1,
+        p2: q2,
+    })
+}
+
+/// The box's matches that agree with the fundamental matrix (Sampson distance within the
+/// RANSAC threshold): the defect's own points, whatever supported the pose.
+fn box_inliers(
+    f: &Matrix3<f64>,
+    p1: &[Point2f],
+    p2: &[Point2f],
+    params: &TwoViewParams,
+) -> Result<Inliers, TwoViewFailure> {
+    let (mut q1, mut q2) = (Vec::new(), Vec::new());
+    for (a, b) in p1.iter().zip(p2) {
+        let x1 = Vector3::new(a.x as f64, a.y as f64, 1.0);
+        let x2 = Vector3::new(b.x as f64, b.y as f64, 1.0);
+        let (fx1, ftx2) = (f * x1, f.transpose() * x2);
+        let num = x2.dot(&fx1);
+        let den = fx1.x * fx1.x + fx1.y * fx1.y + ftx2.x * ftx2.x + ftx2.y * ftx2.y;
+        if den > 0.0 && num * num / den <= params.ransac_px * params.ransac_px {
+            q1.push(*a);
+            q2.push(*b);
+        }
+    }
+    if q1.len() < params.min_inliers {
+        return Err(TwoViewFailure::TooFewInliers {
+            found: q1.len(),
+            matches: p1.len(),
+            needed: params.min_inliers,
+        });
+    }
+    Ok(Inliers {
+        f: *f,
+        p1: q1,
+        p2: q2,
+    })
+}
+
+/// The second camera's pose relative to the first: x₂ = R x₁ + t, |t| = 1.
+struct Pose {
+    r: Matrix3<f64>,
+    t: Vector3<f64>,
+    parallax_deg: f64,
+}
+
+/// E = KᵀFK, decomposed by `recoverPose` (the one of four (R, t) that puts the points in
+/// front of both cameras); then the parallax the motion gives these points.
+fn relative_pose(inl: &Inliers, cam: &CameraModel, k: &Mat) -> Result<Pose, TwoViewFailure> {
+    let km = Matrix3::new(cam.fx, 0.0, cam.cx, 0.0, cam.fy, cam.cy, 0.0, 0.0, 1.0);
+    let e = km.transpose() * inl.f * km;
+    let e_mat = Mat::from_slice_2d(&[
+        [e[(0, 0)], e[(0, 1)], e[(0, 2)]],
+        [e[(1, 0)], e[(1, 1)], e[(1, 2)]],
+        [e[(2, 0)], e[(2, 1)], e[(2, 2)]],
+    ])?;
+    let (v1, v2): (Vector<Point2f>, Vector<Point2f>) = (
+        inl.p1.iter().copied().collect(),
+        inl.p2.iter().copied().collect(),
+    );
+    let (mut r, mut t, mut mask) = (Mat::default(), Mat::default(), Mat::default());
+    let good = calib3d::recover_pose_estimated(&e_mat, &v1, &v2, k, &mut r, &mut t, &mut mask)?;
+    if good == 0 {
+        return Err(TwoViewFailure::DegenerateMotion(
+            "no decomposition of E puts the points in front of both views".into(),
+        ));
+    }
+    let r = mat3(&r)?;
+    let t = Vector3::new(
+        *t.at_2d::<f64>(0, 0)?,
+        *t.at_2d::<f64>(1, 0)?,
+        *t.at_2d::<f64>(2, 0)?,
+    );
+    if !(t.norm() > 0.5 && r.iter().all(|v| v.is_finite())) {
+        return Err(TwoViewFailure::DegenerateMotion(
+            "recoverPose gave no translation".into(),
+        ));
+    }
+    let t = t.normalize();
+    let parallax_deg = median_parallax_deg(inl, cam, &r);
+    Ok(Pose { r, t, parallax_deg })
+}
+
+/// Median angle between each point's ray in the second view and its first-view ray rotated
+/// into the second view: the angle that carries depth.
+fn median_parallax_deg(inl: &Inliers, cam: &CameraModel, r: &Matrix3<f64>) -> f64 {
+    let ray = |p: &Point2f| {
+        Vector3::new(
+            (p.x as f64 - cam.cx) / cam.fx,
+            (p.y as f64 - cam.cy) / cam.fy,
+            1.0,
+        )
+        .normalize()
+    };
+    let mut angles: Vec<f64> = inl
+        .p1
+        .iter()
+        .zip(&inl.p2)
+        .map(|(a, b)| (r * ray(a)).angle(&ray(b)).to_degrees())
+        .collect();
+    angles.sort_by(f64::total_cmp);
+    angles.get(angles.len() / 2).copied().unwrap_or(0.0)
+}
+
+/// Triangulated inliers in the first view's frame, metres (the unit baseline scaled by the
+/// distance travelled), keeping those in front of both cameras.
+fn triangulate(
+    inl: &Inliers,
+    k: &Mat,
+    pose: &Pose,
+    travelled_m: f64,
+) -> Result<Vec<Vector3<f64>>, TwoViewFailure> {
+    let km = mat3(k)?;
+    let p1 = km * nalgebra::Matrix3x4::identity();
+    let mut rt = nalgebra::Matrix3x4::zeros();
+    rt.fixed_view_mut::<3, 3>(0, 0).copy_from(&pose.r);
+    rt.fixed_view_mut::<3, 1>(0, 3).copy_from(&pose.t);
+    let p2 = km * rt;
+    let to_mat = |p: &nalgebra::Matrix3x4<f64>| -> opencv::Result<Mat> {
+        let rows: Vec<[f64; 4]> = (0..3)
+            .map(|r| [p[(r, 0)], p[(r, 1)], p[(r, 2)], p[(r, 3)]])
+            .collect();
+        Mat::from_slice_2d(&rows)
+    };
+    let (v1, v2): (Vector<Point2f>, Vector<Point2f>) = (
+        inl.p1.iter().copied().collect(),
+        inl.p2.iter().copied().collect(),
+    );
+    let mut hom = Mat::default();
+    calib3d::triangulate_points(&to_mat(&p1)?, &to_mat(&p2)?, &v1, &v2, &mut hom)?;
+    let mut hom64 = Mat::default();
+    hom.convert_to(&mut hom64, core::CV_64F, 1.0, 0.0)?;
+    let mut out = Vec::with_capacity(inl.p1.len());
+    for i in 0..hom64.cols() {
+        let w = *hom64.at_2d::<f64>(3, i)?;
+        if w.abs() < 1e-12 {
+            continue;
+        }
+        let x = Vector3::new(
+            *hom64.at_2d::<f64>(0, i)? / w,
+            *hom64.at_2d::<f64>(1, i)? / w,
+            *hom64.at_2d::<f64>(2, i)? / w,
+        );
+        let in_second = pose.r * x + pose.t;
+        if x.z > 0.0 && in_second.z > 0.0 && x.iter().all(|v| v.is_finite()) {
+            out.push(x * travelled_m);
+        }
+    }
+    Ok(out)
+}
+
+fn mat3(m: &Mat) -> Result<Matrix3<f64>, TwoViewFailure> {
+    let mut out = Matrix3::zeros();
+    for r in 0..3 {
+        for c in 0..3 {
+            out[(r, c)] = *m.at_2d::<f64>(r as i32, c as i32)?;
+        }
+    }
+    Ok(out)
+}
+
+fn median_point(points: &[Vector3<f64>]) -> Vector3<f64> {
+    let med = |axis: usize| {
+        let mut v: Vec<f64> = points.iter().map(|p| p[axis]).collect();
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    Vector3::new(med(0), med(1), med(2))
+}
+
+fn rotation_angle_deg(r: &Matrix3<f64>) -> f64 {
+    ((r.trace() - 1.0) / 2.0)
+        .clamp(-1.0, 1.0)
+        .acos()
+        .to_degrees()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+    use rand_distr::{Distribution, Normal};
+
+    const CAM: CameraModel = CameraModel {
+        fx: 230.0,
+        fy: 230.0,
+        cx: 160.0,
+        cy: 120.0,
+        dist: [0.0; 5],
+    };
+
+    fn project(p: &Vector3<f64>, noise: &mut impl FnMut() -> f64) -> Point2f {
+        Point2f::new(
+            (CAM.cx + CAM.fx * p.x / p.z + noise()) as f32,
+            (CAM.cy + CAM.fy * p.y / p.z + noise()) as f32,
+        )
+    }
+
+    /// Points on a pipe wall of radius 0.225 m around the camera's axis, within `arc` of
+    /// `clock` and `half_len_m` of `z_m`, seen from z = 0 and from z = `travelled_m`.
+    /// A patch of the wall: clock angle ± `arc` (radians), chainage `z_m` ± `half_len_m`.
+    struct Patch {
+        clock_rad: f64,
+        arc: f64,
+        z_m: f64,
+        half_len_m: f64,
+    }
+
+    fn patch(clock_rad: f64, arc: f64, z_m: f64, half_len_m: f64) -> Patch {
+        Patch {
+            clock_rad,
+            arc,
+            z_m,
+            half_len_m,
+        }
+    }
+
+    fn wall_pairs(
+        rng: &mut impl Rng,
+        n: usize,
+        patch: Patch,
+        travelled_m: f64,
+        noise_px: f64,
+    ) -> (Vec<Point2f>, Vec<Point2f>, Vector3<f64>) {
+        let normal = Normal::new(0.0, noise_px.max(1e-12)).unwrap();
+        let mut r2 = rand_chacha::ChaCha8Rng::seed_from_u64(rng.gen());
+        let mut noise = move || normal.sample(&mut r2);
+        let (mut a, mut b, mut truth) = (Vec::new(), Vec::new(), Vec::new());
+        for _ in 0..n {
+            let c = patch.clock_rad + rng.gen_range(-patch.arc..patch.arc);
+            let p = Vector3::new(
+                0.225 * c.sin(),
+                -0.225 * c.cos(),
+                patch.z_m + rng.gen_range(-patch.half_len_m..patch.half_len_m),
+            );
+            truth.push(p);
+            a.push(project(&p, &mut noise));
+            b.push(project(
+                &(p - Vector3::new(0.0, 0.0, travelled_m)),
+                &mut noise,
+            ));
+        }
+        // What the median of the measured points should be: the median of the true ones.
+        (a, b, median_point(&truth))
+    }
+
+    /// With exact-enough correspondences the chain F → E → pose → triangulation → scale is
+    /// right: what limits the measurement on images is the features, not the geometry.
+    #[test]
+    fn matches_to_a_tenth_of_a_pixel_give_the_range_within_3_percent() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        for (z_m, travelled_m) in [(0.5, 0.1), (1.0, 0.2), (2.0, 0.4)] {
+            let (p1, p2, centre) =
+                wall_pairs(&mut rng, 60, patch(1.0, 0.3, z_m, 0.1), travelled_m, 0.1);
+            // The rest of the wall, all round and at many depths: the motion's support.
+            let (mut s1, mut s2) = (Vec::new(), Vec::new());
+            for k in 0..12 {
+                let around = patch(k as f64 * 0.52, 0.25, 0.6 + 0.2 * k as f64, 0.3);
+                let (a, b, _) = wall_pairs(&mut rng, 15, around, travelled_m, 0.1);
+                s1.extend(a);
+                s2.extend(b);
+            }
+            let got = from_matches(
+                &p1,
+                &p2,
+                Some(&(s1, s2)),
+                &CAM,
+                travelled_m,
+                &TwoViewParams::default(),
+            )
+            .unwrap();
+            let err = (got.range_m / centre.norm() - 1.0).abs();
+            assert!(
+                err < 0.03,
+                "z {z_m}: range {} vs {} ({got:?})",
+                got.range_m,
+                centre.norm()
+            );
+            assert!(got.rotation_deg < 1.0, "{got:?}");
+            assert!(got.motion_dir.z > 0.99, "{got:?}");
+        }
+    }
+
+    #[test]
+    fn no_distance_travelled_or_too_few_points_is_a_typed_failure() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(6);
+        let (p1, p2, _) = wall_pairs(&mut rng, 40, patch(1.0, 0.3, 0.8, 0.1), 0.1, 0.1);
+        let p = TwoViewParams::default();
+        assert!(matches!(
+            from_matches(&p1, &p2, None, &CAM, 0.0, &p),
+            Err(TwoViewFailure::NoBaseline { .. })
+        ));
+        assert!(matches!(
+            from_matches(&p1[..6], &p2[..6], None, &CAM, 0.1, &p),
+            Err(TwoViewFailure::TooFewInliers { .. }) | Err(TwoViewFailure::DegenerateMotion(_))
+        ));
+        // The camera did not move at all (the same points twice): no parallax.
+        let still = from_matches(&p1, &p1, None, &CAM, 0.1, &p);
+        assert!(
+            matches!(still, Err(TwoViewFailure::DegenerateMotion(_))),
+            "{still:?}"
+        );
+    }
+}
