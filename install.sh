@@ -38,8 +38,9 @@ else
 fi
 
 # 1. System packages (OpenCV and clang for the opencv crate's bindings, tmux for the
-#    field TUI, Python for the hardware test peers).
-packages=(libopencv-dev clang libclang-dev pkg-config tmux python3 python3-pip)
+#    field TUI, Python for the hardware test peers, opencv-doc for the sample chessboards the
+#    calibration test uses).
+packages=(libopencv-dev opencv-doc clang libclang-dev pkg-config tmux python3 python3-pip)
 missing=()
 for p in "${packages[@]}"; do
     if ! dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q 'install ok installed'; then
