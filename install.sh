@@ -45,8 +45,9 @@ fi
 # 1. System packages (OpenCV and clang for the opencv crate's bindings, tmux for the
 #    field TUI, Python for the hardware test peers, xmllint and headless Chromium for the
 #    report tests: the ISYBAU XSD check's fallback, the HTML report's rendering, GDAL to
-#    read the GeoJSON as QGIS does).
-packages=(libopencv-dev clang libclang-dev pkg-config tmux python3 python3-pip libxml2-utils chromium gdal-bin)
+#    read the GeoJSON as QGIS does; opencv-doc for the sample chessboards the calibration
+#    test uses).
+packages=(libopencv-dev opencv-doc clang libclang-dev pkg-config tmux python3 python3-pip libxml2-utils chromium gdal-bin)
 # Debian keeps venv apart from python3; only the training tools need it.
 [ "$training" -eq 1 ] && packages+=(python3-venv)
 missing=()

@@ -5,6 +5,7 @@
 
 pub mod defects;
 pub mod features;
+pub mod geometry;
 pub mod hough;
 pub mod keypoints;
 pub mod manhole;
