@@ -87,7 +87,14 @@ fn split_log(log: &Path, drop: &[&str]) -> (serde_json::Value, String) {
     for k in drop {
         header.as_object_mut().unwrap().remove(*k);
     }
-    (header, rest.to_string())
+    // Defect snapshots are stored beside the log, in a folder named after it: the same
+    // snapshot of two logs differs only in that folder's name.
+    let stem = log.file_stem().unwrap().to_string_lossy();
+    let rest = rest.replace(
+        &format!("\"snapshot\":\"{stem}.defects/"),
+        "\"snapshot\":\"LOG.defects/",
+    );
+    (header, rest)
 }
 
 fn assert_same_log(a: &Path, b: &Path, drop: &[&str]) {
