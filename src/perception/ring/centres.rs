@@ -19,9 +19,12 @@ pub struct CentreVoter {
     small: Mat,
     gx: Mat,
     gy: Mat,
+    /// Votes per cell (counted as integers: exact, and cheaper than the float sums).
+    votes: Vec<u32>,
     acc: Vec<f32>,
     smooth: Vec<f32>,
     mags: Vec<u32>,
+    sorted: Vec<u32>,
 }
 
 /// A proposed centre in working-image pixels, with its share of the votes.
@@ -68,15 +71,23 @@ impl CentreVoter {
                 .map(|(a, b)| (*a as i32 * *a as i32 + *b as i32 * *b as i32) as u32),
         );
         let cut_at = ((1.0 - VOTING_SHARE) * self.mags.len() as f64) as usize;
-        let mut sorted = self.mags.clone();
-        let cut = *sorted
+        self.sorted.clear();
+        self.sorted.extend_from_slice(&self.mags);
+        let cut = *self
+            .sorted
             .select_nth_unstable(cut_at.min(self.mags.len().saturating_sub(1)))
             .1;
         // A flat image (a lens cap, a black frame) has no edges to vote with.
         let cut = cut.max(16 * 16);
-        self.acc.clear();
-        self.acc.resize(wu * hu, 0.0);
+        self.votes.clear();
+        self.votes.resize(wu * hu, 0);
         let (t0, t1) = ((r_min / DOWN).max(1.0), (r_max / DOWN).max(2.0));
+        // Steps t0, t0 + 1, ... while t ≤ t1.
+        let steps = if t1 >= t0 {
+            (t1 - t0).floor() as usize + 1
+        } else {
+            0
+        };
         for y in 1..hu - 1 {
             for x in 1..wu - 1 {
                 let i = y * wu + x;
@@ -86,19 +97,18 @@ impl CentreVoter {
                 let m = (self.mags[i] as f64).sqrt();
                 let (ux, uy) = (gx[i] as f64 / m, gy[i] as f64 / m);
                 for sign in [-1.0, 1.0] {
-                    let mut t = t0;
-                    while t <= t1 {
-                        let vx = (x as f64 + sign * t * ux).round();
-                        let vy = (y as f64 + sign * t * uy).round();
-                        if vx < 0.0 || vy < 0.0 || vx >= w as f64 || vy >= h as f64 {
-                            break;
-                        }
-                        self.acc[vy as usize * wu + vx as usize] += 1.0;
-                        t += 1.0;
-                    }
+                    cast_votes(
+                        &mut self.votes,
+                        (t0, steps),
+                        (x, y),
+                        (sign * ux, sign * uy),
+                        (wu, hu),
+                    );
                 }
             }
         }
+        self.acc.clear();
+        self.acc.extend(self.votes.iter().map(|v| *v as f32));
         box_blur(&self.acc, &mut self.smooth, wu, hu, 2);
         Ok(local_maxima(&self.smooth, wu, hu, max, 6)
             .into_iter()
@@ -108,6 +118,38 @@ impl CentreVoter {
                 votes: v,
             })
             .collect())
+    }
+}
+
+/// Fixed-point scale of the vote rays: 32 fractional bits.
+const FIX: f64 = (1u64 << FRAC_BITS) as f64;
+const FRAC_BITS: u32 = 32;
+
+/// One voter's ray from cell `(x, y)` along `(dx, dy)`: a vote in the nearest cell at
+/// each of `steps` unit steps from `t0`, until the ray leaves the image. Stepped in 32.32
+/// fixed point (a float multiply and `round` per step were a third of a survey's time);
+/// the drift over a ray is under 10⁻⁸ of a cell, so a vote moves only when a ray passes
+/// within that of a cell boundary.
+fn cast_votes(
+    votes: &mut [u32],
+    (t0, steps): (f64, usize),
+    (x, y): (usize, usize),
+    (dx, dy): (f64, f64),
+    (w, h): (usize, usize),
+) {
+    // Offset by half a cell so that the floor (an arithmetic shift) is the nearest cell.
+    let start = |p: usize, d: f64| ((p as f64 + t0 * d + 0.5) * FIX).floor() as i64;
+    let (mut fx, mut fy) = (start(x, dx), start(y, dy));
+    let (sx, sy) = ((dx * FIX).round() as i64, (dy * FIX).round() as i64);
+    let (w, h) = (w as i64, h as i64);
+    for _ in 0..steps {
+        let (vx, vy) = (fx >> FRAC_BITS, fy >> FRAC_BITS);
+        if vx < 0 || vy < 0 || vx >= w || vy >= h {
+            break;
+        }
+        votes[(vy * w + vx) as usize] += 1;
+        fx += sx;
+        fy += sy;
     }
 }
 
@@ -131,12 +173,41 @@ fn box_blur(src: &[f32], dst: &mut Vec<f32>, w: usize, h: usize, k: usize) {
     }
 }
 
-/// The `max` highest cells that are the highest within `sep` cells of themselves.
-fn local_maxima(v: &[f32], w: usize, h: usize, max: usize, sep: usize) -> Vec<(usize, usize, f32)> {
+/// A cell (x, y) of the vote image and its smoothed votes.
+type Peak = (usize, usize, f32);
+
+/// The `max` highest cells that are the highest within `sep` cells of themselves (ties
+/// broken by position, so the choice never depends on the sort).
+fn local_maxima(v: &[f32], w: usize, h: usize, max: usize, sep: usize) -> Vec<Peak> {
     let mut order: Vec<usize> = (0..v.len()).filter(|&i| v[i] > 0.0).collect();
-    order.sort_unstable_by(|a, b| v[*b].total_cmp(&v[*a]));
-    let mut out: Vec<(usize, usize, f32)> = Vec::with_capacity(max);
-    for i in order {
+    let higher = |a: &usize, b: &usize| v[*b].total_cmp(&v[*a]).then(a.cmp(b));
+    // Picks come from the top of the order: sort only the strongest cells, and all of them
+    // only when those did not hold `max` separate peaks (a sort of every cell was a twentieth
+    // of a survey's time).
+    let head = (max * 64).max(256);
+    if order.len() > head {
+        order.select_nth_unstable_by(head, higher);
+        order[..head].sort_unstable_by(higher);
+        if let Ok(found) = greedy_peaks(&order[..head], v, w, h, max, sep) {
+            return found;
+        }
+    }
+    order.sort_unstable_by(higher);
+    greedy_peaks(&order, v, w, h, max, sep).unwrap_or_else(|partial| partial)
+}
+
+/// Walk `order` (highest first) keeping cells more than `sep` from every kept one:
+/// `Ok` with `max` of them, `Err` with fewer when `order` ran out first.
+fn greedy_peaks(
+    order: &[usize],
+    v: &[f32],
+    w: usize,
+    h: usize,
+    max: usize,
+    sep: usize,
+) -> Result<Vec<Peak>, Vec<Peak>> {
+    let mut out: Vec<Peak> = Vec::with_capacity(max);
+    for &i in order {
         let (x, y) = (i % w, i / w);
         if x >= w || y >= h {
             continue;
@@ -147,11 +218,11 @@ fn local_maxima(v: &[f32], w: usize, h: usize, max: usize, sep: usize) -> Vec<(u
         if clear {
             out.push((x, y, v[i]));
             if out.len() == max {
-                break;
+                return Ok(out);
             }
         }
     }
-    out
+    Err(out)
 }
 
 #[cfg(test)]

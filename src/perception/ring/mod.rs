@@ -73,6 +73,22 @@ const SECOND_TOL: f64 = 0.06;
 /// is black, saturated or flat water.
 const MIN_SECTOR_NOISE: f32 = 0.004;
 
+/// Fixed-point scale of the sampling rays: 32 fractional bits.
+const FIX: f64 = (1u64 << FRAC_BITS) as f64;
+const FRAC_BITS: u32 = 32;
+
+/// The pixel index a 32.32 coordinate truncates to, when it is inside `0..n`.
+#[inline]
+fn trunc_cell(f: i64, n: isize) -> Option<isize> {
+    // Truncation towards zero: (-1, 0) is pixel 0.
+    let v = if f < 0 {
+        -((-f) >> FRAC_BITS)
+    } else {
+        f >> FRAC_BITS
+    } as isize;
+    (v >= 0 && v < n).then_some(v)
+}
+
 /// One sector's polar profile about a centre: its noise and how far its rays stay inside
 /// the image.
 struct SectorProfiles {
@@ -215,14 +231,18 @@ impl RingDetector {
         for (i, (c, sn)) in self.rays.iter().enumerate() {
             let sec = i / ROWS_PER_SECTOR as usize;
             let base = sec * nr;
+            // Stepped in 32.32 fixed point (a float multiply and two conversions per sample
+            // were a sixth of a survey's time); truncation towards zero as `as` did.
+            let (mut fx, mut fy) = ((cx * FIX) as i64, (cy * FIX) as i64);
+            let (sx, sy) = ((c * FIX).round() as i64, (sn * FIX).round() as i64);
             for r in 0..nr {
-                let x = (cx + r as f64 * c) as isize;
-                let y = (cy + r as f64 * sn) as isize;
-                if x < 0 || y < 0 || x >= w || y >= h {
+                let (Some(x), Some(y)) = (trunc_cell(fx, w), trunc_cell(fy, h)) else {
                     break;
-                }
+                };
                 sum[base + r] += data[(y * w + x) as usize] as u32;
                 cnt[base + r] += 1;
+                fx += sx;
+                fy += sy;
             }
         }
         let mut prof = vec![0f32; s * nr];
