@@ -7,26 +7,11 @@
 //! (vision only), a guard a little below what it measured (docs/accuracy.md has both).
 //! About a minute on two cores in all.
 
+mod common;
+
+use common::{accuracy_profile as profile, run_ok};
 use serde_json::Value;
-use std::path::{Path, PathBuf};
-use std::process::Command;
-
-const BIN: &str = env!("CARGO_BIN_EXE_pipescout");
-
-fn profile() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/profiles/accuracy-short.toml")
-}
-
-fn run_ok(args: &[&str]) -> String {
-    let out = Command::new(BIN).args(args).output().unwrap();
-    assert!(
-        out.status.success(),
-        "pipescout {}: {}",
-        args.join(" "),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8_lossy(&out.stdout).into_owned()
-}
+use std::path::Path;
 
 /// Render `profile` with `seed` (and extra synth options), survey it, score it.
 fn survey_scored(profile: &Path, name: &str, seed: u64, extra: &[&str]) -> Value {
@@ -52,7 +37,7 @@ fn survey_scored(profile: &Path, name: &str, seed: u64, extra: &[&str]) -> Value
         "--log",
         l,
     ]);
-    let json = run_ok(&["eval", "--profile", p, "--run", r, "--log", l, "--json"]);
+    let json = run_ok(&["eval", "--profile", p, "--run", r, "--log", l, "--json"]).stdout;
     let v: Value = serde_json::from_str(json.trim()).expect("eval --json prints JSON");
     eprintln!("{name}: {v}");
     v

@@ -3,26 +3,11 @@
 //! the ring prior in its model; `detect-eval` scores the ring detector against the boxes;
 //! `inspect` reports circles in the image's own pixels whatever the working size.
 
+mod common;
+
+use common::{accuracy_profile as profile, run_ok};
 use serde_json::Value;
 use std::path::{Path, PathBuf};
-use std::process::Command;
-
-const BIN: &str = env!("CARGO_BIN_EXE_pipescout");
-
-fn profile() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/profiles/accuracy-short.toml")
-}
-
-fn run_ok(args: &[&str]) -> String {
-    let out = Command::new(BIN).args(args).output().unwrap();
-    assert!(
-        out.status.success(),
-        "pipescout {}: {}",
-        args.join(" "),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8_lossy(&out.stdout).into_owned() + &String::from_utf8_lossy(&out.stderr)
-}
 
 /// The first 5 m of the accuracy pipe (several joints), rendered once for the tests here.
 fn render(dir: &Path) -> PathBuf {
@@ -71,7 +56,8 @@ fn synth_boxes_joints_train_learns_from_boxes_and_detect_eval_scores_them() {
         run.to_str().unwrap(),
         "--out",
         model.to_str().unwrap(),
-    ]);
+    ])
+    .all();
     assert!(said.contains("joints labelled from boxes/"), "{said}");
     let m: Value = serde_json::from_str(&std::fs::read_to_string(&model).unwrap()).unwrap();
     let prior = &m["ring_prior"];
@@ -88,7 +74,8 @@ fn synth_boxes_joints_train_learns_from_boxes_and_detect_eval_scores_them() {
         p.to_str().unwrap(),
         "--run",
         run.to_str().unwrap(),
-    ]);
+    ])
+    .all();
     let json = &table[table.find('{').expect("a ring score")..];
     let json = &json[..=json.find("\n}").unwrap() + 1];
     let score: Value = serde_json::from_str(json).unwrap();
@@ -148,7 +135,8 @@ fn inspect_reports_circles_in_the_images_own_pixels() {
         p.to_str().unwrap(),
         small.to_str().unwrap(),
         big_path.to_str().unwrap(),
-    ]);
+    ])
+    .all();
     let lines: Vec<Value> = out
         .lines()
         .filter(|l| l.starts_with('{'))

@@ -17,6 +17,39 @@ pub fn demo_profile() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("profiles/demo.toml")
 }
 
+/// The short world-variation pipe the accuracy and ring tests render.
+pub fn accuracy_profile() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/profiles/accuracy-short.toml")
+}
+
+/// What a command printed.
+pub struct Said {
+    pub stdout: String,
+    pub stderr: String,
+}
+
+impl Said {
+    /// Both streams, stdout first.
+    pub fn all(&self) -> String {
+        self.stdout.clone() + &self.stderr
+    }
+}
+
+/// Run pipescout with `args` and insist it succeeds (its stderr in the panic otherwise).
+pub fn run_ok(args: &[&str]) -> Said {
+    let out = Command::new(BIN).args(args).output().unwrap();
+    assert!(
+        out.status.success(),
+        "pipescout {}: {}",
+        args.join(" "),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    Said {
+        stdout: String::from_utf8_lossy(&out.stdout).into_owned(),
+        stderr: String::from_utf8_lossy(&out.stderr).into_owned(),
+    }
+}
+
 /// Render 8 m of the demo pipe at 5 frames a second into `out` (joints, the start
 /// chamber, a defect): a run short enough to survey many times in one test.
 pub fn synth_short_run(out: &Path, seed: u32) {
