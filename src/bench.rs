@@ -493,6 +493,8 @@ fn survey_subprocess(
         .arg(b.run)
         .arg("--log")
         .arg(&log)
+        // What the in-process run times: localization, no defect detector.
+        .arg("--no-defects")
         .arg("--detector")
         .arg(format!("{detector:?}").to_lowercase());
     if let Some((_, m)) = b.model {

@@ -73,12 +73,21 @@ enum Command {
         /// Trained model (from `pipescout train`): manhole classifier and joint keypoints.
         #[arg(long)]
         model: Option<PathBuf>,
-        /// Frame source: a recorded run directory, a video file, or camera:N.
-        #[arg(long)]
-        source: String,
+        /// Frame source: a recorded run directory, a video file, or camera:N. Again for
+        /// more (headless): the runs are surveyed at once, one log each in --log-dir.
+        #[arg(long = "source", required = true)]
+        sources: Vec<String>,
         /// Survey log to write (never overwritten); default: logs/<pipe>_<time>.jsonl.
         #[arg(long)]
         log: Option<PathBuf>,
+        /// Where logs go without --log: <pipe>_<time>.jsonl for one source, <run name>.jsonl
+        /// (the run directory's or video's name) for each of several.
+        #[arg(long, value_name = "DIR", default_value = "logs")]
+        log_dir: PathBuf,
+        /// Several sources: how many to survey at once (default: one per core). Each survey
+        /// runs on one core.
+        #[arg(long, value_name = "N")]
+        jobs: Option<usize>,
         /// Joint detector (default: the profile's detection.detector).
         #[arg(long, value_enum)]
         detector: Option<DetectorArg>,
@@ -482,8 +491,10 @@ fn run(cli: Cli) -> Result<ExitCode> {
             headless,
             profile,
             model,
-            source,
+            sources,
             log,
+            log_dir,
+            jobs,
             detector,
             record,
             record_overlay,
@@ -494,6 +505,40 @@ fn run(cli: Cli) -> Result<ExitCode> {
         } => {
             let defects = cmd::DefectModel::from_args(defect_model, no_defects);
             let profile = cmd::load_profile(Some(&profile))?;
+            if sources.len() > 1 {
+                let refuse = [
+                    (!headless, "several sources are surveyed only --headless"),
+                    (
+                        log.is_some(),
+                        "--log names one log: with several sources use --log-dir",
+                    ),
+                    (record.is_some(), "--record takes one source"),
+                    (drive.is_some(), "--drive takes one source (one robot)"),
+                    (
+                        inject_failure.is_some(),
+                        "--inject-failure takes one source",
+                    ),
+                ];
+                if let Some((_, why)) = refuse.iter().find(|(bad, _)| *bad) {
+                    anyhow::bail!("{why}");
+                }
+                let report = cmd::survey_batch::run(&cmd::survey_batch::BatchArgs {
+                    profile: &profile,
+                    model: model.as_deref(),
+                    detector: detector.map(Into::into),
+                    sources: &sources,
+                    log_dir: &log_dir,
+                    jobs: jobs.unwrap_or(0),
+                    defects,
+                })?;
+                cmd::survey_batch::print_report(&report);
+                return Ok(if report.failed().next().is_some() {
+                    ExitCode::FAILURE
+                } else {
+                    ExitCode::SUCCESS
+                });
+            }
+            let source = sources.into_iter().next().unwrap_or_default();
             if !headless && pipescout::tui::runner::have_terminal() {
                 let model = match &model {
                     Some(p) => Some((
@@ -505,7 +550,7 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 let log = match log {
                     Some(l) => l,
                     None => pipescout::surveylog::new_default_log_path(
-                        std::path::Path::new("logs"),
+                        &log_dir,
                         &profile.pipe.name,
                         chrono::Utc::now(),
                     )?,
@@ -551,12 +596,13 @@ fn run(cli: Cli) -> Result<ExitCode> {
                 detector: detector.map(Into::into),
                 source: &source,
                 log,
-                log_dir: PathBuf::from("logs"),
+                log_dir,
                 record,
                 record_overlay,
                 drive_m_s: drive,
                 inject: inject_failure,
                 defects,
+                progress: true,
             })?;
             cmd::survey::print_summary(&summary, &log);
             Ok(match &summary.ended_by {

@@ -147,3 +147,95 @@ fn a_log_made_under_another_profile_is_refused_naming_the_frame() {
     );
     assert!(!Path::new(&o).exists(), "nothing written when refused");
 }
+
+/// The demo profile with a 640×480 camera: `sized` keeps the size, otherwise it is left
+/// out (the frames' own size is adopted).
+fn vga_demo(dir: &Path, sized: bool) -> String {
+    let text = std::fs::read_to_string(demo()).unwrap();
+    let mut out = String::new();
+    for line in text.lines() {
+        let line = match line.split(" = ").next().unwrap_or("") {
+            "fx" | "fy" => line.replace("230.0", "460.0"),
+            "cx" => "cx = 320.0".into(),
+            "cy" => "cy = 240.0".into(),
+            "width" if !sized => continue,
+            "height" if !sized => continue,
+            "width" => "width = 640".into(),
+            "height" => "height = 480".into(),
+            _ => line.to_string(),
+        };
+        out += &line;
+        out += "\n";
+    }
+    let path = dir.join(if sized {
+        "vga.toml"
+    } else {
+        "vga-unsized.toml"
+    });
+    std::fs::write(&path, out).unwrap();
+    path.display().to_string()
+}
+
+#[test]
+fn a_log_whose_camera_size_came_from_the_frames_relocalizes() {
+    let dir = tempfile::tempdir().unwrap();
+    let (sized, sizeless) = (vga_demo(dir.path(), true), vga_demo(dir.path(), false));
+    let run = dir.path().join("run").display().to_string();
+    let log = dir.path().join("live.jsonl").display().to_string();
+    pipescout_ok(&[
+        "synth",
+        "--profile",
+        &sized,
+        "--out",
+        &run,
+        "--seed",
+        "3",
+        "--max-length",
+        "6",
+    ]);
+    pipescout_ok(&[
+        "survey",
+        "--headless",
+        "--no-defects",
+        "--profile",
+        &sizeless,
+        "--source",
+        &run,
+        "--log",
+        &log,
+    ]);
+    let live = lines(Path::new(&log));
+    assert_eq!(live[0]["frame_size"], serde_json::json!([640, 480]));
+    let out = dir.path().join("smoothed.jsonl").display().to_string();
+    pipescout_ok(&[
+        "relocalize",
+        "--profile",
+        &sizeless,
+        "--log",
+        &log,
+        "--out",
+        &out,
+    ]);
+    // Without the header's size the estimator is re-run at the profile's default size
+    // (320 × 240): its counting band is elsewhere and the log is refused.
+    let stripped = dir.path().join("stripped.jsonl");
+    let text = std::fs::read_to_string(&log).unwrap();
+    let (head, rest) = text.split_once('\n').unwrap();
+    let mut h: Value = serde_json::from_str(head).unwrap();
+    h.as_object_mut().unwrap().remove("frame_size");
+    std::fs::write(&stripped, format!("{h}\n{rest}")).unwrap();
+    let out2 = dir.path().join("smoothed2.jsonl").display().to_string();
+    let res = pipescout(&[
+        "relocalize",
+        "--profile",
+        &sizeless,
+        "--log",
+        stripped.to_str().unwrap(),
+        "--out",
+        &out2,
+    ]);
+    assert!(
+        !res.status.success(),
+        "the stripped log must not replay under the default size"
+    );
+}

@@ -36,6 +36,7 @@ pub fn run(
         drive_m_s: None,
         inject: None,
         defects: super::DefectModel::Shipped,
+        progress: true,
     })?;
     super::survey::print_summary(&summary, &log);
     Ok(())

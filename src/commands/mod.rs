@@ -10,6 +10,7 @@ pub mod relocalize;
 pub mod replay_headless;
 pub mod report;
 pub mod survey;
+pub mod survey_batch;
 
 use crate::profile::Profile;
 use std::path::Path;

@@ -30,6 +30,15 @@ const REPLAY_TOLERANCE_M: f64 = 0.002;
 pub fn relocalize(profile: &Profile, log: &Path, out: &Path) -> Result<RelocalizeReport> {
     let contents = read_log(log)?;
     let records = contents.records;
+    // A survey that took the camera size from its frames says so in its header.
+    let adopted = records.iter().find_map(|r| match r {
+        Record::Header {
+            frame_size: Some([w, h]),
+            ..
+        } => profile.adopting_frame_size((*w, *h)),
+        _ => None,
+    });
+    let profile = adopted.as_ref().unwrap_or(profile);
     let mut est = Estimator::new(profile);
     est.keep_history();
     let mut frames = Vec::new();

@@ -219,6 +219,7 @@ mod tests {
             detector: None,
             model: None,
             robot: None,
+            frame_size: None,
         };
         let log = dir.path().join("log.jsonl");
         assert_eq!(run_named_by(&[header], &log), Some(run));

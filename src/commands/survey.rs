@@ -23,7 +23,12 @@ pub struct SurveyArgs<'a> {
     pub drive_m_s: Option<f64>,
     pub inject: Option<crate::survey::InjectedFailure>,
     pub defects: super::DefectModel,
+    /// Show progress on stderr when it is a terminal (off in a batch: many surveys at once).
+    pub progress: bool,
 }
+
+/// How a finished survey's summary line starts (a batch prefixes it with the run's name).
+pub const SURVEY_COMPLETE: &str = "survey complete";
 
 pub fn run(args: SurveyArgs) -> anyhow::Result<(SurveySummary, PathBuf)> {
     let model = match args.model {
@@ -77,6 +82,7 @@ pub fn run(args: SurveyArgs) -> anyhow::Result<(SurveySummary, PathBuf)> {
             drive,
             inject: args.inject,
             defects,
+            quiet: !args.progress,
         },
     )?;
     if let Some((l, _)) = &live {
@@ -96,7 +102,16 @@ pub fn run(args: SurveyArgs) -> anyhow::Result<(SurveySummary, PathBuf)> {
 
 pub fn print_summary(s: &SurveySummary, log: &Path) {
     eprintln!(
-        "survey complete: {} frames in {:.1} s ({:.0} frames/s), {} joints counted, {} manholes recognised, {} defects, final chainage {:.2} m\nlog: {}",
+        "{SURVEY_COMPLETE}: {}\nlog: {}",
+        summary_words(s),
+        log.display()
+    );
+}
+
+/// A finished survey in a crew's words: frames, speed, joints, manholes, defects, chainage.
+pub fn summary_words(s: &SurveySummary) -> String {
+    format!(
+        "{} frames in {:.1} s ({:.0} frames/s), {} joints counted, {} manholes recognised, {} defects, final chainage {:.2} m",
         s.frames,
         s.seconds,
         s.frames as f64 / s.seconds.max(1e-9),
@@ -104,6 +119,5 @@ pub fn print_summary(s: &SurveySummary, log: &Path) {
         s.manholes,
         s.defects,
         s.final_chainage_m,
-        log.display()
-    );
+    )
 }

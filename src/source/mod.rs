@@ -63,6 +63,24 @@ pub trait FrameSource: Send {
     fn frame_size(&self) -> Option<(u32, u32)> {
         None
     }
+    /// The consumer needs only a grey image, at least `width` pixels wide: a source that
+    /// can decode straight to grey at a reduced size may (JPEG's DCT scaling does it for a
+    /// fraction of a full decode and resize). Frames it yields then carry a one-channel
+    /// image. Sources that cannot ignore it.
+    fn want_grey_at_least(&mut self, _width: u32) {}
+}
+
+/// The `imdecode` flag for grey frames at least `want` wide out of frames `frame_width`
+/// wide: reduced 4× or 2× when that still holds `want` pixels, else plain colour (the
+/// pipeline then converts and resizes itself, as for every other source).
+pub fn reduced_grey_flag(frame_width: u32, want: u32) -> i32 {
+    use opencv::imgcodecs::{IMREAD_COLOR, IMREAD_REDUCED_GRAYSCALE_2, IMREAD_REDUCED_GRAYSCALE_4};
+    match want {
+        0 => IMREAD_COLOR,
+        w if frame_width >= 4 * w => IMREAD_REDUCED_GRAYSCALE_4,
+        w if frame_width >= 2 * w => IMREAD_REDUCED_GRAYSCALE_2,
+        _ => IMREAD_COLOR,
+    }
 }
 
 /// Open a source from its spelling on the command line: a run directory, `camera:N`, or a
@@ -90,13 +108,18 @@ pub fn open_source(spec: &str) -> Result<Box<dyn FrameSource>, SourceError> {
 
 /// Decode image bytes with OpenCV; an error explains why the frame is unusable.
 pub fn decode_image(bytes: &[u8]) -> Result<Mat, String> {
+    decode_image_as(bytes, opencv::imgcodecs::IMREAD_COLOR)
+}
+
+/// Decode image bytes with an `imdecode` flag (colour, or reduced grey).
+pub fn decode_image_as(bytes: &[u8], flag: i32) -> Result<Mat, String> {
     use opencv::prelude::*;
     if bytes.is_empty() {
         return Err("empty image file".into());
     }
     let buf = opencv::core::Vector::<u8>::from_slice(bytes);
-    let mat = opencv::imgcodecs::imdecode(&buf, opencv::imgcodecs::IMREAD_COLOR)
-        .map_err(|e| format!("cannot decode image: {e}"))?;
+    let mat =
+        opencv::imgcodecs::imdecode(&buf, flag).map_err(|e| format!("cannot decode image: {e}"))?;
     if mat.empty() {
         return Err("not a decodable PNG or JPEG image".into());
     }

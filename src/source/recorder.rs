@@ -56,6 +56,12 @@ impl RunRecorder {
         })
     }
 
+    /// Whether the CCTV text is burnt into the frames (they are then re-encoded from the
+    /// decoded colour image).
+    pub fn burns_overlay(&self) -> bool {
+        self.overlay.is_some()
+    }
+
     /// `--record DIR` of a survey of `profile`; with `overlay`, the CCTV text is burnt into
     /// every picture, its clock starting at `started`.
     pub fn for_survey(

@@ -1,7 +1,7 @@
 //! The recorded-run directory of CONTRACT section 1: `frames/`, `run.csv`, and the optional
 //! `labels.csv` and `truth.csv` (truth is for `eval` only; the survey never opens it).
 
-use super::{decode_image, Frame, FrameSource, SourceError};
+use super::{decode_image, decode_image_as, Frame, FrameSource, SourceError};
 use serde::Deserialize;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
@@ -201,6 +201,8 @@ pub struct RunDirSource {
     images: Vec<PathBuf>,
     total: u64,
     times: ReadDecodeTimes,
+    /// How frames are decoded (`imdecode` flag): colour, or reduced grey when asked.
+    decode_flag: i32,
 }
 
 /// A recorded run's time so far: reading the image files, decoding them.
@@ -231,6 +233,7 @@ impl RunDirSource {
             images,
             total,
             times: ReadDecodeTimes::default(),
+            decode_flag: opencv::imgcodecs::IMREAD_COLOR,
         })
     }
 
@@ -268,7 +271,7 @@ impl FrameSource for RunDirSource {
         self.times.read += read_done - started;
         let (image, encoded, problem) = match read {
             Ok(bytes) => {
-                let decoded = decode_image(&bytes);
+                let decoded = decode_image_as(&bytes, self.decode_flag);
                 self.times.decode += read_done.elapsed();
                 match decoded {
                     Ok(m) => (Some(m), Some((bytes, ext)), None),
@@ -300,6 +303,12 @@ impl FrameSource for RunDirSource {
 
     fn len_hint(&self) -> Option<u64> {
         Some(self.total)
+    }
+
+    fn want_grey_at_least(&mut self, width: u32) {
+        if let Some((w, _)) = self.frame_size() {
+            self.decode_flag = super::reduced_grey_flag(w, width);
+        }
     }
 
     fn describe(&self) -> String {

@@ -6,7 +6,7 @@
 use crate::estimate::window::{WindowedJointDetector, WindowedManholeDetector};
 use crate::estimate::{round1, round3, Estimate, Estimator, Observation};
 use crate::perception::model::Model;
-use crate::perception::{Circle, FramePerception, Perceiver, PerceptionError};
+use crate::perception::{Circle, FramePerception, Geometry, Perceiver, PerceptionError};
 use crate::profile::{DetectorKind, Profile};
 use crate::source::{Frame, FrameSource, RunRecorder};
 use crate::surveylog::Record;
@@ -268,6 +268,7 @@ pub fn header(
         detector: Some(format!("{detector:?}").to_lowercase()),
         model: model.map(str::to_string),
         robot: None,
+        frame_size: Some([profile.camera.width, profile.camera.height]),
     }
 }
 
@@ -305,6 +306,8 @@ pub struct HeadlessOptions {
     pub inject: Option<InjectedFailure>,
     /// Find defects with this detector.
     pub defects: Option<crate::perception::defects::DefectDetector>,
+    /// No progress on stderr even when it is a terminal.
+    pub quiet: bool,
 }
 
 /// A failure made on purpose at a frame, to test that every way out stops the robot
@@ -344,7 +347,7 @@ pub fn run_headless(
     opts: HeadlessOptions,
 ) -> anyhow::Result<SurveySummary> {
     let total = source.len_hint();
-    let tty = std::io::stderr().is_terminal();
+    let tty = !opts.quiet && std::io::stderr().is_terminal();
     let start = Instant::now();
     let mut last_progress = Instant::now();
     let (robot, exit, drive_rpm) = match opts.drive {
@@ -352,6 +355,12 @@ pub fn run_headless(
         None => (None, None, None),
     };
     let pace = drive_rpm.is_some();
+    // Nothing but the pipeline looks at the picture: decode straight to grey, reduced
+    // when the frames are twice the working width or more. The defect detector wants
+    // colour, and so does a recording with the overlay burnt in.
+    if opts.defects.is_none() && !opts.recorder.as_ref().is_some_and(|r| r.burns_overlay()) {
+        source.want_grey_at_least(Geometry::for_profile(profile).width.max(0) as u32);
+    }
     let session = Session {
         profile,
         model,

@@ -145,6 +145,11 @@ pub enum Record {
         /// `"hardware"`; absent when no robot was connected.
         #[serde(default, skip_serializing_if = "Option::is_none")]
         robot: Option<String>,
+        /// The frames' size (width, height) the survey worked with: the profile's camera
+        /// size, or the frames' own when the profile gave none (so `relocalize` re-runs the
+        /// estimator with the same camera).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        frame_size: Option<[u32; 2]>,
     },
     Pose {
         frame: u64,

@@ -300,6 +300,7 @@ mod tests {
             detector: None,
             model: None,
             robot: None,
+            frame_size: None,
         })
         .unwrap();
         log.write(&pose(2)).unwrap();
