@@ -292,6 +292,22 @@ enum Command {
         #[arg(long)]
         full_speed: bool,
     },
+    /// Calibrate the camera from photos of a chessboard: K, distortion, reprojection errors.
+    Calibrate {
+        /// The photos, as a glob pattern (quote it): "shots/*.jpg".
+        #[arg(long)]
+        images: String,
+        /// Inner corners of the board, COLSxROWS (a board of 10×7 squares is 9x6).
+        #[arg(long, value_name = "COLSxROWS")]
+        board: String,
+        /// Side of one square, millimetres.
+        #[arg(long)]
+        square_mm: f64,
+        /// Rewrite this profile's [camera] values with the result (comments and the rest of
+        /// the file are kept).
+        #[arg(long, value_name = "PROFILE")]
+        write: Option<PathBuf>,
+    },
     /// Play a survey log back in the operator's console (pause, step, speed, seek).
     Replay {
         /// The survey log (JSON Lines).
@@ -834,6 +850,21 @@ fn run(cli: Cli) -> Result<ExitCode> {
                     r.display()
                 );
             }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Calibrate {
+            images,
+            board,
+            square_mm,
+            write,
+        } => {
+            let args = cmd::calibrate::CalibrateArgs {
+                images,
+                board,
+                square_mm,
+                write,
+            };
+            cmd::calibrate::run(&args, &mut std::io::stdout())?;
             Ok(ExitCode::SUCCESS)
         }
         Command::Replay {

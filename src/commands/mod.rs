@@ -2,6 +2,7 @@
 //! `main.rs` stays a command-line parser and tests can call the work directly.
 
 pub mod arm;
+pub mod calibrate;
 pub mod demo;
 pub mod detect_eval;
 pub mod inspect;
