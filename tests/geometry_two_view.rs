@@ -11,6 +11,7 @@ use opencv::prelude::*;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
+use pipescout::perception::geometry::bore::{intrusion, PipeAxis};
 use pipescout::perception::geometry::two_view::{
     measure, DefectPosition, TwoViewFailure, TwoViewParams, View,
 };
@@ -21,7 +22,7 @@ use pipescout::synth::render::{project, CameraPose, Intrinsics};
 use pipescout::synth::world::{self, Variation, World};
 
 /// The demo pipe with one defect (nothing else within reach of the camera's view of it).
-fn world_with(defect: SynthDefect) -> (Profile, World) {
+fn world_with(defect: SynthDefect, seed: u64) -> (Profile, World) {
     let mut profile = Profile::demo();
     let mut params = profile.synth.clone().unwrap_or_default();
     params.defects = vec![defect];
@@ -31,8 +32,8 @@ fn world_with(defect: SynthDefect) -> (Profile, World) {
         &params,
         Variation::Plain,
         Family::Concrete,
-        &mut ChaCha8Rng::seed_from_u64(3),
-        &mut pipescout::synth::world_rng(3),
+        &mut ChaCha8Rng::seed_from_u64(seed),
+        &mut pipescout::synth::world_rng(seed),
     );
     (profile, w)
 }
@@ -120,16 +121,38 @@ fn measure_pair(
     )
 }
 
+/// Where the first camera's ray along `dir` (camera frame) meets the pipe wall: the true
+/// place of whatever was triangulated in that direction (synthetic defects are painted on
+/// the wall, so every matched point lies on it).
+fn wall_along(w: &World, dir: &Vector3<f64>) -> Vector3<f64> {
+    let (ox, oy) = (w.mount.x_m, w.mount.y_m);
+    let d = dir.normalize();
+    let a = d.x * d.x + d.y * d.y;
+    let b = 2.0 * (ox * d.x + oy * d.y);
+    let c = ox * ox + oy * oy - w.scene.radius_m.powi(2);
+    let t = (-b + (b * b - 4.0 * a * c).sqrt()) / (2.0 * a);
+    d * t
+}
+
+/// One trial's truth and measurement.
+struct Trial {
+    /// Range of the defect patch's centre from the first camera, m.
+    centre_m: f64,
+    /// The measured position, the true range along its line of sight (m) and the measured
+    /// intrusion (% of the diameter).
+    got: Result<(DefectPosition, f64, f64), TwoViewFailure>,
+}
+
 /// Roots on the wall (the demo pipe, DN 450), seen from `ahead_m` along the pipe and again
-/// `baseline_m` nearer; the measured range against the true range of the patch's centre.
-fn roots_trial(ahead_m: f64, baseline_m: f64, clock: f64) -> (f64, Result<f64, TwoViewFailure>) {
+/// `baseline_m` nearer, the world built from `seed`.
+fn roots_trial(ahead_m: f64, baseline_m: f64, clock: f64, seed: u64) -> Trial {
     let d = SynthDefect {
         class: "roots".into(),
         chainage_m: 10.6,
         clock,
         size: 0.4,
     };
-    let (profile, w) = world_with(d.clone());
+    let (profile, w) = world_with(d.clone(), seed);
     let k = Intrinsics::of(&profile.camera);
     let cam = CameraModel::of(&profile.camera, profile.camera.width as i32);
     let (z1, z2) = (d.chainage_m - ahead_m, d.chainage_m - ahead_m + baseline_m);
@@ -138,56 +161,135 @@ fn roots_trial(ahead_m: f64, baseline_m: f64, clock: f64) -> (f64, Result<f64, T
     let b1 = wall_box(&w, &k, z1, &d, half_arc, 0.5 * d.size);
     let b2 = wall_box(&w, &k, z2, &d, half_arc, 0.5 * d.size);
     let got = measure_pair((&g1, Some(b1)), (&g2, Some(b2)), &cam, baseline_m);
-    (truth_in_camera(&w, &d, z1).norm(), got.map(|p| p.range_m))
+    Trial {
+        centre_m: truth_in_camera(&w, &d, z1).norm(),
+        got: got.map(|p| {
+            let along = wall_along(&w, &p.position_m).norm();
+            let pct = intrusion_pct(&w, &p);
+            (p, along, pct)
+        }),
+    }
 }
 
-/// The accuracy table of docs/defects-geometry.md. The bound asserted is today's, far from
-/// the paper's 3 % (see the doc): it keeps a regression from passing unseen, and it checks
-/// that no trial gives a position without a reason or a failure without a type.
-#[test]
-fn roots_range_on_synthetic_pairs_by_distance() {
+/// The accuracy table of docs/defects-geometry.md, on world seed `seed`: the range error
+/// along the measured line of sight (what two views measure; the bearing comes from the
+/// pixels), beside the patch centre's range, and the intrusion (truth 0 %: painted roots).
+/// Returns the |range errors| by distance ahead and the number of pairs tried.
+fn range_table(seed: u64) -> (Vec<(f64, f64)>, Vec<f64>, usize) {
     let mut errors = Vec::new();
-    println!("| range ahead (m) | baseline (m) | clock | true range (m) | measured (m) | error |");
-    println!("|---|---|---|---|---|---|");
+    let mut intrusions = Vec::new();
+    let mut tried = 0;
+    println!("world seed {seed}:");
+    println!("| ahead (m) | baseline (m) | clock | centre range (m) | range along sight: true → measured (m) | error | intrusion (% of D) |");
+    println!("|---|---|---|---|---|---|---|");
     for ahead in [0.3, 0.4, 0.6, 0.8, 1.0, 1.5, 2.0] {
         for base_frac in [0.1, 0.2, 0.3] {
             for clock in [2.0, 10.0] {
                 let base = ahead * base_frac;
-                let (truth, got) = roots_trial(ahead, base, clock);
-                let cell = match &got {
-                    Ok(r) => {
-                        let e = r / truth - 1.0;
-                        errors.push(e.abs());
-                        format!("{r:.3} | {:+.1} %", e * 100.0)
+                tried += 1;
+                let t = roots_trial(ahead, base, clock, seed);
+                let cell = match &t.got {
+                    Ok((p, along, pct)) => {
+                        let e = p.range_m / along - 1.0;
+                        errors.push((ahead, e.abs()));
+                        intrusions.push(*pct);
+                        format!(
+                            "{along:.3} → {:.3} | {:+.1} % | {pct:.1}",
+                            p.range_m,
+                            e * 100.0
+                        )
                     }
-                    Err(e) => format!("— | {e}"),
+                    Err(e) => format!("— | {e} | —"),
                 };
-                println!("| {ahead} | {base:.2} | {clock} | {truth:.3} | {cell} |");
+                println!(
+                    "| {ahead} | {base:.2} | {clock} | {:.3} | {cell} |",
+                    t.centre_m
+                );
             }
         }
     }
-    errors.sort_by(f64::total_cmp);
-    let median = errors.get(errors.len() / 2).copied().unwrap_or(f64::NAN);
-    println!(
-        "measured {} of 42 pairs; median |range error| {:.1} %",
-        errors.len(),
-        median * 100.0
-    );
-    assert!(errors.len() >= 4, "only {} pairs measured", errors.len());
-    assert!(median < 0.25, "median range error {:.1} %", median * 100.0);
+    (errors, intrusions, tried)
 }
 
-/// A box on bare wall (no defect, nothing drawn) has no edges to match: a typed failure,
-/// not a position.
+/// The intrusion figure for a measured position: the axis where the rig's camera mount
+/// puts it (camera frame = world − mount).
+fn intrusion_pct(w: &World, p: &DefectPosition) -> f64 {
+    let axis = PipeAxis::camera_parallel(w.mount.x_m, w.mount.y_m);
+    intrusion(&p.points_m, &axis, 2.0 * w.scene.radius_m)
+        .map_or(f64::NAN, |i| i.percent_of_diameter)
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
+}
+
+fn summary(seed: u64) -> (usize, usize, f64, f64, f64, f64) {
+    let (errors, intrusions, tried) = range_table(seed);
+    let near: Vec<f64> = errors
+        .iter()
+        .filter(|(a, _)| *a <= 1.0)
+        .map(|(_, e)| *e)
+        .collect();
+    let far: Vec<f64> = errors
+        .iter()
+        .filter(|(a, _)| *a > 1.0)
+        .map(|(_, e)| *e)
+        .collect();
+    let (mn, mf) = (median(near), median(far));
+    let all = median(errors.iter().map(|(_, e)| *e).collect());
+    let intr = median(intrusions.iter().map(|v| v.abs()).collect());
+    println!(
+        "seed {seed}: measured {} of {tried} pairs; median |range error| {:.1} % (≤ 1 m ahead {:.1} %, beyond {:.1} %); median |intrusion error| {intr:.1} % of D",
+        errors.len(),
+        all * 100.0,
+        mn * 100.0,
+        mf * 100.0
+    );
+    (errors.len(), tried, all, mn, mf, intr)
+}
+
+/// Seed 3 is the world the parameters were tuned on; seeds 11 and 12 were not looked at
+/// while tuning. The bounds asserted are what is measured (docs/defects-geometry.md), with
+/// a margin, so a regression cannot pass unseen.
 #[test]
-fn a_textureless_box_is_refused_for_too_few_edges() {
+fn roots_range_on_synthetic_pairs_by_distance() {
+    for seed in [3, 11, 12] {
+        let (measured, tried, all, near, _far, intr) = summary(seed);
+        assert!(
+            measured * 2 >= tried,
+            "seed {seed}: only {measured} of {tried} measured"
+        );
+        assert!(
+            all < 0.12,
+            "seed {seed}: median range error {:.1} %",
+            all * 100.0
+        );
+        assert!(
+            near < 0.12,
+            "seed {seed}: median range error to 1 m {:.1} %",
+            near * 100.0
+        );
+        assert!(
+            intr < 5.0,
+            "seed {seed}: median intrusion error {intr:.1} % of D"
+        );
+    }
+}
+
+/// A box on bare wall (no defect, nothing drawn) gives no position: a typed failure. (With
+/// Canny's thresholds relative to the box's contrast the wall's own texture has edges, so
+/// the failure is later in the chain: too few matches or inliers, or a motion that is not
+/// the robot's.)
+#[test]
+fn a_textureless_box_gives_no_position() {
     let d = SynthDefect {
         class: "crack".into(),
         chainage_m: 40.0,
         clock: 2.0,
         size: 0.3,
     };
-    let (profile, w) = world_with(d.clone());
+    let (profile, w) = world_with(d.clone(), 3);
     let k = Intrinsics::of(&profile.camera);
     let cam = CameraModel::of(&profile.camera, profile.camera.width as i32);
     // Half a metre of wall at 10 o'clock, 0.6 m ahead, away from joints and the crack.
@@ -201,7 +303,14 @@ fn a_textureless_box_is_refused_for_too_few_edges() {
     let b1 = wall_box(&w, &k, z1, &blank, 0.3, 0.1);
     let got = measure_pair((&g1, Some(b1)), (&g2, None), &cam, 0.1);
     assert!(
-        matches!(got, Err(TwoViewFailure::TooFewEdges { view: 1, .. })),
-        "{got:?}"
+        matches!(
+            got,
+            Err(TwoViewFailure::TooFewEdges { .. }
+                | TwoViewFailure::TooFewMatches { .. }
+                | TwoViewFailure::TooFewInliers { .. }
+                | TwoViewFailure::DegenerateMotion(_))
+        ),
+        "{:?}",
+        got.map(|p| (p.range_m, p.matches, p.inliers))
     );
 }

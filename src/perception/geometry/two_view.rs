@@ -18,9 +18,17 @@ use super::{CameraModel, PixelBox};
 /// Tuning of the two-view measurement. The defaults suit the 320×240 working frames.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TwoViewParams {
-    /// Canny hysteresis thresholds on the grey frame.
+    /// Canny hysteresis thresholds on the grey frame, when [`Self::canny_relative`] is off.
     pub canny_low: f64,
     pub canny_high: f64,
+    /// Canny's thresholds follow the contrast inside the box: the high one is the
+    /// [`Self::canny_percentile`] of the box's gradient magnitudes (never below
+    /// [`Self::canny_min_high`]), the low one 0.4 of it. A defect 2 m ahead, in the lamp's
+    /// fall-off, has a tenth of the contrast of one at 0.5 m; fixed thresholds see nothing.
+    pub canny_relative: bool,
+    pub canny_percentile: f64,
+    /// Floor of the relative high threshold: below it a box is bare wall and sensor noise.
+    pub canny_min_high: f64,
     /// Fewest edge pixels a box must hold to describe anything.
     pub min_edge_px: usize,
     /// ORB keypoints kept per view (inside the box).
@@ -47,6 +55,13 @@ pub struct TwoViewParams {
     pub max_rotation_deg: f64,
     /// Refine matched keypoints to the sub-pixel corner (`cornerSubPix`) before fitting.
     pub subpixel: bool,
+    /// Refine each match's second-view point by correlating the first view's patch around
+    /// it a few pixels about the ORB match (sub-pixel, and along an edge, where a corner
+    /// detector slides); a weak correlation keeps the ORB place.
+    pub klt_refine: bool,
+    /// With [`MotionModel::Translation`]: the camera's motion may point at most this far off
+    /// its optical axis, forwards or backwards, degrees (a camera tilted in its mount).
+    pub max_off_axis_deg: f64,
     /// What RANSAC fits to the matches (see [`MotionModel`]).
     pub model: MotionModel,
     /// Which matches the fundamental matrix is fitted to (see [`PoseSupport`]).
@@ -56,6 +71,13 @@ pub struct TwoViewParams {
 /// The model RANSAC fits to the matches before E is decomposed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum MotionModel {
+    /// What the robot knows: between two frames a few decimetres apart it drives along the
+    /// pipe without turning, so E = [t]× (R = I) and only the direction of travel (the
+    /// epipole, 2 degrees of freedom) is fitted, by 2-point RANSAC and a least-squares refit
+    /// on the inliers. The 5- and 7-point fits trade rotation against translation on the
+    /// pipe's tunnel view (2–20° of rotation recovered where there is none, measured in
+    /// docs/defects-geometry.md); this fit cannot.
+    Translation,
     /// The paper's: a fundamental matrix (8-point RANSAC, 7 degrees of freedom), then
     /// E = KᵀFK.
     Fundamental,
@@ -83,6 +105,9 @@ impl Default for TwoViewParams {
         TwoViewParams {
             canny_low: 40.0,
             canny_high: 120.0,
+            canny_relative: true,
+            canny_percentile: 0.85,
+            canny_min_high: 12.0,
             min_edge_px: 30,
             orb_features: 500,
             ratio: 0.85,
@@ -92,8 +117,10 @@ impl Default for TwoViewParams {
             min_parallax_deg: 1.0,
             search_grow_frac: 0.6,
             max_rotation_deg: 2.0,
-            subpixel: true,
-            model: MotionModel::Fundamental,
+            subpixel: false,
+            klt_refine: true,
+            max_off_axis_deg: 25.0,
+            model: MotionModel::Translation,
             pose_support: PoseSupport::Frame,
         }
     }
@@ -197,6 +224,11 @@ pub fn measure(
     } else {
         (p1, p2)
     };
+    let p2 = if params.klt_refine {
+        tracked(first.grey, second.grey, &p1, &p2)?
+    } else {
+        p2
+    };
     if p1.len() < params.min_matches {
         return Err(TwoViewFailure::TooFewMatches {
             found: p1.len(),
@@ -233,10 +265,16 @@ pub fn from_matches(
     let (mut s1, mut s2) = support.cloned().unwrap_or_default();
     s1.extend_from_slice(p1);
     s2.extend_from_slice(p2);
-    let support = fundamental_inliers(&s1, &s2, cam, params)?;
-    let inl = box_inliers(&support.f, p1, p2, params)?;
     let k = cam.k_mat()?;
-    let mut pose = relative_pose(&support, cam, &k)?;
+    let (support, mut pose) = match params.model {
+        MotionModel::Translation => translation_pose(&s1, &s2, cam, params)?,
+        MotionModel::Fundamental | MotionModel::Essential => {
+            let support = fundamental_inliers(&s1, &s2, cam, params)?;
+            let pose = relative_pose(&support, cam, &k)?;
+            (support, pose)
+        }
+    };
+    let inl = box_inliers(&support.f, p1, p2, params)?;
     // The parallax that matters is the defect's own.
     pose.parallax_deg = median_parallax_deg(&inl, cam, &pose.r);
     let rotation_deg = rotation_angle_deg(&pose.r);
@@ -320,15 +358,13 @@ fn box_features(
     }
     // Edges of the whole frame, so the box's border cuts no edge short, then only those
     // inside the box: the descriptors describe the defect, not the wall around it.
+    let (low, high) = if params.canny_relative {
+        relative_thresholds(grey, rect, params)?
+    } else {
+        (params.canny_low, params.canny_high)
+    };
     let mut edges_all = Mat::default();
-    imgproc::canny(
-        grey,
-        &mut edges_all,
-        params.canny_low,
-        params.canny_high,
-        3,
-        true,
-    )?;
+    imgproc::canny(grey, &mut edges_all, low, high, 3, true)?;
     let mut mask = Mat::zeros(h, w, core::CV_8UC1)?.to_mat()?;
     imgproc::rectangle(&mut mask, rect, Scalar::all(255.0), -1, imgproc::LINE_8, 0)?;
     let mut edges = Mat::zeros(h, w, core::CV_8UC1)?.to_mat()?;
@@ -365,6 +401,106 @@ fn box_features(
         keypoints,
         descriptors,
     })
+}
+
+/// Canny thresholds from the gradient magnitudes inside `rect` (Sobel 3×3, L2, as Canny
+/// computes them with `L2gradient`).
+fn relative_thresholds(
+    grey: &Mat,
+    rect: core::Rect,
+    params: &TwoViewParams,
+) -> Result<(f64, f64), TwoViewFailure> {
+    let roi = Mat::roi(grey, rect)?;
+    let (mut dx, mut dy) = (Mat::default(), Mat::default());
+    imgproc::sobel_def(&roi, &mut dx, core::CV_32F, 1, 0)?;
+    imgproc::sobel_def(&roi, &mut dy, core::CV_32F, 0, 1)?;
+    let mut mag = Mat::default();
+    core::magnitude(&dx, &dy, &mut mag)?;
+    let mut v: Vec<f32> = Vec::with_capacity((rect.width * rect.height) as usize);
+    for r in 0..mag.rows() {
+        v.extend_from_slice(mag.at_row::<f32>(r)?);
+    }
+    v.sort_by(f32::total_cmp);
+    let at = ((v.len() as f64 - 1.0) * params.canny_percentile.clamp(0.0, 1.0)) as usize;
+    let high = v
+        .get(at)
+        .map_or(0.0, |x| *x as f64)
+        .max(params.canny_min_high);
+    Ok((0.4 * high, high))
+}
+
+/// The second view's points refined by normalised cross-correlation of the first view's
+/// patch around each point, searched a few pixels around the ORB match, the peak placed to
+/// a fraction of a pixel by a parabola through it and its neighbours. (The defect grows
+/// between the views, but about the patch's centre, so the peak stays there.)
+fn tracked(
+    first: &Mat,
+    second: &Mat,
+    p1: &[Point2f],
+    p2: &[Point2f],
+) -> Result<Vec<Point2f>, TwoViewFailure> {
+    const HALF: i32 = 5;
+    const SEARCH: i32 = 3;
+    let (w1, h1, w2, h2) = (first.cols(), first.rows(), second.cols(), second.rows());
+    let mut out = Vec::with_capacity(p2.len());
+    for (a, b) in p1.iter().zip(p2) {
+        let (ax, ay) = (a.x.round() as i32, a.y.round() as i32);
+        let (bx, by) = (b.x.round() as i32, b.y.round() as i32);
+        let r = HALF + SEARCH;
+        let fits = ax >= HALF
+            && ay >= HALF
+            && ax + HALF < w1
+            && ay + HALF < h1
+            && bx >= r
+            && by >= r
+            && bx + r < w2
+            && by + r < h2;
+        if !fits {
+            out.push(*b);
+            continue;
+        }
+        let tpl = Mat::roi(
+            first,
+            core::Rect::new(ax - HALF, ay - HALF, 2 * HALF + 1, 2 * HALF + 1),
+        )?;
+        let area = Mat::roi(
+            second,
+            core::Rect::new(bx - r, by - r, 2 * r + 1, 2 * r + 1),
+        )?;
+        let mut score = Mat::default();
+        imgproc::match_template_def(&area, &tpl, &mut score, imgproc::TM_CCOEFF_NORMED)?;
+        let (mut best, mut at) = (f64::MIN, core::Point::new(0, 0));
+        core::min_max_loc(
+            &score,
+            None,
+            Some(&mut best),
+            None,
+            Some(&mut at),
+            &core::no_array(),
+        )?;
+        let n = 2 * SEARCH;
+        if best < 0.7 || at.x == 0 || at.y == 0 || at.x == n || at.y == n {
+            // A weak or border peak: the ORB place is as good a guess.
+            out.push(*b);
+            continue;
+        }
+        let s = |x: i32, y: i32| score.at_2d::<f32>(y, x).map(|v| *v as f64);
+        let peak = |m: f64, c: f64, p: f64| {
+            let den = m - 2.0 * c + p;
+            if den.abs() > 1e-9 {
+                (0.5 * (m - p) / den).clamp(-0.5, 0.5)
+            } else {
+                0.0
+            }
+        };
+        let dx = peak(s(at.x - 1, at.y)?, best, s(at.x + 1, at.y)?);
+        let dy = peak(s(at.x, at.y - 1)?, best, s(at.x, at.y + 1)?);
+        // The patch was cut at the rounded first point; carry its fraction over.
+        let x = (bx - SEARCH + at.x) as f64 + dx + (a.x as f64 - ax as f64);
+        let y = (by - SEARCH + at.y) as f64 + dy + (a.y as f64 - ay as f64);
+        out.push(Point2f::new(x as f32, y as f32));
+    }
+    Ok(out)
 }
 
 /// Matches that pass the ratio test both ways and are each other's best (cross check), as
@@ -474,8 +610,9 @@ fn fundamental_inliers(
     let (v1, v2): (Vector<Point2f>, Vector<Point2f>) =
         (p1.iter().copied().collect(), p2.iter().copied().collect());
     let mut mask = Mat::default();
+    // (`Translation` is fitted by `translation_pose`; asked here, F is the general model.)
     let f = match params.model {
-        MotionModel::Fundamental => calib3d::find_fundamental_mat(
+        MotionModel::Fundamental | MotionModel::Translation => calib3d::find_fundamental_mat(
             &v1,
             &v2,
             calib3d::FM_RANSAC,
@@ -538,7 +675,7 @@ fn fundamental_inliers(
     // RANSAC's F is the best minimal sample's; the normalised 8-point fit to all of its
     // inliers is what their number buys (an order of magnitude in the pose, measured).
     let f = match params.model {
-        MotionModel::Fundamental => {
+        MotionModel::Fundamental | MotionModel::Translation => {
             let (v1, v2): (Vector<Point2f>, Vector<Point2f>) =
                 (q1.iter().copied().collect(), q2.iter().copied().collect());
             let refit = calib3d::find_fundamental_mat(
@@ -641,6 +778,167 @@ fn relative_pose(inl: &Inliers, cam: &CameraModel, k: &Mat) -> Result<Pose, TwoV
     let t = t.normalize();
     let parallax_deg = median_parallax_deg(inl, cam, &r);
     Ok(Pose { r, t, parallax_deg })
+}
+
+/// The pure-translation motion (R = I) fitted to the matches: the direction t with
+/// t · (a × b) = 0 for the inliers' rays a (first view) and b (second), by 2-point RANSAC
+/// on the distance to the epipolar line in pixels, then the least-squares direction of all
+/// inliers; its sign is the one that puts the points in front of both views.
+fn translation_pose(
+    p1: &[Point2f],
+    p2: &[Point2f],
+    cam: &CameraModel,
+    params: &TwoViewParams,
+) -> Result<(Inliers, Pose), TwoViewFailure> {
+    let ki = cam.k_inverse();
+    let ray = |p: &Point2f| ki * Vector3::new(p.x as f64, p.y as f64, 1.0);
+    let rays: Vec<(Vector3<f64>, Vector3<f64>)> =
+        p1.iter().zip(p2).map(|(a, b)| (ray(a), ray(b))).collect();
+    let normals: Vec<Vector3<f64>> = rays.iter().map(|(a, b)| a.cross(b)).collect();
+    let f_px = 0.5 * (cam.fx + cam.fy);
+    // Distance of b from the epipolar line t × a, in pixels.
+    let residual = |t: &Vector3<f64>, (a, b): &(Vector3<f64>, Vector3<f64>)| {
+        let l = t.cross(a);
+        let n = l.x.hypot(l.y);
+        if n > 0.0 {
+            (b.dot(&l) / b.z / n).abs() * f_px
+        } else {
+            f64::INFINITY
+        }
+    };
+    let inliers_of = |t: &Vector3<f64>| -> Vec<bool> {
+        rays.iter()
+            .map(|r| residual(t, r) <= params.ransac_px)
+            .collect()
+    };
+    let mut best: Option<(usize, Vec<bool>)> = None;
+    // Deterministic sampling (time and chance are inputs): every pair of a spread subset.
+    let n = rays.len();
+    let step = (n / 60).max(1);
+    for i in (0..n).step_by(step) {
+        for j in (i + 1..n).step_by(step) {
+            let t = normals[i].cross(&normals[j]);
+            if t.norm() < 1e-12 {
+                continue;
+            }
+            let keep = inliers_of(&t.normalize());
+            let count = keep.iter().filter(|k| **k).count();
+            if best.as_ref().is_none_or(|(c, _)| count > *c) {
+                best = Some((count, keep));
+            }
+        }
+    }
+    let keep = best.map(|(_, k)| k).unwrap_or_default();
+    let t = refit_direction(&normals, &keep).ok_or_else(|| {
+        TwoViewFailure::DegenerateMotion(format!(
+            "no direction of travel fits {} matches",
+            p1.len()
+        ))
+    })?;
+    // One more round on the refitted direction's inliers.
+    let keep = inliers_of(&t);
+    let t = refit_direction(&normals, &keep).unwrap_or(t);
+    let keep = inliers_of(&t);
+    let found = keep.iter().filter(|k| **k).count();
+    if found < params.min_inliers {
+        return Err(TwoViewFailure::TooFewInliers {
+            found,
+            matches: p1.len(),
+            needed: params.min_inliers,
+        });
+    }
+    let d = travel_sign(&rays, &keep, t);
+    let off_axis = d.z.abs().clamp(0.0, 1.0).acos().to_degrees();
+    if off_axis > params.max_off_axis_deg {
+        return Err(TwoViewFailure::DegenerateMotion(format!(
+            "the direction of travel is {off_axis:.1}° off the optical axis (at most {:.1}°): \
+             the matches do not show the robot driving along the pipe",
+            params.max_off_axis_deg
+        )));
+    }
+    let pick = |p: &[Point2f]| -> Vec<Point2f> {
+        p.iter()
+            .zip(&keep)
+            .filter(|(_, k)| **k)
+            .map(|(p, _)| *p)
+            .collect()
+    };
+    // x₂ = x₁ − d·b: the camera moved by d, so the scene moved by −d in its frame.
+    let tx = skew(&(-d));
+    let f = ki.transpose() * tx * ki;
+    let inl = Inliers {
+        f,
+        p1: pick(p1),
+        p2: pick(p2),
+    };
+    let r = Matrix3::identity();
+    let parallax_deg = median_parallax_deg(&inl, cam, &r);
+    Ok((
+        inl,
+        Pose {
+            r,
+            t: -d,
+            parallax_deg,
+        },
+    ))
+}
+
+/// The unit vector closest to perpendicular to every kept normal (least squares: the
+/// smallest eigenvector of Σ n nᵀ over normalised normals).
+fn refit_direction(normals: &[Vector3<f64>], keep: &[bool]) -> Option<Vector3<f64>> {
+    let mut m = Matrix3::zeros();
+    let mut used = 0;
+    for (n, _) in normals.iter().zip(keep).filter(|(_, k)| **k) {
+        let len = n.norm();
+        if len > 1e-12 {
+            let u = n / len;
+            m += u * u.transpose();
+            used += 1;
+        }
+    }
+    if used < 2 {
+        return None;
+    }
+    let eig = m.symmetric_eigen();
+    let (i, _) = eig
+        .eigenvalues
+        .iter()
+        .enumerate()
+        .min_by(|a, b| a.1.total_cmp(b.1))?;
+    Some(eig.eigenvectors.column(i).normalize())
+}
+
+/// The direction the camera moved, ±t: the sign under which most inliers lie in front of
+/// both views (x₂ = x₁ − d, each ray solved for its depth by least squares).
+fn travel_sign(
+    rays: &[(Vector3<f64>, Vector3<f64>)],
+    keep: &[bool],
+    t: Vector3<f64>,
+) -> Vector3<f64> {
+    let in_front = |d: Vector3<f64>| {
+        rays.iter()
+            .zip(keep)
+            .filter(|(_, k)| **k)
+            .filter(|((a, b), _)| {
+                // λ a − μ b = d (the point at λ a in view 1 is μ b from the second centre).
+                let m = nalgebra::Matrix3x2::from_columns(&[*a, -*b]);
+                let Some(inv) = (m.transpose() * m).try_inverse() else {
+                    return false;
+                };
+                let x = inv * m.transpose() * d;
+                x[0] > 0.0 && x[1] > 0.0
+            })
+            .count()
+    };
+    if in_front(t) >= in_front(-t) {
+        t
+    } else {
+        -t
+    }
+}
+
+fn skew(v: &Vector3<f64>) -> Matrix3<f64> {
+    Matrix3::new(0.0, -v.z, v.y, v.z, 0.0, -v.x, -v.y, v.x, 0.0)
 }
 
 /// Median angle between each point's ray in the second view and its first-view ray rotated
