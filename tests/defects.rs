@@ -168,8 +168,9 @@ fn a_short_survey_logs_one_defect_line_per_true_defect_near_its_chainage() {
             t.class, t.chainage_m
         );
     }
+    let mut ranged = Vec::new();
     for d in &defects {
-        // CONTRACT section 3's fields, the range left for the two-view stage, and the
+        // CONTRACT section 3's fields, the range from two views (or why not), and the
         // best view's snapshot beside the log.
         for k in [
             "frame",
@@ -183,11 +184,15 @@ fn a_short_survey_logs_one_defect_line_per_true_defect_near_its_chainage() {
         ] {
             assert!(!d[k].is_null(), "{k} missing in {d}");
         }
-        assert!(d["depth_m"].is_null());
+        check_range(d, &run, &profile, &mut ranged);
         assert!(d["views"].as_array().is_some_and(|v| v.len() >= 2), "{d}");
         let snap = d["snapshot"].as_str().expect("snapshot");
         assert!(dir.path().join(snap).is_file(), "{snap}");
     }
+    eprintln!("ranged {} of {}: {ranged:?}", ranged.len(), defects.len());
+    // Measured on this run (seed 21): 1 of 6 ranged (the roots); the others are refused
+    // with typed reasons (docs/defects-geometry.md). At least that one must stay ranged.
+    assert!(!ranged.is_empty(), "no defect ranged:\n{text}");
     let crack = defects.iter().find(|d| d["class"] == "crack").unwrap();
     let (s, f) = (
         crack["start_chainage_m"]
@@ -258,4 +263,70 @@ fn inspect_prints_each_images_defects_in_its_own_pixels() {
         }
     }
     assert!(found_big >= 2, "{out}");
+}
+
+/// Measured range within 15 % of the true distance from the range frame's camera to some
+/// part of the defect (its patch spans `size` along the pipe, so "the" range spans that
+/// much), intrusion within 10 % of the diameter of the truth (0: the synthetic defects are
+/// painted on the wall): the stated tolerances of the survey's ranging. A defect not ranged
+/// must say why, typed.
+fn check_range(
+    d: &serde_json::Value,
+    run: &std::path::Path,
+    profile: &Profile,
+    ranged: &mut Vec<(String, f64, f64, f64)>,
+) {
+    let Some(range_m) = d["depth_m"].as_f64() else {
+        let why = &d["range_failure"];
+        assert!(
+            why["kind"].is_string() && why["message"].is_string(),
+            "not ranged and no reason: {d}"
+        );
+        assert!(
+            d["position_m"].is_null() && d["intrusion_pct"].is_null(),
+            "{d}"
+        );
+        eprintln!("{} not ranged: {}", d["class"], why);
+        return;
+    };
+    let frame = d["range_frame"].as_u64().expect("range_frame");
+    let truth = std::fs::read_to_string(run.join("truth.csv")).unwrap();
+    let camera_m: f64 = truth
+        .lines()
+        .skip(1)
+        .find(|l| l.split(',').next() == Some(&frame.to_string()))
+        .and_then(|l| l.split(',').nth(1))
+        .and_then(|v| v.parse().ok())
+        .expect("the range frame in truth.csv");
+    let truth_defect = profile
+        .synth
+        .as_ref()
+        .unwrap()
+        .defects
+        .iter()
+        .filter(|t| d["class"] == t.class.as_str())
+        .min_by(|a, b| {
+            let c = d["chainage_m"].as_f64().unwrap();
+            (a.chainage_m - c)
+                .abs()
+                .total_cmp(&(b.chainage_m - c).abs())
+        })
+        .expect("a true defect of the class");
+    let r = profile.pipe.diameter_mm / 2000.0;
+    let ahead = truth_defect.chainage_m - camera_m;
+    let half = truth_defect.size / 2.0;
+    let near = r.hypot((ahead - half).max(0.0));
+    let far = r.hypot(ahead + half);
+    let true_range = r.hypot(ahead);
+    let intr = d["intrusion_pct"].as_f64().unwrap_or(f64::NAN);
+    eprintln!(
+        "{} from {camera_m:.2} m: range {range_m} m, true {near:.3}–{far:.3} m (centre {true_range:.3}), intrusion {intr} %",
+        d["class"]
+    );
+    assert!(
+        range_m >= near * 0.85 && range_m <= far * 1.15,
+        "range {range_m} vs {near}–{far}: {d}"
+    );
+    assert!(intr.abs() <= 10.0, "intrusion {intr}: {d}");
+    ranged.push((d["class"].to_string(), range_m, true_range, intr));
 }

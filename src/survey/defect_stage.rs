@@ -3,17 +3,25 @@
 //! snapshot of the track's best view written beside the log. The detector does not run on
 //! every frame: a defect is in view for a metre or more of travel, so once every
 //! [`Cadence::min_move_m`] of estimated travel (or every [`Cadence::max_frames`] frames when
-//! the estimate stands still) sees it many times at a fraction of the cost.
+//! the estimate stands still) sees it many times at a fraction of the cost. When a track
+//! ends, two of its views with parallax (`geometry::pair::choose`) are triangulated
+//! (`geometry::two_view`) for the defect's range and intrusion; the grey frames this needs
+//! are kept for the last [`FRAMES_KEPT`] detector runs only (bounded memory), and a defect
+//! that cannot be ranged says why in its line.
 
 use super::defect_track::{DefectEvent, DefectTracker, TrackGeometry, TrackParams};
 use crate::estimate::round3;
 use crate::perception::defects::{DefectDetector, DefectError};
+use crate::perception::geometry::bore::{intrusion, PipeAxis};
+use crate::perception::geometry::pair::{self, PairFailure, PairParams, TrackView};
+use crate::perception::geometry::two_view::{self, TwoViewFailure, TwoViewParams};
+use crate::perception::geometry::{CameraModel, PixelBox};
 use crate::profile::Profile;
 use crate::survey::codes::CodeTable;
-use crate::surveylog::{DefectView, DetectedDefect, Record};
+use crate::surveylog::{DefectView, DetectedDefect, RangeFailure, RangeFailureKind, Record};
 use opencv::core::{Mat, Rect, Scalar, Vector};
 use opencv::prelude::*;
-use std::collections::HashMap;
+use std::collections::{HashMap, VecDeque};
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
@@ -39,6 +47,21 @@ impl Default for Cadence {
 /// them): enough to pick two with parallax from, without lines of many kilobytes.
 const MAX_VIEWS_LOGGED: usize = 24;
 
+/// Grey frames kept for ranging, one per detector run: at the default cadence (5 cm) 64
+/// runs are 3.2 m of travel, a track's whole life (seen from 2.5 m to 0.3 m ahead, ended
+/// 1 m later), in 64 × 77 kB at 320×240.
+pub const FRAMES_KEPT: usize = 64;
+
+/// A defect's measured place, as its log line carries it.
+#[derive(Debug, Clone, PartialEq)]
+struct Ranged {
+    range_m: f64,
+    position_m: [f64; 3],
+    frame: u64,
+    second_frame: u64,
+    intrusion_pct: Option<f64>,
+}
+
 pub struct DefectStage {
     detector: DefectDetector,
     tracker: Option<DefectTracker>,
@@ -51,7 +74,11 @@ pub struct DefectStage {
     snapshots: Option<(PathBuf, String)>,
     /// The best view of each open track, as JPEG with its box drawn.
     best_jpeg: HashMap<u64, Vec<u8>>,
+    /// The grey frames of the last [`FRAMES_KEPT`] detector runs, oldest first.
+    frames: VecDeque<(u64, Mat)>,
     pub logged: u64,
+    /// Defects logged with a measured range.
+    pub ranged: u64,
     pub runs: u64,
     pub time: Duration,
 }
@@ -81,7 +108,9 @@ impl DefectStage {
             last_run: None,
             snapshots,
             best_jpeg: HashMap::new(),
+            frames: VecDeque::new(),
             logged: 0,
+            ranged: 0,
             runs: 0,
             time: Duration::ZERO,
         }
@@ -135,6 +164,7 @@ impl DefectStage {
         let started = Instant::now();
         self.last_run = Some((frame, chainage_m));
         let dets = self.detector.detect(image)?;
+        self.keep_frame(image, frame)?;
         let update = self
             .tracker_for(image)
             .update(frame, t_s, chainage_m, &dets);
@@ -159,17 +189,141 @@ impl DefectStage {
         self.records_of(events)
     }
 
+    /// A grey copy of a frame the detector ran on, the oldest dropped past [`FRAMES_KEPT`].
+    fn keep_frame(&mut self, image: &Mat, frame: u64) -> opencv::Result<()> {
+        let grey = if image.channels() == 1 {
+            image.try_clone()?
+        } else {
+            let mut g = Mat::default();
+            opencv::imgproc::cvt_color_def(image, &mut g, opencv::imgproc::COLOR_BGR2GRAY)?;
+            g
+        };
+        if self.frames.len() >= FRAMES_KEPT {
+            self.frames.pop_front();
+        }
+        self.frames.push_back((frame, grey));
+        Ok(())
+    }
+
+    fn frame(&self, frame: u64) -> Option<&Mat> {
+        self.frames
+            .iter()
+            .find(|(f, _)| *f == frame)
+            .map(|(_, m)| m)
+    }
+
+    /// The defect's range and intrusion from two of its views, or why not.
+    fn range(&self, e: &DefectEvent) -> Result<Ranged, RangeFailure> {
+        let views: Vec<&super::defect_track::View> = e
+            .views
+            .iter()
+            .filter(|v| self.frame(v.frame).is_some())
+            .collect();
+        let Some((w, h)) = self.frames.back().map(|(_, m)| (m.cols(), m.rows())) else {
+            return Err(failure(
+                RangeFailureKind::FramesGone,
+                "no frames kept".into(),
+            ));
+        };
+        let track: Vec<TrackView> = views
+            .iter()
+            .map(|v| TrackView {
+                frame: v.frame,
+                bbox: pixel_box(&v.bbox),
+                chainage_m: v.camera_chainage_m,
+            })
+            .collect();
+        let cam = CameraModel::of(&self.camera, w);
+        let mut last = failure(RangeFailureKind::NoPair, "no pair tried".into());
+        for params in pair_tries() {
+            let pair = match pair::choose(&track, w, h, &params) {
+                Ok(p) => p,
+                Err(p) => {
+                    let kind = match p {
+                        PairFailure::TooFewViews(_) if views.len() < e.views.len() => {
+                            RangeFailureKind::FramesGone
+                        }
+                        _ => RangeFailureKind::NoPair,
+                    };
+                    last = failure(kind, p.to_string());
+                    continue;
+                }
+            };
+            match self.measure_pair(
+                &track[pair.first],
+                &track[pair.second],
+                pair.travelled_m,
+                &cam,
+            ) {
+                Ok(r) => return Ok(r),
+                Err(f) => last = f,
+            }
+        }
+        Err(last)
+    }
+
+    /// Triangulate the defect from two of its views.
+    fn measure_pair(
+        &self,
+        a: &TrackView,
+        b: &TrackView,
+        travelled_m: f64,
+        cam: &CameraModel,
+    ) -> Result<Ranged, RangeFailure> {
+        let (ga, gb) = match (self.frame(a.frame), self.frame(b.frame)) {
+            (Some(ga), Some(gb)) => (ga, gb),
+            _ => {
+                return Err(failure(
+                    RangeFailureKind::FramesGone,
+                    "frames dropped".into(),
+                ))
+            }
+        };
+        let view = |grey, b: &TrackView| two_view::View {
+            grey,
+            bbox: Some(b.bbox),
+        };
+        let p = two_view::measure(
+            view(ga, a),
+            view(gb, b),
+            cam,
+            travelled_m,
+            &TwoViewParams::default(),
+        )
+        .map_err(|f| failure(kind_of(&f), f.to_string()))?;
+        // The profile gives no camera mount offset: the camera is taken to be on the axis.
+        let axis = PipeAxis::camera_parallel(0.0, 0.0);
+        let intrusion_pct = intrusion(&p.points_m, &axis, 2.0 * self.radius_m)
+            .map(|i| (i.percent_of_diameter * 10.0).round() / 10.0);
+        Ok(Ranged {
+            range_m: round3(p.range_m),
+            position_m: [p.position_m.x, p.position_m.y, p.position_m.z].map(round3),
+            frame: a.frame,
+            second_frame: b.frame,
+            intrusion_pct,
+        })
+    }
+
     fn records_of(&mut self, events: Vec<DefectEvent>) -> Vec<Record> {
         let mut out = Vec::new();
         for e in events {
             let jpeg = self.best_jpeg.remove(&e.track);
-            out.push(self.record_of(&e, jpeg));
+            let ranged = self.range(&e);
+            if ranged.is_ok() {
+                self.ranged += 1;
+            }
+            out.push(self.record_of(&e, jpeg, ranged));
         }
         self.logged += out.len() as u64;
         out
     }
 
-    fn record_of(&self, e: &DefectEvent, jpeg: Option<Vec<u8>>) -> Record {
+    fn record_of(
+        &self,
+        e: &DefectEvent,
+        jpeg: Option<Vec<u8>>,
+        ranged: Result<Ranged, RangeFailure>,
+    ) -> Record {
         let class = self.detector.classes().classes.get(e.class_id);
         let name = class.map_or_else(|| format!("class{}", e.class_id), |c| c.name.clone());
         let code = class.map_or_else(String::new, |c| c.en13508.clone());
@@ -197,8 +351,7 @@ impl DefectStage {
             class: name,
             confidence: round3(e.best.confidence as f64),
             chainage_m: round3(e.chainage_m),
-            // The range is measured by the two-view stage, not here: null until then.
-            depth_m: None,
+            depth_m: ranged.as_ref().ok().map(|r| r.range_m),
             code,
             clock: Some((e.clock_h * 10.0).round() / 10.0),
             source: None,
@@ -211,9 +364,12 @@ impl DefectStage {
                 finish_chainage_m: continuous.then(|| round3(e.finish_m)),
                 snapshot,
                 views,
-                // Measured by the two-view stage when it runs; unknown until then.
-                intrusion_pct: None,
+                intrusion_pct: ranged.as_ref().ok().and_then(|r| r.intrusion_pct),
                 at_joint: None,
+                position_m: ranged.as_ref().ok().map(|r| r.position_m),
+                range_frame: ranged.as_ref().ok().map(|r| r.frame),
+                range_second_frame: ranged.as_ref().ok().map(|r| r.second_frame),
+                range_failure: ranged.err(),
             }),
         }
     }
@@ -233,6 +389,51 @@ impl DefectStage {
             }
         }
     }
+}
+
+/// The pairs tried, in order: a short baseline first (the defect's look changes least, so
+/// most features match), then longer ones (more parallax) when that one fails.
+fn pair_tries() -> [PairParams; 3] {
+    let d = PairParams::default();
+    [
+        PairParams {
+            max_baseline_m: 0.25,
+            max_growth: 1.35,
+            ..d.clone()
+        },
+        PairParams {
+            max_baseline_m: 0.5,
+            max_growth: 1.6,
+            ..d.clone()
+        },
+        d,
+    ]
+}
+
+fn failure(kind: RangeFailureKind, message: String) -> RangeFailure {
+    RangeFailure { kind, message }
+}
+
+fn kind_of(f: &TwoViewFailure) -> RangeFailureKind {
+    match f {
+        TwoViewFailure::BadInput(_) => RangeFailureKind::BadInput,
+        TwoViewFailure::NoBaseline { .. } => RangeFailureKind::NoBaseline,
+        TwoViewFailure::TooFewEdges { .. } => RangeFailureKind::TooFewEdges,
+        TwoViewFailure::TooFewMatches { .. } => RangeFailureKind::TooFewMatches,
+        TwoViewFailure::TooFewInliers { .. } => RangeFailureKind::TooFewInliers,
+        TwoViewFailure::DegenerateMotion(_) => RangeFailureKind::DegenerateMotion,
+        TwoViewFailure::BehindCamera { .. } => RangeFailureKind::BehindCamera,
+        TwoViewFailure::OpenCv(_) => RangeFailureKind::OpenCv,
+    }
+}
+
+fn pixel_box(b: &crate::perception::defects::decode::BoxPx) -> PixelBox {
+    PixelBox::new(
+        b.x0 as f64,
+        b.y0 as f64,
+        (b.x1 - b.x0) as f64,
+        (b.y1 - b.y0) as f64,
+    )
 }
 
 /// The frame as JPEG with the defect's box drawn in.

@@ -76,6 +76,43 @@ pub struct DetectedDefect {
     /// otherwise judge it from the joints counted).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub at_joint: Option<bool>,
+    /// The two-view measurement's result: the defect in the camera frame of `range_frame`
+    /// (x right, y down, z forward, m), when measured.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub position_m: Option<[f64; 3]>,
+    /// The frame whose camera `depth_m` and `position_m` are measured from, and the other
+    /// frame of the pair.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub range_frame: Option<u64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub range_second_frame: Option<u64>,
+    /// Why the defect was not ranged (depth_m, position_m and intrusion_pct are then null).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub range_failure: Option<RangeFailure>,
+}
+
+/// Why a defect has no measured position: a kind a script can switch on, and the words.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RangeFailure {
+    pub kind: RangeFailureKind,
+    pub message: String,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RangeFailureKind {
+    /// No two views of the track suit triangulation (too few whole views, or no parallax).
+    NoPair,
+    /// The chosen views' frames were no longer kept (the track outlived the frame store).
+    FramesGone,
+    NoBaseline,
+    TooFewEdges,
+    TooFewMatches,
+    TooFewInliers,
+    DegenerateMotion,
+    BehindCamera,
+    BadInput,
+    OpenCv,
 }
 
 /// One frame a detected defect was seen in: the frame, the camera's chainage then, the box.

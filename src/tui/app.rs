@@ -204,7 +204,10 @@ pub struct DefectRow {
     pub code: String,
     pub chainage_m: f64,
     pub clock: Option<f64>,
-    pub depth_m: Option<f64>,
+    /// Camera to defect, m (the log's `depth_m`), and how far it reaches into the bore, %
+    /// of the diameter; None when not measured.
+    pub range_m: Option<f64>,
+    pub intrusion_pct: Option<f64>,
     pub confidence: f64,
     pub status: DefectStatus,
 }
@@ -601,6 +604,7 @@ impl App {
                 depth_m,
                 code,
                 clock,
+                detected,
                 ..
             } => {
                 let at = clock
@@ -619,7 +623,8 @@ impl App {
                     code,
                     chainage_m,
                     clock,
-                    depth_m,
+                    range_m: depth_m,
+                    intrusion_pct: detected.intrusion_pct,
                     confidence,
                     status: DefectStatus::Found,
                 });

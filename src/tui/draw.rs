@@ -483,7 +483,15 @@ fn draw_defect_table(app: &App, f: &mut Frame, area: Rect, theme: Theme, compact
         Row::new(["code", "class", "chainage", "clock", "status"])
     } else {
         Row::new([
-            "#", "code", "class", "chainage", "clock", "depth", "conf", "status",
+            "#",
+            "code",
+            "class",
+            "chainage",
+            "clock",
+            "range",
+            "intrusion",
+            "conf",
+            "status",
         ])
     }
     .style(theme.title());
@@ -519,7 +527,8 @@ fn draw_defect_table(app: &App, f: &mut Frame, area: Rect, theme: Theme, compact
                     Cell::from(class),
                     Cell::from(format!("{:.2} m", d.chainage_m)),
                     Cell::from(clock_text(d.clock)),
-                    Cell::from(d.depth_m.map_or("-".into(), |m| format!("{m:.2} m"))),
+                    Cell::from(d.range_m.map_or("-".into(), |m| format!("{m:.2} m"))),
+                    Cell::from(d.intrusion_pct.map_or("-".into(), |p| format!("{p:.0} %"))),
                     Cell::from(format!("{:.0}%", d.confidence * 100.0)),
                     status,
                 ])
@@ -547,6 +556,7 @@ fn draw_defect_table(app: &App, f: &mut Frame, area: Rect, theme: Theme, compact
             Constraint::Length(9),
             Constraint::Length(5),
             Constraint::Length(7),
+            Constraint::Length(9),
             Constraint::Length(5),
             Constraint::Length(8),
         ]

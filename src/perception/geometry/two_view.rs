@@ -141,9 +141,7 @@ pub enum TwoViewFailure {
     },
     #[error("too few matches between the views: {found}, need {needed}")]
     TooFewMatches { found: usize, needed: usize },
-    #[error(
-        "too few inliers to a fundamental matrix: {found} of {matches} matches, need {needed}"
-    )]
+    #[error("too few inliers to the camera's motion: {found} of {matches} matches, need {needed}")]
     TooFewInliers {
         found: usize,
         matches: usize,
@@ -594,6 +592,29 @@ fn undistorted(points: &[Point2f], cam: &CameraModel) -> Result<Vec<Point2f>, Tw
     Ok(dst.to_vec())
 }
 
+/// The points whose `keep` flag is set.
+fn kept(points: &[Point2f], keep: &[bool]) -> Vec<Point2f> {
+    points
+        .iter()
+        .zip(keep)
+        .filter(|(_, k)| **k)
+        .map(|(p, _)| *p)
+        .collect()
+}
+
+/// At least `min_inliers` of the matches kept, or the typed failure that says how many.
+fn enough_inliers(keep: &[bool], params: &TwoViewParams) -> Result<(), TwoViewFailure> {
+    let found = keep.iter().filter(|k| **k).count();
+    if found < params.min_inliers {
+        return Err(TwoViewFailure::TooFewInliers {
+            found,
+            matches: keep.len(),
+            needed: params.min_inliers,
+        });
+    }
+    Ok(())
+}
+
 /// Matched points kept by the fundamental matrix's RANSAC, and that matrix.
 struct Inliers {
     f: Matrix3<f64>,
@@ -656,21 +677,8 @@ fn fundamental_inliers(
     let keep: Vec<bool> = (0..p1.len())
         .map(|i| mask.at::<u8>(i as i32).map(|v| *v != 0))
         .collect::<Result<_, _>>()?;
-    let found = keep.iter().filter(|k| **k).count();
-    if found < params.min_inliers {
-        return Err(TwoViewFailure::TooFewInliers {
-            found,
-            matches: p1.len(),
-            needed: params.min_inliers,
-        });
-    }
-    let pick = |p: &[Point2f]| -> Vec<Point2f> {
-        p.iter()
-            .zip(&keep)
-            .filter(|(_, k)| **k)
-            .map(|(p, _)| *p)
-            .collect()
-    };
+    enough_inliers(&keep, params)?;
+    let pick = |p: &[Point2f]| kept(p, &keep);
     let (q1, q2) = (pick(p1), pick(p2));
     // RANSAC's F is the best minimal sample's; the normalised 8-point fit to all of its
     // inliers is what their number buys (an order of magnitude in the pose, measured).
@@ -839,14 +847,7 @@ fn translation_pose(
     let keep = inliers_of(&t);
     let t = refit_direction(&normals, &keep).unwrap_or(t);
     let keep = inliers_of(&t);
-    let found = keep.iter().filter(|k| **k).count();
-    if found < params.min_inliers {
-        return Err(TwoViewFailure::TooFewInliers {
-            found,
-            matches: p1.len(),
-            needed: params.min_inliers,
-        });
-    }
+    enough_inliers(&keep, params)?;
     let d = travel_sign(&rays, &keep, t);
     let off_axis = d.z.abs().clamp(0.0, 1.0).acos().to_degrees();
     if off_axis > params.max_off_axis_deg {
@@ -856,13 +857,7 @@ fn translation_pose(
             params.max_off_axis_deg
         )));
     }
-    let pick = |p: &[Point2f]| -> Vec<Point2f> {
-        p.iter()
-            .zip(&keep)
-            .filter(|(_, k)| **k)
-            .map(|(p, _)| *p)
-            .collect()
-    };
+    let pick = |p: &[Point2f]| kept(p, &keep);
     // x₂ = x₁ − d·b: the camera moved by d, so the scene moved by −d in its frame.
     let tx = skew(&(-d));
     let f = ki.transpose() * tx * ki;
