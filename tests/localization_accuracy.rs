@@ -100,10 +100,10 @@ fn odometry_with_many_wheel_slips() {
 
 #[test]
 fn vision_only_through_a_chamber() {
-    // Below the targets today (0.63 L, 75.9 %, F1 0.67 measured since the ring detector
-    // proposes centres from edges and tests rings against chance; 0.38 L before, with the
-    // old detector's spurious far rings): the filter locks on while the robot stops and
-    // backs up in front of the chamber (docs/accuracy.md). A guard against getting worse.
+    // With visual odometry (the wall's image motion, src/perception/flow.rs) as the motion:
+    // 0.58 L, 99 % within L, F1 0.95, the chamber recognised (0.63 L / 75.9 % / 0.67 with
+    // rings as the only motion evidence). MAE is still above the 0.3 L target: the visual
+    // step is biased on some looks (docs/accuracy.md). A guard against getting worse.
     let v = survey_scored(
         &profile(),
         "vision",
@@ -111,6 +111,6 @@ fn vision_only_through_a_chamber() {
         &[SHORT[0], SHORT[1], "--odometry", "none"],
     );
     assert!(figure(&v, "mae_over_l") <= 0.7, "MAE/L: {v}");
-    assert!(figure(&v, "within_l_pct") >= 75.0, "within L: {v}");
-    assert!(figure(&v, "f1") >= 0.65, "joint F1: {v}");
+    assert!(figure(&v, "within_l_pct") >= 95.0, "within L: {v}");
+    assert!(figure(&v, "f1") >= 0.85, "joint F1: {v}");
 }

@@ -60,6 +60,8 @@ pub struct Snapshot {
     pub dt_s: f64,
     pub odometry_step_m: Option<f64>,
     pub step_sd_m: f64,
+    /// The visual step that moved every hypothesis (vision only), m.
+    pub visual_step_m: Option<f64>,
 }
 
 /// A chamber's classifier window rose (`Rise`) or fell (`Fall`).
@@ -94,8 +96,9 @@ pub struct ParticleFilter {
     pub particles: Vec<Particle>,
     logw: Vec<f64>,
     rng: ChaCha8Rng,
-    /// The last prediction's seconds, odometry increment and motion noise.
-    last_step: (f64, Option<f64>, f64),
+    /// The last prediction's seconds, odometry increment, motion noise and visual step
+    /// (when it moved the hypotheses).
+    last_step: (f64, Option<f64>, f64, Option<f64>),
 }
 
 fn normal_pdf(r: f64, sd: f64) -> f64 {
@@ -122,7 +125,7 @@ impl ParticleFilter {
             particles: Vec::new(),
             logw: Vec::new(),
             rng: ChaCha8Rng::seed_from_u64(p.seed),
-            last_step: (0.0, None, 0.0),
+            last_step: (0.0, None, 0.0, None),
         }
     }
 
@@ -158,61 +161,118 @@ impl ParticleFilter {
         self.logw = vec![0.0; n];
     }
 
-    /// Move every hypothesis by `dt` seconds, with the odometry increment when there is one.
-    pub fn predict(&mut self, dt: f64, odometry_step_m: Option<f64>) {
-        let p = self.p.clone();
+    /// Move every hypothesis by `dt` seconds, with the odometry increment when there is one;
+    /// `visual` is the visual odometry's step and its standard deviation, when it gave one.
+    /// With no odometry the visual step is the motion (a proposal, as odometry is); with
+    /// odometry it weighs each hypothesis's move (a slipping wheel turns, the wall stands).
+    pub fn predict(&mut self, dt: f64, odometry_step_m: Option<f64>, visual: Option<(f64, f64)>) {
         for i in 0..self.particles.len() {
             let mut q = self.particles[i];
-            let step = match odometry_step_m {
-                Some(d) => {
-                    // Wheels that did not turn: the robot stands (a slip is the wheels
-                    // turning further, never a robot moving on its own).
-                    let floor = if d == 0.0 { 0.0 } else { 0.001 };
-                    let noise = (p.odometry_noise_frac * d.abs() + floor) * self.gauss();
-                    // Slips last: the wheels spin on for a stretch while the robot
-                    // stands or creeps (entered per metre turned, left per metre turned).
-                    let u = self.rng.gen::<f64>();
-                    if q.slipping {
-                        q.slipping = u >= d.abs() / p.slip_length_m;
-                    } else {
-                        q.slipping = u < p.slips_per_m * d.abs();
-                    }
-                    let moved = if q.slipping {
-                        self.rng.gen::<f64>() * q.scale * d
-                    } else {
-                        q.scale * d + noise
-                    };
-                    q.scale += 0.0005 * self.gauss();
-                    if dt > 0.0 {
-                        q.v = moved / dt;
-                    }
-                    moved
-                }
-                None => self.drive_without_odometry(&mut q, dt),
+            let step = match (odometry_step_m, visual) {
+                (Some(d), _) => self.move_by_odometry(&mut q, dt, d),
+                (None, Some((d, sd))) => self.move_by_vision(&mut q, dt, d, sd),
+                (None, None) => self.drive_without_odometry(&mut q, dt),
             };
             q.x += step;
             q.moved = step;
-            let seg = self.map.segment_index(q.x).unwrap_or(0);
-            if seg != q.seg {
-                let (u1, u2) = (self.rng.gen::<f64>(), self.rng.gen::<f64>());
-                let mut h = self.map.draw_hypothesis(seg, u1, u2);
-                if !self.map.segments[seg].spacing_known() {
-                    // One pipe product: a spacing learned upstream holds here too.
-                    h.spacing_m = q.h.spacing_m;
-                    h.phase_m = h.spacing_m * (1.0 - u2);
-                }
-                let carried = (seg == q.seg + 1).then_some(q.mouths[2]);
-                q.seg = seg;
-                q.h = h;
-                self.draw_mouths(&mut q, carried);
-            }
+            self.enter_segment(&mut q);
             self.particles[i] = q;
         }
-        let noise = match odometry_step_m {
-            Some(d) => p.odometry_noise_frac * d.abs() + 0.001,
-            None => 0.002 + p.speed_change_m_s * dt.sqrt() * dt,
+        if let (Some(_), Some(v)) = (odometry_step_m, visual) {
+            if self.p.visual_with_odometry {
+                self.weigh_by_visual_step(v);
+            }
+        }
+        let p = &self.p;
+        let noise = match (odometry_step_m, visual) {
+            (Some(d), _) => p.odometry_noise_frac * d.abs() + 0.001,
+            (None, Some((_, sd))) => sd,
+            (None, None) => 0.002 + p.speed_change_m_s * dt.sqrt() * dt,
         };
-        self.last_step = (dt, odometry_step_m, noise);
+        let visual_step = visual.filter(|_| odometry_step_m.is_none()).map(|v| v.0);
+        self.last_step = (dt, odometry_step_m, noise, visual_step);
+    }
+
+    /// One odometry increment `d`: scaled by the hypothesis's scale error, or lost to a slip.
+    fn move_by_odometry(&mut self, q: &mut Particle, dt: f64, d: f64) -> f64 {
+        let p = &self.p;
+        // Wheels that did not turn: the robot stands (a slip is the wheels turning further,
+        // never a robot moving on its own).
+        let floor = if d == 0.0 { 0.0 } else { 0.001 };
+        let noise_sd = p.odometry_noise_frac * d.abs() + floor;
+        let (slips_per_m, slip_length_m) = (p.slips_per_m, p.slip_length_m);
+        let noise = noise_sd * self.gauss();
+        // Slips last: the wheels spin on for a stretch while the robot stands or creeps
+        // (entered per metre turned, left per metre turned).
+        let u = self.rng.gen::<f64>();
+        if q.slipping {
+            q.slipping = u >= d.abs() / slip_length_m;
+        } else {
+            q.slipping = u < slips_per_m * d.abs();
+        }
+        let moved = if q.slipping {
+            self.rng.gen::<f64>() * q.scale * d
+        } else {
+            q.scale * d + noise
+        };
+        q.scale += 0.0005 * self.gauss();
+        if dt > 0.0 {
+            q.v = moved / dt;
+        }
+        moved
+    }
+
+    /// Vision only, a visual step `d` ± `sd`: the hypothesis moves by it (now and then, the
+    /// step being wrong, by its own speed instead), and its speed follows, so that it drives
+    /// on sensibly when the visual odometry falls silent.
+    fn move_by_vision(&mut self, q: &mut Particle, dt: f64, d: f64, sd: f64) -> f64 {
+        if self.rng.gen::<f64>() < self.p.visual_outlier_prob {
+            return self.drive_without_odometry(q, dt);
+        }
+        let moved = d + sd * self.gauss();
+        if dt > 0.0 {
+            q.v = moved / dt;
+            q.stopped = d.abs() < 0.2 * sd;
+            if !q.stopped {
+                q.cruise = q.v.clamp(0.0, self.p.max_speed_m_s);
+            }
+        }
+        moved
+    }
+
+    /// With odometry, the visual step weighs how far each hypothesis moved: those that
+    /// slipped when the wall moved (or did not when it stood) lose weight. A step can be
+    /// wrong altogether (`visual_outlier_prob`), so it never rules a hypothesis out.
+    fn weigh_by_visual_step(&mut self, (d, sd): (f64, f64)) {
+        let eps = self.p.visual_outlier_prob;
+        let sd = (sd * sd + 0.002f64.powi(2)).sqrt();
+        // The outlier's density: a step anywhere within half a metre.
+        let wide = eps / 0.5;
+        for i in 0..self.particles.len() {
+            let r = self.particles[i].moved - d;
+            let l = (1.0 - eps) * normal_pdf(r, sd) + wide;
+            self.logw[i] += l.ln();
+        }
+    }
+
+    /// A hypothesis that crossed into another segment draws that segment's joint layout and
+    /// mouths.
+    fn enter_segment(&mut self, q: &mut Particle) {
+        let seg = self.map.segment_index(q.x).unwrap_or(0);
+        if seg == q.seg {
+            return;
+        }
+        let (u1, u2) = (self.rng.gen::<f64>(), self.rng.gen::<f64>());
+        let mut h = self.map.draw_hypothesis(seg, u1, u2);
+        if !self.map.segments[seg].spacing_known() {
+            // One pipe product: a spacing learned upstream holds here too.
+            h.spacing_m = q.h.spacing_m;
+            h.phase_m = h.spacing_m * (1.0 - u2);
+        }
+        let carried = (seg == q.seg + 1).then_some(q.mouths[2]);
+        q.seg = seg;
+        q.h = h;
+        self.draw_mouths(q, carried);
     }
 
     /// Draw where the particle's chambers' mouths are and whether each shows; `upstream`
@@ -517,6 +577,7 @@ impl ParticleFilter {
             dt_s: self.last_step.0,
             odometry_step_m: self.last_step.1,
             step_sd_m: self.last_step.2,
+            visual_step_m: self.last_step.3,
         }
     }
 

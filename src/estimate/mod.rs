@@ -38,6 +38,10 @@ pub struct Observation {
     pub manhole_edge: bool,
     pub manhole_fall: bool,
     pub manhole_flag: bool,
+    /// The camera's step since the previous frame from the wall's image motion (visual
+    /// odometry), m, and its standard deviation.
+    pub visual_step_m: Option<f64>,
+    pub visual_sd_m: Option<f64>,
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -216,9 +220,15 @@ impl Estimator {
         if ob.odometry_m.is_some() {
             self.last_odometry = ob.odometry_m;
         }
-        self.filter.predict(dt, step);
+        let visual = match (ob.visual_step_m, ob.visual_sd_m) {
+            (Some(d), Some(sd)) if self.filter.params().visual_odometry => Some((d, sd)),
+            _ => None,
+        };
+        self.filter.predict(dt, step, visual);
         if step.is_some() {
             Evidence::Odometry
+        } else if visual.is_some() {
+            Evidence::Visual
         } else {
             Evidence::Hold
         }

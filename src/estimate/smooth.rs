@@ -49,9 +49,10 @@ fn backward_step(now: &Snapshot, next: &Snapshot, next_smoothed: &[f64]) -> Vec<
     // Where each hypothesis of this frame would be in the next, by its own speed or scale.
     let ahead: Vec<f64> = (0..n)
         .map(|i| {
-            let step = match next.odometry_step_m {
-                Some(d) => now.scale[i] as f64 * d,
-                None => now.v[i] as f64 * next.dt_s,
+            let step = match (next.odometry_step_m, next.visual_step_m) {
+                (Some(d), _) => now.scale[i] as f64 * d,
+                (None, Some(d)) => d,
+                (None, None) => now.v[i] as f64 * next.dt_s,
             };
             now.x[i] as f64 + step
         })
@@ -138,6 +139,7 @@ mod tests {
             dt_s: dt,
             odometry_step_m: None,
             step_sd_m: 0.01,
+            visual_step_m: None,
         }
     }
 

@@ -80,6 +80,7 @@ impl Sim {
             manhole_edge,
             manhole_fall,
             manhole_flag: near_manhole,
+            ..Observation::default()
         };
         self.frame += 1;
         self.est.update(&ob)

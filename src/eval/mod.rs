@@ -24,6 +24,10 @@ pub struct EvalReport {
     pub mae_over_l: f64,
     pub within_l_pct: f64,
     pub max_error_m: f64,
+    /// σ calibration: the share of frames whose pose carries a σ with |error| ≤ 1σ and
+    /// ≤ 2σ, % (68 and 95 for a calibrated Gaussian); None when no pose has a σ.
+    pub within_1sigma_pct: Option<f64>,
+    pub within_2sigma_pct: Option<f64>,
     pub joints_true: usize,
     pub joints_counted: usize,
     pub joint_tp: usize,
@@ -73,15 +77,20 @@ pub fn evaluate_records(
 ) -> anyhow::Result<EvalReport> {
     let l = profile.pipe.joint_spacing_m.unwrap_or(1.0);
     let mut est = vec![None; truth.len()];
+    let mut sigma: Vec<Option<f64>> = vec![None; truth.len()];
     let mut joints = Vec::new();
     let mut manholes = Vec::new();
     for r in records {
         match r {
             Record::Pose {
-                frame, chainage_m, ..
+                frame,
+                chainage_m,
+                sigma_m,
+                ..
             } => {
                 if let Some(e) = est.get_mut(*frame as usize) {
                     *e = Some(*chainage_m);
+                    sigma[*frame as usize] = *sigma_m;
                 }
             }
             Record::Joint { frame, .. } => joints.push(*frame as usize),
@@ -101,6 +110,7 @@ pub fn evaluate_records(
     let mae = errs.iter().sum::<f64>() / errs.len() as f64;
     let within = errs.iter().filter(|e| **e <= l).count() as f64 / errs.len() as f64 * 100.0;
     let max_err = errs.iter().cloned().fold(0.0, f64::max);
+    let (within_1sigma_pct, within_2sigma_pct) = sigma_calibration(truth, &est, &sigma);
 
     let x_min = truth.first().map_or(0.0, |t| t.chainage_m);
     let x_max = truth
@@ -180,6 +190,8 @@ pub fn evaluate_records(
         mae_over_l: mae / l,
         within_l_pct: within,
         max_error_m: max_err,
+        within_1sigma_pct,
+        within_2sigma_pct,
         joints_true,
         joints_counted: joints.len(),
         joint_tp: tp,
@@ -191,6 +203,24 @@ pub fn evaluate_records(
         manholes_missed: missed,
         manholes_spurious: spurious,
     })
+}
+
+/// The share of frames with a σ whose error lies within 1σ and within 2σ, %.
+fn sigma_calibration(
+    truth: &[crate::source::TruthRow],
+    est: &[Option<f64>],
+    sigma: &[Option<f64>],
+) -> (Option<f64>, Option<f64>) {
+    let z: Vec<f64> = truth
+        .iter()
+        .zip(est.iter().zip(sigma))
+        .filter_map(|(t, (e, s))| Some((t.chainage_m - (*e)?).abs() / s.filter(|s| *s > 0.0)?))
+        .collect();
+    if z.is_empty() {
+        return (None, None);
+    }
+    let pct = |k: f64| Some(z.iter().filter(|v| **v <= k).count() as f64 / z.len() as f64 * 100.0);
+    (pct(1.0), pct(2.0))
 }
 
 impl EvalReport {
@@ -209,7 +239,10 @@ impl EvalReport {
             self.manholes_recognised,
             self.manholes_missed.len(),
             self.manholes_spurious
-        )
+        ) + &match (self.within_1sigma_pct, self.within_2sigma_pct) {
+            (Some(a), Some(b)) => format!("\nσ calibration: {a:.1} % of frames within 1σ, {b:.1} % within 2σ\n"),
+            _ => String::new(),
+        }
     }
 }
 
@@ -325,4 +358,27 @@ pub fn frame_detection_table(
         ));
     }
     Ok(out)
+}
+
+#[cfg(test)]
+mod sigma_tests {
+    use super::*;
+    use crate::source::TruthRow;
+
+    #[test]
+    fn sigma_calibration_counts_errors_within_one_and_two_sigma() {
+        let truth: Vec<TruthRow> = (0..4)
+            .map(|i| TruthRow {
+                frame: i,
+                chainage_m: i as f64,
+            })
+            .collect();
+        // Errors 0.05, 0.15, 0.3 with σ 0.1, and a pose without σ (not counted).
+        let est = vec![Some(0.05), Some(1.15), Some(2.3), Some(3.0)];
+        let sigma = vec![Some(0.1), Some(0.1), Some(0.1), None];
+        let (one, two) = sigma_calibration(&truth, &est, &sigma);
+        assert!((one.unwrap() - 100.0 / 3.0).abs() < 1e-9);
+        assert!((two.unwrap() - 200.0 / 3.0).abs() < 1e-9);
+        assert_eq!(sigma_calibration(&truth, &est, &[None; 4]), (None, None));
+    }
 }

@@ -5,6 +5,7 @@
 
 pub mod defects;
 pub mod features;
+pub mod flow;
 pub mod geometry;
 pub mod hough;
 pub mod keypoints;
@@ -34,6 +35,8 @@ pub struct PerceptionTimes {
     pub joint: Duration,
     /// The manhole classifier: nearest-visual-word search of every feature, then the SVM.
     pub manhole: Duration,
+    /// Visual odometry: corners, Lucas–Kanade tracks, the step from the wall.
+    pub flow: Duration,
 }
 
 /// Everything perception says about one frame.
@@ -53,6 +56,8 @@ pub struct FramePerception {
     /// one further away.
     pub ring: Option<ring::RingObservation>,
     pub ring_far: Option<ring::RingObservation>,
+    /// How far the camera moved since the previous frame, from the wall's image motion.
+    pub visual_step: Option<flow::VisualStep>,
 }
 
 impl FramePerception {
@@ -143,6 +148,7 @@ pub struct Perceiver {
     keypoints: Option<keypoints::KeypointJointDetector>,
     hough: hough::HoughDetector,
     manhole: Option<manhole::ManholeClassifier>,
+    flow: flow::VisualOdometry,
     grey: Mat,
     work: Mat,
     undistort: Option<(Mat, Mat)>,
@@ -217,21 +223,29 @@ impl Perceiver {
         } else {
             None
         };
+        let usual_centre = prior.map_or((geometry.width as f64 / 2.0, half_h), |p| {
+            (
+                geometry.width as f64 / 2.0 + p.centre_offset_frac[0] * half_h,
+                half_h + p.centre_offset_frac[1] * half_h,
+            )
+        });
+        let flow = flow::VisualOdometry::new(
+            flow::FlowParams::default(),
+            geometry.fy * geometry.radius_m,
+            half_h,
+            usual_centre,
+        );
         Ok(Perceiver {
             detector,
             geometry,
             band_px: (d.ring.band_frac[0] * half_h, d.ring.band_frac[1] * half_h),
             far_from_px: ring_search_from(d.ring.band_frac[0], prior) * half_h,
-            ring: ring::RingDetector::new(&d.ring).with_usual_centre(prior.map(|p| {
-                (
-                    geometry.width as f64 / 2.0 + p.centre_offset_frac[0] * half_h,
-                    geometry.height as f64 / 2.0 + p.centre_offset_frac[1] * half_h,
-                )
-            })),
+            ring: ring::RingDetector::new(&d.ring).with_usual_centre(prior.map(|_| usual_centre)),
             extractor,
             keypoints,
             hough: hough::HoughDetector::new(&d.hough),
             manhole,
+            flow,
             grey: Mat::default(),
             work: Mat::default(),
             undistort,
@@ -247,6 +261,7 @@ impl Perceiver {
     /// Forget what earlier frames told the detectors (the next image is unrelated).
     pub fn reset(&mut self) {
         self.ring.reset();
+        self.flow.reset();
         self.last_manhole_score = None;
         self.frame_counter = 0;
     }
@@ -364,7 +379,11 @@ impl Perceiver {
             }
             out.manhole_score = self.last_manhole_score;
         }
-        self.times.manhole += t3.elapsed();
+        let t4 = Instant::now();
+        self.times.manhole += t4 - t3;
+        let centre = out.ring.map(|o| (o.circle.cx, o.circle.cy));
+        out.visual_step = self.flow.step(&self.grey, centre)?;
+        self.times.flow += t4.elapsed();
         Ok(out)
     }
 }

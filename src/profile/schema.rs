@@ -424,6 +424,16 @@ pub struct EstimatorParams {
     pub ring_weight: f64,
     /// Rate at which the manhole classifier fires away from any chamber.
     pub manhole_false_rate: f64,
+    /// Use the visual odometry (the wall's image motion) as motion evidence: the motion
+    /// itself when there is no odometry, a check on each odometry step (slips) when there is.
+    pub visual_odometry: bool,
+    /// With odometry, also weigh each hypothesis's move by the visual step (to catch wheel
+    /// slips). Off by default: on the brick and tiled looks the visual step is biased and
+    /// the accuracy suite's slips case failed with it (docs/accuracy.md).
+    pub visual_with_odometry: bool,
+    /// Chance that a visual step is wrong altogether (tracks on something moving, a
+    /// chamber's far wall): the rest of the time it is as precise as it says.
+    pub visual_outlier_prob: f64,
     /// Seed of the filter's random numbers: the same run gives the same log.
     pub seed: u64,
 }
@@ -451,6 +461,9 @@ impl Default for EstimatorParams {
             joint_miss_prob: 0.2,
             ring_weight: 0.2,
             manhole_false_rate: 0.05,
+            visual_odometry: true,
+            visual_with_odometry: false,
+            visual_outlier_prob: 0.05,
             seed: 1,
         }
     }

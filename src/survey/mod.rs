@@ -35,6 +35,11 @@ pub struct FrameOutput {
     pub records: Vec<Record>,
 }
 
+/// To 0.1 mm: a visual step is a few centimetres.
+fn round4(v: f64) -> f64 {
+    (v * 1e4).round() / 1e4
+}
+
 /// The pose line's record of what the estimator was told.
 pub fn seen_of(ob: &Observation, manhole_score: Option<f64>) -> crate::surveylog::Seen {
     crate::surveylog::Seen {
@@ -46,6 +51,8 @@ pub fn seen_of(ob: &Observation, manhole_score: Option<f64>) -> crate::surveylog
         manhole_edge: ob.manhole_edge,
         manhole_fall: ob.manhole_fall,
         manhole_score: manhole_score.map(round3),
+        vo_m: ob.visual_step_m,
+        vo_sd_m: ob.visual_sd_m,
     }
 }
 
@@ -67,6 +74,8 @@ pub fn observation_of(
         manhole_edge: seen.manhole_edge,
         manhole_fall: seen.manhole_fall,
         manhole_flag: seen.manhole_flag,
+        visual_step_m: seen.vo_m,
+        visual_sd_m: seen.vo_sd_m,
     }
 }
 
@@ -186,6 +195,9 @@ impl Pipeline {
             manhole_edge,
             manhole_fall,
             manhole_flag,
+            // Rounded as the log records them, so relocalize re-runs on the same inputs.
+            visual_step_m: perception.visual_step.map(|v| round4(v.step_m)),
+            visual_sd_m: perception.visual_step.map(|v| round4(v.sd_m)),
         };
         let (estimate, recs) = self.estimator.update(&ob);
         for r in &recs {

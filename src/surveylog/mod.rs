@@ -27,6 +27,8 @@ pub enum Evidence {
     Ring,
     /// No fresh evidence: the estimate held or coasted at the last speed.
     Hold,
+    /// The wall's image motion (visual odometry) advanced the estimate (no odometry).
+    Visual,
     /// A recognised manhole snapped the estimate to its profile chainage.
     Manhole,
     /// The ring seen was the pipe's mouth at a manhole chamber (vision only): the camera
@@ -43,6 +45,7 @@ impl Evidence {
             Evidence::Odometry => "odometry",
             Evidence::Ring => "ring",
             Evidence::Hold => "hold",
+            Evidence::Visual => "visual odometry",
             Evidence::Manhole => "manhole",
             Evidence::ChamberMouth => "chamber mouth",
         }
@@ -125,6 +128,11 @@ pub struct Seen {
     /// The manhole SVM's decision value, when a model is loaded.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub manhole_score: Option<f64>,
+    /// The visual odometry's step since the previous frame and its standard deviation, m.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub vo_m: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub vo_sd_m: Option<f64>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
