@@ -57,15 +57,16 @@ fn fk_prints_the_tool_point_of_a_hand_computed_pose() {
     let dir = tempfile::tempdir().unwrap();
     let p = dir.path().join("p.toml");
     std::fs::write(&p, PIPE_780).unwrap();
-    // J2 = 30°, J3 = 60°: x = 358·cos30°, z = 358·sin30° + 147, rolled to 3 o'clock (y).
+    // J2 = 30° lifts the arm off the roll axis, J3 = 60° turns the tool straight out:
+    // 358·sin30° + 147 out (rolled to 3 o'clock: y), 358·cos30° ahead (z).
     let (ok, v, err) = run(&p, &["fk", "--deg", "90", "30", "60"]);
     assert!(ok, "{err}");
     assert!(num(&v, "x_mm").abs() < 1e-5, "{v}");
+    assert!((num(&v, "y_mm") - 326.0).abs() < 1e-5, "{v}");
     assert!(
-        (num(&v, "y_mm") - 358.0 * 3f64.sqrt() / 2.0).abs() < 1e-5,
+        (num(&v, "z_mm") - 358.0 * 3f64.sqrt() / 2.0).abs() < 1e-5,
         "{v}"
     );
-    assert!((num(&v, "z_mm") - 326.0).abs() < 1e-5, "{v}");
     assert_eq!(v.as_object().map(|o| o.len()), Some(3), "{v}");
     let (ok, _, err) = run(&p, &["fk", "--deg", "-90", "45", "10"]);
     assert!(!ok);
@@ -110,10 +111,10 @@ fn ik_exits_non_zero_with_the_reason() {
         (["900", "0", "0"], "out of the arm's reach"),
         (
             ["400", "0", "100"],
-            "needs arm-dof2 at -6.44°, outside its 0..40°",
+            "needs arm-dof2 at 55.48°, outside its 0..40°",
         ),
-        // Reachable (J2 ≈ 17°, J3 ≈ 60°) but 375 mm from the axis: 10 mm into the margin.
-        (["375", "0", "250"], "too close to the pipe wall"),
+        // Reachable (J2 = 40°, J3 ≈ 40°) but 375 mm from the axis: 10 mm into the margin.
+        (["375", "0", "299"], "too close to the pipe wall"),
     ] {
         let (ok, v, err) = run(&p, &["ik", "--mm", mm[0], mm[1], mm[2]]);
         assert!(!ok, "{mm:?} answered {v}");

@@ -453,16 +453,23 @@ async fn an_actuator_stops_on_its_own_comm_timeout_when_the_program_dies() {
 }
 
 /// The demo's arm starts inside its joint limits, so a jog is accepted; a jog past a limit
-/// is refused naming the joint as the drives screen does, numbers to at most two decimals.
+/// is refused before the gate, naming the joint as the drives screen does, numbers to at most
+/// two decimals.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn demo_arm_jogs_and_a_refused_jog_names_the_joint_as_the_drives_screen() {
-    use pipescout::hw::intent::{commands_for, OperatorIntent, Tool};
+    use pipescout::hw::intent::{commands_for, IntentContext, JogAxis, OperatorIntent, Tool};
     let r = rig().await;
     r.ready().await;
-    let hw = Profile::demo().hardware;
+    let profile = Profile::demo();
+    let hw = &profile.hardware;
+    let ctx = IntentContext {
+        profile: &profile,
+        tool: Tool::Camera,
+    };
     r.wait_for("every arm joint read", Duration::from_secs(5), |s| {
         s.joint_angles_deg.len() == hw.arm_pitch.len()
             && s.joint_angles_deg.iter().all(Option::is_some)
+            && s.roll.state.is_some()
     })
     .await;
     let state = r.robot.state().borrow().clone();
@@ -475,18 +482,20 @@ async fn demo_arm_jogs_and_a_refused_jog_names_the_joint_as_the_drives_screen() 
             j.max_angle_deg
         );
     }
-    let drives = pipescout::tui::robot_link::robot_view(&state, &hw, Tool::Camera);
-    let names: Vec<String> = drives
-        .arm_joints_deg
-        .iter()
-        .map(|(n, _)| n.clone())
+    let drives = pipescout::tui::robot_link::robot_view(&state, hw, Tool::Camera);
+    // J1 is the roll motor; then the pitch joints as the drives screen lists them.
+    let names: Vec<String> = std::iter::once(hw.roll.name.clone())
+        .chain(drives.arm_joints_deg.iter().map(|(n, _)| n.clone()))
         .collect();
     for joint in 0..hw.arm_pitch.len() {
         let jog = OperatorIntent::ArmJog {
-            joint,
-            delta_deg: 2.0,
+            axis: JogAxis::Joint(joint + 1),
+            delta: 2.0,
+            chainage_m: 1.0,
         };
-        for c in commands_for(&jog, &state, &hw, Tool::Camera).expect("a jog is made") {
+        let cmds = commands_for(&jog, &state, &ctx).expect("a jog is made");
+        assert_eq!(cmds.len(), 1, "{cmds:?}");
+        for c in cmds {
             assert_eq!(
                 r.robot.send(c),
                 Verdict::Accepted,
@@ -494,28 +503,23 @@ async fn demo_arm_jogs_and_a_refused_jog_names_the_joint_as_the_drives_screen() 
                 jog.describe(&names)
             );
         }
-        assert_eq!(jog.describe(&names), format!("{} +2.0°", names[joint]));
+        assert_eq!(jog.describe(&names), format!("{} +2.0°", names[joint + 1]));
     }
 
     // Just below the top limit (an awkward reading), one more jog goes past it.
     let mut near_top = state.clone();
     near_top.joint_angles_deg[1] = Some(hw.arm_pitch[1].max_angle_deg - 0.876_543_21);
     let jog = OperatorIntent::ArmJog {
-        joint: 1,
-        delta_deg: 2.0,
+        axis: JogAxis::Joint(2),
+        delta: 2.0,
+        chainage_m: 1.0,
     };
-    let mut why = None;
-    for c in commands_for(&jog, &near_top, &hw, Tool::Camera).expect("a jog is made") {
-        if let Verdict::Refused(w) = r.robot.send(c) {
-            why = Some(w);
-        }
-    }
-    let why = why.expect("a jog past the limit is refused");
+    let why = commands_for(&jog, &near_top, &ctx).expect_err("a jog past the limit is refused");
     let shown = format!("refused {}: {why}", jog.describe(&names));
     assert!(
-        why.starts_with(&format!("{} ", names[1])),
+        why.starts_with(&format!("{} ", names[2])),
         "the refusal names the joint as the drives screen ({}): {shown}",
-        names[1]
+        names[2]
     );
     for number in shown
         .split(|c: char| !(c.is_ascii_digit() || c == '.'))

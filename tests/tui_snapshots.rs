@@ -4,6 +4,7 @@
 //! the cells that carry it are asserted as well, and checked again with NO_COLOR.
 
 use crossterm::event::{KeyCode, KeyEvent, KeyModifiers};
+use pipescout::hw::{OperatorCommand, RobotState};
 use pipescout::profile::Profile;
 use pipescout::surveylog::{Evidence, Record};
 use pipescout::tui::app::{App, AppEvent, Effect, Mode, PipeInfo, ReplayStatus, Screen};
@@ -15,6 +16,7 @@ use ratatui::backend::TestBackend;
 use ratatui::buffer::Buffer;
 use ratatui::style::{Color, Modifier};
 use ratatui::Terminal;
+use std::sync::Arc;
 
 fn app(mode: Mode) -> App {
     let mut a = App::new(
@@ -216,31 +218,81 @@ fn with_defects() -> App {
     a
 }
 
+/// The demo robot standing still as its devices report it: wheels stopped, press retracted,
+/// the arm at its park pose.
+fn standing_still(p: &Profile) -> RobotState {
+    use pipescout::hw::devices::{ActuatorState, HubState, RollState};
+    use pipescout::hw::robot::DeviceReading;
+    fn reading<S>(state: S) -> DeviceReading<S> {
+        DeviceReading {
+            state: Some(state),
+            name: String::new(),
+            link: Default::default(),
+            last_error: None,
+        }
+    }
+    let park: Vec<Option<f64>> = p
+        .hardware
+        .arm_pitch
+        .iter()
+        .map(|j| Some(j.park_deg))
+        .collect();
+    RobotState {
+        hubs: p
+            .hardware
+            .hubs
+            .iter()
+            .map(|_| reading(HubState::default()))
+            .collect(),
+        press: reading(ActuatorState::default()),
+        roll: reading(RollState::default()),
+        joint_angles_deg: park,
+        ..RobotState::default()
+    }
+}
+
 #[test]
-fn defects_screen_lists_code_chainage_clock_depth_and_status() {
+fn defects_screen_marks_what_the_fitted_tool_cleans_and_ticks_only_reported_steps() {
     let mut a = with_defects();
+    let profile = Arc::new(Profile::demo());
+    a.profile = Some(profile.clone());
     key(&mut a, KeyCode::Char('3'));
     assert_eq!(a.screen, Screen::Defects);
-    // Clean the first (roots) fully, target the second.
+    // The cutter fitted (`t` cycles the profile's table: camera, cutter, …).
+    key(&mut a, KeyCode::Char('t'));
+    assert_eq!(a.tool, Tool::Cutter);
     a.handle(AppEvent::Robot(RobotView {
         tool: Tool::Cutter,
-        cutter: CutterState::Armed,
         ..RobotView::at_rest()
     }));
+    a.handle(AppEvent::RobotState(Arc::new(standing_still(&profile))));
+    // Target the roots (selected first) and go to the work area: a slow drive forward.
     key(&mut a, KeyCode::Enter);
-    for _ in 0..5 {
-        key(&mut a, KeyCode::Char('n'));
-    }
-    key(&mut a, KeyCode::Char('.'));
-    key(&mut a, KeyCode::Enter);
+    let fx = key(&mut a, KeyCode::Char('n'));
+    let drive = fx.iter().find_map(|e| match e {
+        Effect::Robot(OperatorIntent::Cleaning { commands, .. }) => commands.first().cloned(),
+        _ => None,
+    });
+    assert!(
+        matches!(drive, Some(OperatorCommand::Drive { left_rpm, .. }) if left_rpm > 0.0),
+        "{fx:?}"
+    );
+    // The wheels have not reported the robot there: the step is not ticked, and asking for
+    // the next is refused with the reason.
     key(&mut a, KeyCode::Char('n'));
+    assert!(a
+        .cleaning_refusal
+        .as_deref()
+        .is_some_and(|r| r.contains("waiting for the devices")));
+    key(&mut a, KeyCode::Char('.'));
     let b = render(&a, 80, 24);
     insta::assert_snapshot!("defects_screen_80x24", text(&b));
     let t = text(&b);
-    assert!(t.contains("cleaned") && t.contains("targeted") && t.contains("found"));
-    assert_eq!(cell_at(&b, "cleaned").fg, Color::Green);
+    assert!(t.contains("*BBA") && !t.contains("*BAB"), "{t}");
+    assert!(t.contains("▶ go to work area"), "{t}");
     assert_eq!(cell_at(&b, "targeted").fg, Color::LightRed);
     assert_eq!(cell_at(&b, "found").fg, Color::Yellow);
+    assert_eq!(cell_at(&b, "refused:").fg, Color::Red);
 }
 
 #[test]
@@ -365,7 +417,7 @@ fn help_lists_every_key_of_the_mode() {
         "space",
         "E-STOP",
         "quit (stops motion first)",
-        "ARM cutter",
+        "ARM tool motor",
         "PgUp",
         "cleaning",
     ] {
@@ -374,7 +426,7 @@ fn help_lists_every_key_of_the_mode() {
     let mut r = app(Mode::Replay);
     key(&mut r, KeyCode::Char('?'));
     let t = text(&render(&r, 80, 24));
-    assert!(t.contains("pause / play") && !t.contains("ARM cutter"));
+    assert!(t.contains("pause / play") && !t.contains("ARM tool motor"));
 }
 
 #[test]

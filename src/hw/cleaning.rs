@@ -67,6 +67,21 @@ pub enum CleaningStep {
     Finish(Outcome),
 }
 
+impl CleaningStep {
+    /// The step in crew words.
+    pub fn word(self) -> &'static str {
+        match self {
+            CleaningStep::GoToWorkArea => "go to work area",
+            CleaningStep::Press => "press",
+            CleaningStep::Approach => "approach",
+            CleaningStep::ToTarget => "to target",
+            CleaningStep::StartTool => "start tool",
+            CleaningStep::Finish(Outcome::Cleaned) => "finish: cleaned",
+            CleaningStep::Finish(Outcome::Abandoned) => "finish: abandoned",
+        }
+    }
+}
+
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Outcome {
     Cleaned,
@@ -137,6 +152,16 @@ pub struct Cleaning {
     tool_ran: bool,
     log: Option<Record>,
 }
+
+/// The workflow's steps as a crew names them, in order ([`Cleaning::steps_done`]).
+pub const STEPS: [&str; 6] = [
+    "go to work area",
+    "press",
+    "approach",
+    "to target",
+    "start tool",
+    "finish",
+];
 
 /// The standoff band is searched in steps of this many mm along the pipe.
 const STANDOFF_STEP_MM: f64 = 5.0;
@@ -352,6 +377,7 @@ impl Cleaning {
                     OperatorCommand::Cutter { speed_rpm: 0.0 },
                     OperatorCommand::DisarmCutter,
                 ];
+                // A finish asked again while retracting (after an e-stop) starts it over.
                 let arm_out = matches!(
                     self.stage,
                     Stage::ToApproach
@@ -360,6 +386,7 @@ impl Cleaning {
                         | Stage::AtTarget
                         | Stage::Starting
                         | Stage::Working
+                        | Stage::Retracting(0 | 1)
                 );
                 if matches!(self.stage, Stage::Travelling) {
                     c.push(OperatorCommand::Stop);
@@ -374,6 +401,57 @@ impl Cleaning {
                 Ok(c)
             }
         }
+    }
+
+    /// The step the operator asks for next, or `None` while the devices carry one out
+    /// (or when the workflow is done).
+    pub fn next_step(&self) -> Option<CleaningStep> {
+        match self.stage {
+            Stage::Planned => Some(CleaningStep::GoToWorkArea),
+            Stage::AtWorkArea => Some(CleaningStep::Press),
+            Stage::Pressed => Some(CleaningStep::Approach),
+            Stage::AtApproach => Some(CleaningStep::ToTarget),
+            Stage::AtTarget => Some(CleaningStep::StartTool),
+            Stage::Working => Some(CleaningStep::Finish(Outcome::Cleaned)),
+            _ => None,
+        }
+    }
+
+    /// How many of [`STEPS`] the devices have reported done.
+    pub fn steps_done(&self) -> usize {
+        match self.stage {
+            Stage::Planned | Stage::Travelling => 0,
+            Stage::AtWorkArea | Stage::Pressing => 1,
+            Stage::Pressed | Stage::ToApproach => 2,
+            Stage::AtApproach | Stage::ToTarget => 3,
+            Stage::AtTarget | Stage::Starting => 4,
+            Stage::Working | Stage::Retracting(_) => 5,
+            Stage::Done => 6,
+        }
+    }
+
+    /// The tool the operator said is fitted when the work was planned.
+    pub fn fitted(&self) -> Tool {
+        self.fitted
+    }
+
+    /// The outcome asked for, once finishing has begun.
+    pub fn outcome(&self) -> Option<Outcome> {
+        self.outcome
+    }
+
+    /// After an e-stop: nothing resumes by itself once it is released. A drive or a move in
+    /// progress goes back to the step before it (asked for again deliberately), a running
+    /// tool back to "at the target".
+    pub fn halt(&mut self) {
+        self.stage = match self.stage {
+            Stage::Travelling => Stage::Planned,
+            Stage::Pressing => Stage::AtWorkArea,
+            Stage::ToApproach => Stage::Pressed,
+            Stage::ToTarget => Stage::AtApproach,
+            Stage::Starting | Stage::Working => Stage::AtTarget,
+            other => other,
+        };
     }
 
     fn release_press(&self) -> OperatorCommand {
@@ -480,7 +558,8 @@ impl Cleaning {
     }
 }
 
-fn stage_word(s: Stage) -> &'static str {
+/// A stage in crew words.
+pub fn stage_word(s: Stage) -> &'static str {
     match s {
         Stage::Planned => "planning",
         Stage::Travelling => "going to the work area",
@@ -491,6 +570,33 @@ fn stage_word(s: Stage) -> &'static str {
         Stage::Starting | Stage::Working => "starting the tool",
         Stage::Retracting(_) | Stage::Done => "finishing",
     }
+}
+
+/// The approach pose of a target pose: J2 lowered until the tool is `back_mm` nearer the
+/// pipe's axis (or J2 at its lower limit). The move onto the target is then J2 alone, lifting
+/// the tool steadily outwards, so no order of the joints' motions can carry it past the
+/// target into the wall (a move of J2 and J3 together could).
+fn approach_pose(arm: &Arm, qt: &JointsDeg, back_mm: f64) -> JointsDeg {
+    let at = |j2: f64| [qt[0], j2, qt[2]];
+    let out_mm = |j2: f64| {
+        arm.section
+            .distance_from_axis_mm(&arm.model.forward(&at(j2)))
+    };
+    let want_mm = out_mm(qt[1]) - back_mm;
+    let (mut lo, mut hi) = (arm.model.limits_deg[1].0.min(qt[1]), qt[1]);
+    if out_mm(lo) >= want_mm {
+        return at(lo);
+    }
+    // The tool's distance from the axis grows with J2 over the arm's range: bisect.
+    for _ in 0..60 {
+        let mid = 0.5 * (lo + hi);
+        if out_mm(mid) < want_mm {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    at(lo)
 }
 
 /// The distance ahead of the arm base at which the defect should lie: the middle of the
@@ -504,13 +610,15 @@ fn best_standoff(
     let m = &arm.model;
     // 1 mm inside the allowed radius, so rounding never puts the target on the line.
     let work_r = arm.section.allowed_mm() - 1.0;
-    let approach_r = (work_r - cfg.approach_back_mm).max(0.0);
     let reach = m.l1_mm + m.l2_mm + m.l3_mm;
     let poses_at = |z: f64| -> Result<(JointsDeg, JointsDeg), ArmError> {
-        let a: Point3<f64> = arm.section.point_at_clock(clock, approach_r, z);
-        let t = arm.section.point_at_clock(clock, work_r, z);
-        let qa = arm.plan_to(&a, &arm.park_deg)?;
-        let qt = arm.plan_to(&t, &qa)?;
+        let t: Point3<f64> = arm.section.point_at_clock(clock, work_r, z);
+        let qt = arm.model.inverse(&t, &arm.park_deg)?;
+        let qa = approach_pose(arm, &qt, cfg.approach_back_mm);
+        arm.strokes_mm(&qt)?;
+        arm.strokes_mm(&qa)?;
+        let qa = arm.plan_pose(&qa, &arm.park_deg)?;
+        let qt = arm.plan_pose(&qt, &qa)?;
         Ok((qa, qt))
     };
     let mut best: Option<(usize, usize)> = None;
@@ -585,14 +693,24 @@ mod tests {
 
     #[test]
     fn a_pipe_too_small_for_the_arm_is_refused_at_planning_with_the_reason() {
-        let e = Cleaning::plan(&pipe(450.0), roots_at(5.0), Tool::Cutter).unwrap_err();
+        let e = Cleaning::plan(&pipe(120.0), roots_at(5.0), Tool::Cutter).unwrap_err();
         assert!(
-            e.contains("cannot reach the defect at 3.0 o'clock in this pipe (450 mm)"),
+            e.contains("cannot reach the defect at 3.0 o'clock in this pipe (120 mm)"),
             "{e}"
         );
-        // The 450 mm pipe's 200 mm allowed radius is inside the elbow's 274 mm minimum.
-        let arm = Arm::at(&pipe(450.0), 5.0).unwrap();
+        // The 120 mm pipe's 35 mm allowed radius is inside the parked tool's 69 mm.
+        let arm = Arm::at(&pipe(120.0), 5.0).unwrap();
         assert!(arm.section.check_pose(&arm.model, &arm.park_deg).is_err());
+    }
+
+    #[test]
+    fn the_arm_works_across_the_scr_pipe_range_and_in_the_demo_pipe() {
+        for d in [280.0, 450.0, 600.0, 780.0] {
+            let w = Cleaning::plan(&pipe(d), roots_at(5.0), Tool::Cutter)
+                .unwrap_or_else(|e| panic!("{d} mm: {e}"));
+            assert!(w.plan.standoff_m > 0.0, "{d} mm: {:?}", w.plan);
+        }
+        Cleaning::plan(&Profile::demo(), roots_at(5.0), Tool::Cutter).expect("the demo pipe");
     }
 
     #[test]

@@ -52,11 +52,24 @@ impl Tool {
     }
 }
 
+/// Where the arm points at J2 = 0. SCR's J2 "lifts" the arm 0..40° and the robot works in
+/// pipes of 280..780 mm: the arm lies forward along the roll axis at J2 = 0 and lifts away
+/// from it (docs/arm.md). `radial` is the reading with J2 = 0 pointing out from the axis.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum J2Zero {
+    #[default]
+    AlongAxis,
+    Radial,
+}
+
 /// The 3-DoF arm of SCR Figure 8 (D-H, equation 13): J1 rolls about the robot's long axis,
 /// J2 and J3 pitch, driven by the linear actuators of `hardware.arm_pitch`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ArmConfig {
+    /// Where J2 = 0 points the arm: `along_axis` (default) or `radial`.
+    pub j2_zero: J2Zero,
     /// D-H offset d1 along the roll axis from the base to J2 (SCR: 0 mm).
     pub l1_mm: f64,
     /// J2 → J3 link (SCR: 358 mm).
@@ -82,6 +95,7 @@ pub struct ArmConfig {
 impl Default for ArmConfig {
     fn default() -> Self {
         ArmConfig {
+            j2_zero: J2Zero::AlongAxis,
             l1_mm: 0.0,
             l2_mm: 358.0,
             l3_mm: 147.0,

@@ -90,7 +90,7 @@ impl Default for HardwareConfig {
                     // SCR section 3.3: J3 0..90°.
                     min_angle_deg: 0.0,
                     max_angle_deg: 90.0,
-                    park_deg: 85.0,
+                    park_deg: 10.0,
                 },
             ],
             roll: RollConfig::default(),
@@ -461,7 +461,7 @@ impl Default for ArmJointConfig {
             // SCR section 3.3: J2 0..40°.
             min_angle_deg: 0.0,
             max_angle_deg: 40.0,
-            park_deg: 35.0,
+            park_deg: 5.0,
         }
     }
 }

@@ -326,19 +326,19 @@ pub const BINDINGS: &[Binding] = &[
         Action::ArmJointNext,
         "arm_joint_next",
         Group::Robot,
-        "arm: select next joint",
+        "arm: next axis (J1-3, x y z)",
     ),
     b(
         Action::ArmJogPlus,
         "arm_jog_plus",
         Group::Robot,
-        "arm: jog joint +2°",
+        "arm: jog +2° / +10 mm",
     ),
     b(
         Action::ArmJogMinus,
         "arm_jog_minus",
         Group::Robot,
-        "arm: jog joint −2°",
+        "arm: jog −2° / −10 mm",
     ),
     b(
         Action::GimbalUp,
@@ -352,17 +352,12 @@ pub const BINDINGS: &[Binding] = &[
         Group::Robot,
         "gimbal: tilt down 5°",
     ),
-    b(
-        Action::ToolNext,
-        "tool_next",
-        Group::Robot,
-        "select next tool",
-    ),
+    b(Action::ToolNext, "tool_next", Group::Robot, "fit next tool"),
     b(
         Action::ArmCutter,
         "arm_cutter",
         Group::Robot,
-        "ARM cutter (confirm)",
+        "ARM tool motor (confirm)",
     ),
     b(
         Action::DisarmCutter,
@@ -398,7 +393,7 @@ pub const BINDINGS: &[Binding] = &[
         Action::StepBack,
         "step_back",
         Group::Robot,
-        "cleaning: step back",
+        "cleaning: abandon",
     ),
     b(
         Action::ReplayPause,

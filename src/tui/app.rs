@@ -4,13 +4,17 @@
 //! [`OperatorIntent`]s and replay controls returned as [`Effect`]s; the caller hands them on.
 //! Time comes in with the events, so a test can build any state exactly.
 
-use super::intent::{CleaningStep, OperatorIntent};
+use super::intent::OperatorIntent;
 use super::keys::{Action, KeyConfig, KeyMap};
 use super::view::{CameraFrame, RobotView, Tool};
+use crate::hw::cleaning::{stage_word, Cleaning as Work, CleaningStep, Outcome};
+use crate::hw::intent::JogAxis;
+use crate::hw::RobotState;
 use crate::profile::Profile;
 use crate::surveylog::{Evidence, Record};
 use crossterm::event::{KeyCode, KeyEvent, KeyModifiers};
 use std::collections::VecDeque;
+use std::sync::Arc;
 
 /// Which command the console runs for.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -151,6 +155,9 @@ pub enum AppEvent {
     Record(Record),
     Camera(CameraFrame),
     Robot(RobotView),
+    /// The robot's full state as the devices report it (the cleaning workflow checks its
+    /// preconditions against it and moves on when the devices report a step done).
+    RobotState(Arc<RobotState>),
     /// The vision pipeline's measured rate.
     FrameRate(f64),
     Replay(ReplayStatus),
@@ -186,6 +193,7 @@ pub enum DefectStatus {
     Found,
     Targeted,
     Cleaned,
+    Abandoned,
 }
 
 impl DefectStatus {
@@ -194,12 +202,15 @@ impl DefectStatus {
             DefectStatus::Found => "found",
             DefectStatus::Targeted => "targeted",
             DefectStatus::Cleaned => "cleaned",
+            DefectStatus::Abandoned => "abandoned",
         }
     }
 }
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct DefectRow {
+    /// The frame of the `defect` line (what a `cleaning` record names it by).
+    pub frame: u64,
     pub class: String,
     pub code: String,
     pub chainage_m: f64,
@@ -275,14 +286,15 @@ pub enum Confirm {
     ReleaseEStop,
     /// `q` while the robot is moving in a live survey.
     QuitWhileMoving,
+    /// The cleaning workflow's move of the tool onto the target.
+    ToTarget,
 }
 
-/// Progress of the cleaning workflow at one defect.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// The cleaning workflow at one targeted defect ([`crate::hw::cleaning`] holds the rules).
+#[derive(Debug, Clone)]
 pub struct Cleaning {
     pub defect: usize,
-    /// The next step to do; `None` when every step is done.
-    pub next: Option<CleaningStep>,
+    pub work: Work,
 }
 
 /// How long the "at a joint" / "manhole correction" banners stay up, seconds.
@@ -326,6 +338,12 @@ pub struct App {
     pub defects: Vec<DefectRow>,
     pub selected_defect: Option<usize>,
     pub cleaning: Option<Cleaning>,
+    /// Why the last cleaning request was refused (shown until a step is accepted).
+    pub cleaning_refusal: Option<String>,
+    /// The profile the robot works by (arm, cleaning table); `None` in replay.
+    pub profile: Option<Arc<Profile>>,
+    /// The robot's state as last reported (the cleaning workflow's input).
+    pub robot_state: Option<Arc<RobotState>>,
 
     pub camera: Option<CameraFrame>,
     pub robot: Option<RobotView>,
@@ -333,6 +351,7 @@ pub struct App {
     /// robot reporting it released (or, with no robot, by the confirmed release).
     pub estop: bool,
     pub speed_setpoint_m_s: f64,
+    /// The jog axis the arrow keys move: an index into [`JogAxis::ALL`] (J1, J2, J3, x, y, z).
     pub arm_joint: usize,
     pub tool: Tool,
     pub frame_rate: Option<f64>,
@@ -382,6 +401,9 @@ impl App {
             defects: Vec::new(),
             selected_defect: None,
             cleaning: None,
+            cleaning_refusal: None,
+            profile: None,
+            robot_state: None,
             camera: None,
             robot: None,
             estop: false,
@@ -468,11 +490,12 @@ impl App {
         self.defects.clear();
         self.selected_defect = None;
         self.cleaning = None;
+        self.cleaning_refusal = None;
         self.camera = None;
         self.source_ended = false;
     }
 
-    fn push_event(&mut self, t_s: f64, kind: EventKind, text: String) {
+    pub(super) fn push_event(&mut self, t_s: f64, kind: EventKind, text: String) {
         self.events.push_front(EventLine { t_s, kind, text });
         self.events.truncate(EVENTS_KEPT);
     }
@@ -493,6 +516,10 @@ impl App {
                 self.estop = r.estop_engaged || (self.estop && self.robot.is_none());
                 self.tool = r.tool;
                 self.robot = Some(r);
+            }
+            AppEvent::RobotState(s) => {
+                self.robot_state = Some(s);
+                return self.tick_cleaning();
             }
             AppEvent::FrameRate(f) => self.frame_rate = Some(f),
             AppEvent::Replay(s) => self.replay = Some(s),
@@ -518,7 +545,7 @@ impl App {
         Vec::new()
     }
 
-    fn record(&mut self, r: Record) {
+    pub(super) fn record(&mut self, r: Record) {
         match r {
             Record::Header { profile, .. } => {
                 self.push_event(0.0, EventKind::Info, format!("survey of {profile} started"))
@@ -594,6 +621,7 @@ impl App {
                 self.push_event(t_s, EventKind::Manhole, text);
             }
             Record::Defect {
+                frame,
                 t_s,
                 class,
                 confidence,
@@ -615,6 +643,7 @@ impl App {
                     ),
                 );
                 self.defects.push(DefectRow {
+                    frame,
                     class,
                     code,
                     chainage_m,
@@ -805,15 +834,22 @@ impl App {
 
     /// An intent in words, naming arm joints as the drives screen does.
     pub fn describe(&self, intent: &OperatorIntent) -> String {
-        let joints: Vec<String> = self
-            .robot
-            .iter()
-            .flat_map(|r| r.arm_joints_deg.iter().map(|(name, _)| name.clone()))
+        // J1 is the roll motor; J2 and J3 the pitch joints the drives screen lists.
+        let roll = self
+            .profile
+            .as_ref()
+            .map_or("roll".to_string(), |p| p.hardware.roll.name.clone());
+        let joints: Vec<String> = std::iter::once(roll)
+            .chain(
+                self.robot
+                    .iter()
+                    .flat_map(|r| r.arm_joints_deg.iter().map(|(name, _)| name.clone())),
+            )
             .collect();
         intent.describe(&joints)
     }
 
-    fn operator(&mut self, intent: OperatorIntent) -> Vec<Effect> {
+    pub(super) fn operator(&mut self, intent: OperatorIntent) -> Vec<Effect> {
         let words = self.describe(&intent);
         self.push_event(self.t_s, EventKind::Operator, words.clone());
         vec![Effect::LogOperator(words), Effect::Robot(intent)]
@@ -833,12 +869,8 @@ impl App {
             self.estop = true;
             self.speed_setpoint_m_s = 0.0;
             if let Some(c) = self.cleaning.as_mut() {
-                // A cut in progress must be started again deliberately.
-                if c.next
-                    .is_some_and(|s| s.index() > CleaningStep::Cut.index())
-                {
-                    c.next = Some(CleaningStep::Cut);
-                }
+                // Nothing resumes by itself when the e-stop is released.
+                c.work.halt();
             }
             return self.operator(OperatorIntent::EStop);
         }
@@ -858,6 +890,7 @@ impl App {
                             self.operator(OperatorIntent::ReleaseEStop)
                         }
                         Confirm::QuitWhileMoving => self.quit("q pressed, robot stopped".into()),
+                        Confirm::ToTarget => self.cleaning_step(CleaningStep::ToTarget),
                     }
                 }
                 KeyCode::Char('n') | KeyCode::Char('N') | KeyCode::Esc => {
@@ -952,27 +985,14 @@ impl App {
             Action::PressExtend => self.operator(OperatorIntent::Press { delta_mm: 5.0 }),
             Action::PressRetract => self.operator(OperatorIntent::Press { delta_mm: -5.0 }),
             Action::ArmJointNext => {
-                let n = self
-                    .robot
-                    .as_ref()
-                    .map_or(3, |r| r.arm_joints_deg.len().max(1));
-                self.arm_joint = (self.arm_joint + 1) % n;
+                self.arm_joint = (self.arm_joint + 1) % JogAxis::ALL.len();
                 Vec::new()
             }
-            Action::ArmJogPlus => self.operator(OperatorIntent::ArmJog {
-                joint: self.arm_joint,
-                delta_deg: 2.0,
-            }),
-            Action::ArmJogMinus => self.operator(OperatorIntent::ArmJog {
-                joint: self.arm_joint,
-                delta_deg: -2.0,
-            }),
+            Action::ArmJogPlus => self.jog(1.0),
+            Action::ArmJogMinus => self.jog(-1.0),
             Action::GimbalUp => self.operator(OperatorIntent::GimbalTilt { delta_deg: 5.0 }),
             Action::GimbalDown => self.operator(OperatorIntent::GimbalTilt { delta_deg: -5.0 }),
-            Action::ToolNext => {
-                self.tool = self.tool.next();
-                self.operator(OperatorIntent::SelectTool(self.tool))
-            }
+            Action::ToolNext => self.next_tool(),
             Action::ArmCutter => {
                 self.confirm = Some(Confirm::ArmCutter);
                 Vec::new()
@@ -982,72 +1002,28 @@ impl App {
                 self.entry = Some(ObservationEntry::default());
                 Vec::new()
             }
-            Action::TargetDefect => {
-                let Some(i) = self.selected_defect else {
-                    return Vec::new();
+            Action::TargetDefect => self.target_defect(),
+            Action::StepNext => {
+                let Some(c) = &self.cleaning else {
+                    return self.refuse_cleaning("no defect targeted: select one and press enter");
                 };
-                if let Some(old) = self.cleaning.take() {
-                    if self.defects[old.defect].status == DefectStatus::Targeted {
-                        self.defects[old.defect].status = DefectStatus::Found;
+                match c.work.next_step() {
+                    Some(CleaningStep::ToTarget) => {
+                        self.confirm = Some(Confirm::ToTarget);
+                        Vec::new()
+                    }
+                    Some(step) => self.cleaning_step(step),
+                    None => {
+                        let why = format!("waiting for the devices ({})", stage_word(c.work.stage));
+                        self.refuse_cleaning(&why)
                     }
                 }
-                let d = &mut self.defects[i];
-                d.status = DefectStatus::Targeted;
-                let text = format!("targeted {} at {:.2} m", d.code, d.chainage_m);
-                self.cleaning = Some(Cleaning {
-                    defect: i,
-                    next: Some(CleaningStep::Approach),
-                });
-                self.push_event(self.t_s, EventKind::Operator, text.clone());
-                vec![Effect::LogOperator(text)]
-            }
-            Action::StepNext => {
-                let Some(c) = self.cleaning else {
-                    self.push_event(
-                        self.t_s,
-                        EventKind::Refused,
-                        "no defect targeted: select one and press enter".into(),
-                    );
-                    return Vec::new();
-                };
-                let Some(step) = c.next else {
-                    return Vec::new();
-                };
-                if step == CleaningStep::Cut
-                    && self
-                        .robot
-                        .as_ref()
-                        .is_some_and(|r| r.cutter == super::view::CutterState::Safe)
-                {
-                    self.push_event(
-                        self.t_s,
-                        EventKind::Refused,
-                        "cut: the cutter is not armed (c to arm)".into(),
-                    );
-                    return Vec::new();
-                }
-                let d = &self.defects[c.defect];
-                let intent = OperatorIntent::Cleaning {
-                    step,
-                    chainage_m: d.chainage_m,
-                    clock: d.clock,
-                };
-                let next = CleaningStep::ALL.get(step.index() + 1).copied();
-                if next.is_none() {
-                    self.defects[c.defect].status = DefectStatus::Cleaned;
-                }
-                self.cleaning = Some(Cleaning { next, ..c });
-                self.operator(intent)
             }
             Action::StepBack => {
-                if let Some(c) = self.cleaning.as_mut() {
-                    let i = c.next.map_or(CleaningStep::ALL.len(), |s| s.index());
-                    c.next = Some(CleaningStep::ALL[i.saturating_sub(1)]);
-                    if self.defects[c.defect].status == DefectStatus::Cleaned {
-                        self.defects[c.defect].status = DefectStatus::Targeted;
-                    }
+                if self.cleaning.is_none() {
+                    return self.refuse_cleaning("no defect targeted");
                 }
-                Vec::new()
+                self.cleaning_step(CleaningStep::Finish(Outcome::Abandoned))
             }
         }
     }

@@ -5,10 +5,11 @@
 
 use super::app::{App, Confirm, DefectStatus, EventKind, Mode, ObservationEntry, Screen};
 use super::camera::CameraWidget;
-use super::intent::CleaningStep;
 use super::keys::{key_label, Group, BINDINGS};
 use super::theme::Theme;
 use super::view::{CutterState, LinkHealth};
+use crate::hw::cleaning::{stage_word, STEPS};
+use crate::hw::intent::JogAxis;
 use ratatui::layout::{Alignment, Constraint, Layout, Rect};
 use ratatui::style::{Modifier, Style};
 use ratatui::text::{Line, Span};
@@ -504,9 +505,16 @@ fn draw_defect_table(app: &App, f: &mut Frame, area: Rect, theme: Theme, compact
             let d = &app.defects[i];
             let status = Cell::from(Span::styled(d.status.word(), theme.defect(d.status)));
             let class = d.class.replace('_', " ");
+            // `*`: the fitted tool cleans this class (the profile's cleaning table).
+            let fits = app.defect_fits_tool(i);
+            let code = if fits {
+                format!("*{}", d.code)
+            } else {
+                d.code.clone()
+            };
             let row = if compact {
                 Row::new(vec![
-                    Cell::from(d.code.clone()),
+                    Cell::from(code),
                     Cell::from(class),
                     Cell::from(format!("{:.2} m", d.chainage_m)),
                     Cell::from(clock_text(d.clock)),
@@ -515,7 +523,7 @@ fn draw_defect_table(app: &App, f: &mut Frame, area: Rect, theme: Theme, compact
             } else {
                 Row::new(vec![
                     Cell::from(format!("{}", i + 1)),
-                    Cell::from(d.code.clone()),
+                    Cell::from(code),
                     Cell::from(class),
                     Cell::from(format!("{:.2} m", d.chainage_m)),
                     Cell::from(clock_text(d.clock)),
@@ -526,6 +534,8 @@ fn draw_defect_table(app: &App, f: &mut Frame, area: Rect, theme: Theme, compact
             };
             if !compact && app.selected_defect == Some(i) {
                 row.style(theme.selected())
+            } else if fits {
+                row.style(theme.good())
             } else {
                 row
             }
@@ -533,7 +543,7 @@ fn draw_defect_table(app: &App, f: &mut Frame, area: Rect, theme: Theme, compact
         .collect();
     let widths: Vec<Constraint> = if compact {
         vec![
-            Constraint::Length(5),
+            Constraint::Length(6),
             Constraint::Min(8),
             Constraint::Length(9),
             Constraint::Length(5),
@@ -542,7 +552,7 @@ fn draw_defect_table(app: &App, f: &mut Frame, area: Rect, theme: Theme, compact
     } else {
         vec![
             Constraint::Length(3),
-            Constraint::Length(5),
+            Constraint::Length(6),
             Constraint::Min(12),
             Constraint::Length(9),
             Constraint::Length(5),
@@ -573,56 +583,68 @@ fn draw_defects_screen(app: &App, f: &mut Frame, area: Rect, theme: Theme) {
             theme.dim(),
         ),
     ]);
-    let lines = match app.cleaning {
-        None => vec![
-            Line::from(format!(
-                "No defect targeted. Select with {} {} and press {} to target it.",
-                key_label(&app.keys.defect_prev),
-                key_label(&app.keys.defect_next),
-                key_label(&app.keys.target_defect)
-            )),
-            tool_line,
-        ],
-        Some(c) => {
-            let d = &app.defects[c.defect];
-            let mut steps = vec![Span::raw("steps: ")];
-            for s in CleaningStep::ALL {
-                let done = c.next.is_none_or(|n| s.index() < n.index());
-                let current = c.next == Some(s);
-                let (mark, style) = if done {
-                    ("✓", theme.good())
-                } else if current {
-                    ("▶", theme.warn())
-                } else {
-                    ("·", theme.dim())
-                };
-                steps.push(Span::styled(format!("{mark} {}  ", s.word()), style));
-            }
-            vec![
-                Line::from(vec![
-                    Span::raw(format!(
-                        "{} {} at {:.2} m, {}: ",
-                        d.code,
-                        d.class.replace('_', " "),
-                        d.chainage_m,
-                        clock_text(d.clock)
-                    )),
-                    Span::styled(d.status.word(), theme.defect(d.status)),
-                ]),
-                Line::from(steps),
-                Line::from(Span::styled(
-                    format!(
-                        "{} next step · {} back",
-                        key_label(&app.keys.step_next),
-                        key_label(&app.keys.step_back)
-                    ),
-                    theme.dim(),
-                )),
-                tool_line,
-            ]
-        }
+    let mut lines = match &app.cleaning {
+        None => vec![Line::from(format!(
+            "No defect targeted. Select with {} {}, fit the tool ({}) and press {}.",
+            key_label(&app.keys.defect_prev),
+            key_label(&app.keys.defect_next),
+            key_label(&app.keys.tool_next),
+            key_label(&app.keys.target_defect)
+        ))],
+        Some(c) => cleaning_lines(app, c, theme),
     };
+    match &app.cleaning_refusal {
+        Some(why) => lines.push(Line::from(Span::styled(
+            format!("refused: {why}"),
+            theme.alarm(),
+        ))),
+        None => lines.push(Line::from(Span::styled(
+            format!(
+                "{} next step · {} abandon · * = cleanable with the {}",
+                key_label(&app.keys.step_next),
+                key_label(&app.keys.step_back),
+                app.tool.word()
+            ),
+            theme.dim(),
+        ))),
+    }
+    lines.push(tool_line);
     f.render_widget(Paragraph::new(lines), inner);
+}
+
+/// The targeted defect, its plan and the workflow's steps (ticked as the devices report).
+fn cleaning_lines<'a>(app: &App, c: &super::app::Cleaning, theme: Theme) -> Vec<Line<'a>> {
+    let d = &app.defects[c.defect];
+    let done = c.work.steps_done();
+    let mut steps = vec![];
+    for (i, s) in STEPS.iter().enumerate() {
+        let (mark, style) = if i < done {
+            ("✓", theme.good())
+        } else if i == done {
+            ("▶", theme.warn())
+        } else {
+            ("·", theme.dim())
+        };
+        steps.push(Span::styled(format!("{mark} {s}  "), style));
+    }
+    vec![
+        Line::from(vec![
+            Span::raw(format!(
+                "{} {} at {:.2} m, {}: ",
+                d.code,
+                d.class.replace('_', " "),
+                d.chainage_m,
+                clock_text(d.clock)
+            )),
+            Span::styled(d.status.word(), theme.defect(d.status)),
+            Span::raw(format!(
+                " · work at {:.2} m · {}",
+                c.work.plan.work_chainage_m,
+                stage_word(c.work.stage)
+            )),
+        ]),
+        Line::from(steps),
+    ]
 }
 
 fn draw_robot_summary(app: &App, f: &mut Frame, area: Rect, theme: Theme) {
@@ -709,7 +731,7 @@ fn draw_drives(app: &App, f: &mut Frame, area: Rect, theme: Theme) {
         .enumerate()
         .map(|(i, (name, deg))| {
             let text = format!("{name} {deg:+.1}° ");
-            if i == app.arm_joint {
+            if JogAxis::ALL.get(app.arm_joint) == Some(&JogAxis::Joint(i + 1)) {
                 Span::styled(text, theme.selected())
             } else {
                 Span::raw(text)
@@ -718,10 +740,23 @@ fn draw_drives(app: &App, f: &mut Frame, area: Rect, theme: Theme) {
         .collect();
     let mut arm = vec![Span::raw("joints ")];
     arm.extend(joints);
+    if let Some(JogAxis::Cartesian(k)) = JogAxis::ALL.get(app.arm_joint) {
+        arm.push(Span::styled(
+            format!("jog tool {}", ["x", "y", "z"][*k]),
+            theme.selected(),
+        ));
+    }
     lines.push(Line::from(arm));
     let hot = r.roll_temperature_c >= 70.0;
     lines.push(Line::from(vec![
-        Span::raw(format!("roll   {:+.1}°  ", r.roll_angle_deg)),
+        Span::styled(
+            format!("roll   {:+.1}°  ", r.roll_angle_deg),
+            if app.arm_joint == 0 {
+                theme.selected()
+            } else {
+                theme.base()
+            },
+        ),
         Span::styled(
             format!("{:.0} °C", r.roll_temperature_c),
             if hot { theme.alarm() } else { theme.base() },
@@ -989,6 +1024,15 @@ fn draw_confirm(q: Confirm, f: &mut Frame, area: Rect, theme: Theme) {
                 "The robot will not move until you drive it.".to_string(),
                 String::new(),
                 "y = release    n = keep it engaged".to_string(),
+            ],
+        ),
+        Confirm::ToTarget => (
+            "Move the tool onto the target?",
+            vec![
+                "The arm moves from the approach pose".to_string(),
+                "to the defect, clear of the pipe wall.".to_string(),
+                String::new(),
+                "y = move to the target    n = stay".to_string(),
             ],
         ),
         Confirm::QuitWhileMoving => (

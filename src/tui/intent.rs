@@ -2,7 +2,7 @@
 //! (replay). The intents themselves, and how each becomes gate commands, are robot rules and
 //! live in [`crate::hw::intent`]; the console only sends them.
 
-pub use crate::hw::intent::{CleaningStep, OperatorIntent};
+pub use crate::hw::intent::OperatorIntent;
 
 /// Where the console sends intents: the safety gate of the hardware layer, the demo's
 /// simulated robot, or nothing (replay). Must not block: a gate queues and answers later.

@@ -5,6 +5,7 @@
 
 pub mod app;
 pub mod camera;
+pub mod cleaning;
 pub mod demo;
 pub mod draw;
 pub mod intent;
@@ -18,6 +19,6 @@ pub mod view;
 
 pub use app::{App, AppEvent, Effect, Mode, PipeInfo, ReplayControl, Screen};
 pub use draw::draw;
-pub use intent::{CleaningStep, IntentSink, OperatorIntent};
+pub use intent::{IntentSink, OperatorIntent};
 pub use keys::KeyConfig;
 pub use view::{CameraFrame, Circle, DefectBox, RobotView};

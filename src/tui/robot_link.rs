@@ -7,9 +7,11 @@
 use super::app::AppEvent;
 use super::intent::{IntentSink, OperatorIntent};
 use super::view::{ActuatorView, CutterState, DeviceView, LinkHealth, RobotView, Tool};
+use crate::hw::intent::IntentContext;
 pub use crate::hw::intent::{roll_for_clock_deg, wheel_rpm};
 use crate::hw::{self, OperatorCommand, Robot, RobotState, Verdict};
 use crate::profile::hardware::HardwareConfig;
+use crate::profile::Profile;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::Sender;
 use std::sync::{Arc, Mutex};
@@ -35,15 +37,16 @@ fn ground_speed_m_s(rpm: f64, hw: &HardwareConfig) -> f64 {
 /// The safety gate of a running [`Robot`], as the console's intent sink.
 pub struct HwGate {
     pub robot: Arc<Robot>,
-    pub hw: HardwareConfig,
+    /// The profile the robot works by (hardware, arm, cleaning table).
+    pub profile: Arc<Profile>,
     pub tool: ToolCell,
 }
 
 impl HwGate {
-    pub fn new(robot: Arc<Robot>, hw: HardwareConfig) -> HwGate {
+    pub fn new(robot: Arc<Robot>, profile: Arc<Profile>) -> HwGate {
         HwGate {
             robot,
-            hw,
+            profile,
             tool: Arc::new(Mutex::new(Tool::Camera)),
         }
     }
@@ -55,7 +58,11 @@ impl HwGate {
         intent: &OperatorIntent,
         s: &RobotState,
     ) -> Result<Vec<OperatorCommand>, String> {
-        crate::hw::intent::commands_for(intent, s, &self.hw, tool_of(&self.tool))
+        let ctx = IntentContext {
+            profile: &self.profile,
+            tool: tool_of(&self.tool),
+        };
+        crate::hw::intent::commands_for(intent, s, &ctx)
     }
 }
 
@@ -233,7 +240,8 @@ pub fn robot_view(s: &RobotState, hw: &HardwareConfig, tool: Tool) -> RobotView 
     }
 }
 
-/// Forward the robot's state to the console, at most 10 times a second, until `stop`.
+/// Forward the robot's state to the console, at most 10 times a second, until `stop`: the
+/// drives view, and the full state for the cleaning workflow.
 pub fn spawn_state_forwarder(
     robot: Arc<Robot>,
     hw: HardwareConfig,
@@ -248,9 +256,8 @@ pub fn spawn_state_forwarder(
             while !stop.load(Ordering::Relaxed) {
                 if rx.has_changed().unwrap_or(false) {
                     let s = rx.borrow_and_update().clone();
-                    if tx
-                        .send(AppEvent::Robot(robot_view(&s, &hw, tool_of(&tool))))
-                        .is_err()
+                    let view = AppEvent::Robot(robot_view(&s, &hw, tool_of(&tool)));
+                    if tx.send(view).is_err() || tx.send(AppEvent::RobotState(Arc::new(s))).is_err()
                     {
                         return;
                     }

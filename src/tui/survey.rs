@@ -270,7 +270,12 @@ pub fn run_survey(args: SurveyConsole) -> anyhow::Result<LoopStats> {
     let (tx, rx) = runner::channel();
     let stop = Arc::new(AtomicBool::new(false));
     let hw = args.profile.hardware.clone();
-    let gate = args.robot.clone().map(|r| HwGate::new(r, hw.clone()));
+    let shared_profile = Arc::new(args.profile.clone());
+    app.profile = Some(shared_profile.clone());
+    let gate = args
+        .robot
+        .clone()
+        .map(|r| HwGate::new(r, shared_profile.clone()));
     let forwarder = match &gate {
         Some(g) => Some(spawn_state_forwarder(
             g.robot.clone(),

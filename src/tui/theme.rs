@@ -125,6 +125,9 @@ impl Theme {
                 Style::default().add_modifier(Modifier::BOLD),
             ),
             DefectStatus::Cleaned => self.pick(Style::default().fg(Color::Green), Style::default()),
+            DefectStatus::Abandoned => {
+                self.pick(Style::default().fg(Color::Gray), Style::default())
+            }
         }
     }
     pub fn event(&self, k: EventKind) -> Style {

@@ -15,9 +15,14 @@
 
 use nalgebra::{Matrix4, Point3, Vector3};
 
+pub use crate::profile::arm::J2Zero;
+
 /// The arm's geometry and joint limits (J1 = roll, J2 = `arm_pitch[0]`, J3 = `arm_pitch[1]`).
 #[derive(Debug, Clone, PartialEq)]
 pub struct ArmModel {
+    /// Where J2 = 0 points the arm (`arm.j2_zero`): along the roll axis (the default) or
+    /// radially out from it.
+    pub j2_zero: J2Zero,
     pub l1_mm: f64,
     pub l2_mm: f64,
     pub l3_mm: f64,
@@ -94,7 +99,7 @@ impl ArmModel {
     /// The base-to-frame transforms T¹₀, T²₀, T³₀ (the last is the tool, SCR's T⁴₀: the
     /// paper's extra frame 4 is the tool point on link 3, with no further joint).
     pub fn frames(&self, q_deg: &JointsDeg) -> [Matrix4<f64>; 3] {
-        let [t1, t2, t3] = q_deg.map(f64::to_radians);
+        let [t1, t2, t3] = self.dh_deg(q_deg).map(f64::to_radians);
         let a1 = dh(t1, self.l1_mm, 0.0, std::f64::consts::FRAC_PI_2);
         let a2 = dh(t2, 0.0, self.l2_mm, 0.0);
         let a3 = dh(t3, 0.0, self.l3_mm, 0.0);
@@ -102,6 +107,20 @@ impl ArmModel {
         let t02 = t01 * a2;
         let t03 = t02 * a3;
         [t01, t02, t03]
+    }
+
+    /// The D-H angles θ1, θ2, θ3 of the joints' angles. With J2 = 0 along the roll axis,
+    /// θ2 = 90° − J2 (the D-H zero is radial) and θ3 = −J3 (J3 turns the tool outwards).
+    pub fn dh_deg(&self, q_deg: &JointsDeg) -> [f64; 3] {
+        match self.j2_zero {
+            J2Zero::AlongAxis => [q_deg[0], 90.0 - q_deg[1], -q_deg[2]],
+            J2Zero::Radial => *q_deg,
+        }
+    }
+
+    /// The joints' angles of D-H angles (the inverse of [`ArmModel::dh_deg`]; it is its own).
+    pub fn joints_of_dh(&self, dh_deg: &[f64; 3]) -> JointsDeg {
+        self.dh_deg(dh_deg)
     }
 
     /// The tool point in the base frame (mm).
@@ -171,7 +190,7 @@ impl ArmModel {
         for (t1, rho) in planes {
             for t3 in [t3, -t3] {
                 let t2 = h.atan2(rho) - (l3 * t3.sin()).atan2(l2 + l3 * t3.cos());
-                let raw = [t1, t2, t3].map(f64::to_degrees);
+                let raw = self.joints_of_dh(&[t1, t2, t3].map(f64::to_degrees));
                 match self.turned_into_limits(&raw, current) {
                     Ok(q) => inside.push(q),
                     Err((joint, angle, miss)) => {
@@ -264,8 +283,10 @@ fn wrap_180(a: f64) -> f64 {
 pub(crate) mod tests {
     use super::*;
 
+    /// SCR's arm with the D-H zero radial, as the hand-computed poses below are written.
     pub(crate) fn scr() -> ArmModel {
         ArmModel {
+            j2_zero: J2Zero::Radial,
             l1_mm: 0.0,
             l2_mm: 358.0,
             l3_mm: 147.0,
@@ -302,6 +323,28 @@ pub(crate) mod tests {
         let [j2, elbow, _] = m.points(&[0.0, 30.0, 60.0]);
         assert!(close(j2, [0.0, 0.0, 0.0]));
         assert!(close(elbow, [358.0 * 3f64.sqrt() / 2.0, 0.0, 179.0]));
+    }
+
+    #[test]
+    fn with_j2_zero_along_the_axis_the_arm_lies_forward_and_lifts() {
+        let mut m = scr();
+        m.j2_zero = J2Zero::AlongAxis;
+        // Folded flat: 505 mm straight ahead on the roll axis.
+        assert!(close(m.forward(&[0.0, 0.0, 0.0]), [0.0, 0.0, 505.0]));
+        // J2 = 30° lifts the arm towards 12 o'clock; J3 = 60° turns the tool straight out.
+        let p = m.forward(&[0.0, 30.0, 60.0]);
+        assert!(
+            close(p, [179.0 + 147.0, 0.0, 358.0 * 3f64.sqrt() / 2.0]),
+            "{p}"
+        );
+        // Rolled to 3 o'clock, J2 = 40°, J3 = 50°: the farthest out, 358·sin40 + 147.
+        let p = m.forward(&[90.0, 40.0, 50.0]);
+        let (s40, c40) = 40f64.to_radians().sin_cos();
+        assert!(close(p, [0.0, 358.0 * s40 + 147.0, 358.0 * c40]), "{p}");
+        let back = m.inverse(&p, &[80.0, 30.0, 40.0]).expect("reachable");
+        for (a, b) in back.iter().zip([90.0, 40.0, 50.0]) {
+            assert!((a - b).abs() < 1e-6, "{back:?}");
+        }
     }
 
     #[test]

@@ -77,6 +77,7 @@ impl Arm {
         let radius_mm = diameter_mm / 2.0;
         Ok(Arm {
             model: ArmModel {
+                j2_zero: a.j2_zero,
                 l1_mm: a.l1_mm,
                 l2_mm: a.l2_mm,
                 l3_mm: a.l3_mm,
