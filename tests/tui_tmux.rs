@@ -135,9 +135,10 @@ fn demo_drives_stops_on_space_shows_help_and_quits_cleanly() {
     // and the joint is called what the drives screen calls it.
     s.keys(&["4"]);
     s.wait_for("joints arm-dof2", Duration::from_secs(5));
-    s.keys(&["Right"]);
-    // The arm starts parked (arm-dof2 at its default park_deg, 35°); one jog is 2°.
-    s.wait_for("arm-dof2 +37.0°", Duration::from_secs(5));
+    // `j` selects J2 (the first jog axis is J1, the roll motor).
+    s.keys(&["j", "Right"]);
+    // The arm starts parked (arm-dof2 at its default park_deg, 5°); one jog is 2°.
+    s.wait_for("arm-dof2 +7.0°", Duration::from_secs(5));
     std::thread::sleep(Duration::from_millis(500));
     let jogged = s.screen();
     assert!(
