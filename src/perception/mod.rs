@@ -149,6 +149,8 @@ pub struct Perceiver {
     hough: hough::HoughDetector,
     manhole: Option<manhole::ManholeClassifier>,
     flow: flow::VisualOdometry,
+    /// Whether this frame's visual step is wanted (see [`Perceiver::want_visual_step`]).
+    visual_step_wanted: bool,
     grey: Mat,
     work: Mat,
     undistort: Option<(Mat, Mat)>,
@@ -246,6 +248,7 @@ impl Perceiver {
             hough: hough::HoughDetector::new(&d.hough),
             manhole,
             flow,
+            visual_step_wanted: true,
             grey: Mat::default(),
             work: Mat::default(),
             undistort,
@@ -264,6 +267,18 @@ impl Perceiver {
         self.flow.reset();
         self.last_manhole_score = None;
         self.frame_counter = 0;
+    }
+
+    /// Whether the next frames' visual step is wanted. The estimator ignores it where wheel
+    /// odometry is read (unless `estimator.visual_with_odometry`), and it is the costliest
+    /// stage after the ring detector, so the survey turns it off for such frames. Off, the
+    /// tracker forgets its previous frame: the first step after turning it on again is None,
+    /// never a step across the frames it did not see.
+    pub fn want_visual_step(&mut self, wanted: bool) {
+        if !wanted {
+            self.flow.reset();
+        }
+        self.visual_step_wanted = wanted;
     }
 
     pub fn geometry(&self) -> Geometry {
@@ -382,7 +397,9 @@ impl Perceiver {
         let t4 = Instant::now();
         self.times.manhole += t4 - t3;
         let centre = out.ring.map(|o| (o.circle.cx, o.circle.cy));
-        out.visual_step = self.flow.step(&self.grey, centre)?;
+        if self.visual_step_wanted {
+            out.visual_step = self.flow.step(&self.grey, centre)?;
+        }
         self.times.flow += t4.elapsed();
         Ok(out)
     }

@@ -92,6 +92,9 @@ pub struct Pipeline {
     last_t_s: f64,
     estimator_time: std::time::Duration,
     defects: Option<defect_stage::DefectStage>,
+    /// The estimator weighs the visual step with odometry too (else it is not computed where
+    /// odometry is read).
+    visual_with_odometry: bool,
 }
 
 impl Pipeline {
@@ -113,6 +116,7 @@ impl Pipeline {
             last_t_s: 0.0,
             estimator_time: std::time::Duration::ZERO,
             defects: None,
+            visual_with_odometry: profile.estimator.visual_with_odometry,
         })
     }
 
@@ -141,6 +145,8 @@ impl Pipeline {
 
     pub fn process(&mut self, frame: &Frame) -> Result<FrameOutput, PerceptionError> {
         let mut records = Vec::new();
+        self.perceiver
+            .want_visual_step(frame.odometry_m.is_none() || self.visual_with_odometry);
         let perception = match &frame.image {
             Some(img) => self.perceiver.perceive(img)?,
             None => {
