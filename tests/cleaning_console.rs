@@ -2,7 +2,9 @@
 //! the console's state (no terminal): a detected root defect, the cutter fitted with `t`,
 //! `enter`, then `n` for each step (and `y` to move onto the target), the console fed the
 //! robot's state and the estimate as the UI loop would, every intent through the real gate,
-//! until a `cleaned` record is logged. Nothing the gate refuses on the way.
+//! until a `cleaned` record is logged. Nothing the gate refuses on the way. Twice: with a
+//! defect line as the detector writes it, and with the one a headless survey of a synthetic
+//! pipe actually logged (detection → localization → cleaning).
 
 mod common;
 
@@ -106,10 +108,15 @@ fn steps_done(a: &App) -> usize {
     a.cleaning.as_ref().map_or(0, |c| c.work.steps_done())
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn the_console_cleans_a_root_defect_in_the_demo_pipe_on_the_simulated_robot() {
-    let profile = profile();
-    let robot = Arc::new(Robot::start_simulated(&profile, None).await.unwrap());
+/// The console, with the simulated robot started and its e-stop released, is given `defect`
+/// (a survey log's `defect` line), fits the cutter and cleans it. Returns the `cleaning`
+/// record it logged.
+async fn clean_with_the_console(profile: &Profile, defect: Record) -> Record {
+    let wanted_frame = match &defect {
+        Record::Defect { frame, .. } => *frame,
+        other => panic!("not a defect line: {other:?}"),
+    };
+    let robot = Arc::new(Robot::start_simulated(profile, None).await.unwrap());
     common::heartbeat_until(
         &robot,
         "devices",
@@ -128,7 +135,7 @@ async fn the_console_cleans_a_root_defect_in_the_demo_pipe_on_the_simulated_robo
     let shared = Arc::new(profile.clone());
     let mut app = App::new(
         Mode::Demo,
-        PipeInfo::from_profile(&profile),
+        PipeInfo::from_profile(profile),
         KeyConfig::default(),
         true,
     )
@@ -147,20 +154,7 @@ async fn the_console_cleans_a_root_defect_in_the_demo_pipe_on_the_simulated_robo
         pipescout::tui::OperatorIntent::ReleaseEStop,
     )]);
     c.round();
-    c.app.handle(AppEvent::Record(Record::Defect {
-        frame: 30,
-        t_s: 1.2,
-        class: "roots".into(),
-        confidence: 0.81,
-        chainage_m: 1.2,
-        depth_m: Some(0.62),
-        code: "BBA".into(),
-        clock: Some(2.0),
-        source: None,
-        remark: None,
-        continuous: None,
-        detected: Default::default(),
-    }));
+    c.app.handle(AppEvent::Record(defect));
     c.key(KeyCode::Char('3'));
     c.key(KeyCode::Char('t'));
     c.round();
@@ -176,7 +170,7 @@ async fn the_console_cleans_a_root_defect_in_the_demo_pipe_on_the_simulated_robo
         .as_deref()
         .is_some_and(|r| r.contains("waiting for the devices")));
     assert_eq!(steps_done(&c.app), 0);
-    c.until("the work area", Duration::from_secs(40), |a| {
+    c.until("the work area", Duration::from_secs(90), |a| {
         steps_done(a) >= 1
     })
     .await;
@@ -213,9 +207,91 @@ async fn the_console_cleans_a_root_defect_in_the_demo_pipe_on_the_simulated_robo
             ..
         } => assert_eq!(
             (outcome.as_str(), tool.as_str(), *defect_frame),
-            ("cleaned", "cutter", 30)
+            ("cleaned", "cutter", wanted_frame)
         ),
         other => panic!("{other:?}"),
     }
     eprintln!("logged {rec:?} after {:.1} s", c.t0.elapsed().as_secs_f64());
+    rec.clone()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_console_cleans_a_root_defect_in_the_demo_pipe_on_the_simulated_robot() {
+    let defect = Record::Defect {
+        frame: 30,
+        t_s: 1.2,
+        class: "roots".into(),
+        confidence: 0.81,
+        chainage_m: 1.2,
+        depth_m: Some(0.62),
+        code: "BBA".into(),
+        clock: Some(2.0),
+        source: None,
+        remark: None,
+        continuous: None,
+        detected: Default::default(),
+    };
+    clean_with_the_console(&profile(), defect).await;
+}
+
+/// Detection → localization → cleaning (SCR's workflow, issue 16's end-to-end case): a
+/// synthetic demo pipe with roots at 2.5 m, 2 o'clock is surveyed headless with the shipped
+/// defect detector; the roots line that survey logs — its chainage from the estimator, not
+/// the scene — is what the console is given to clean.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn roots_found_by_a_survey_are_cleaned_by_the_console() {
+    let mut profile = profile();
+    let synth = profile.synth.get_or_insert_with(Default::default);
+    synth.defects = vec![pipescout::profile::SynthDefect {
+        class: "roots".into(),
+        chainage_m: 2.5,
+        clock: 2.0,
+        size: 0.5,
+    }];
+    let dir = tempfile::tempdir().unwrap();
+    let profile_path = dir.path().join("roots.toml");
+    std::fs::write(&profile_path, profile.to_toml_string()).unwrap();
+    let (pp, run, log) = (
+        profile_path.to_str().unwrap(),
+        dir.path().join("run"),
+        dir.path().join("survey.jsonl"),
+    );
+    let (run, log) = (run.to_str().unwrap(), log.to_str().unwrap());
+    common::run_ok(&[
+        "synth",
+        "--max-length",
+        "5",
+        "--seed",
+        "31",
+        "--profile",
+        pp,
+        "--out",
+        run,
+    ]);
+    common::run_ok(&[
+        "survey",
+        "--headless",
+        "--profile",
+        pp,
+        "--source",
+        run,
+        "--log",
+        log,
+    ]);
+    let records = pipescout::surveylog::read_log(std::path::Path::new(log))
+        .unwrap()
+        .records;
+    let roots: Vec<Record> = records
+        .into_iter()
+        .filter(|r| matches!(r, Record::Defect { class, .. } if class == "roots"))
+        .collect();
+    assert_eq!(roots.len(), 1, "one roots line expected: {roots:#?}");
+    let Record::Defect { chainage_m, .. } = &roots[0] else {
+        unreachable!()
+    };
+    assert!(
+        (chainage_m - 2.5).abs() < 0.5,
+        "roots logged at {chainage_m} m, placed at 2.5 m"
+    );
+    clean_with_the_console(&profile, roots[0].clone()).await;
 }
