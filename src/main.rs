@@ -518,117 +518,21 @@ fn run(cli: Cli) -> Result<ExitCode> {
             inject_failure,
             defect_model,
             no_defects,
-        } => {
-            let defects = cmd::DefectModel::from_args(defect_model, no_defects);
-            let profile = cmd::load_profile(Some(&profile))?;
-            if sources.len() > 1 {
-                let refuse = [
-                    (!headless, "several sources are surveyed only --headless"),
-                    (
-                        log.is_some(),
-                        "--log names one log: with several sources use --log-dir",
-                    ),
-                    (record.is_some(), "--record takes one source"),
-                    (drive.is_some(), "--drive takes one source (one robot)"),
-                    (
-                        inject_failure.is_some(),
-                        "--inject-failure takes one source",
-                    ),
-                ];
-                if let Some((_, why)) = refuse.iter().find(|(bad, _)| *bad) {
-                    anyhow::bail!("{why}");
-                }
-                let report = cmd::survey_batch::run(&cmd::survey_batch::BatchArgs {
-                    profile: &profile,
-                    model: model.as_deref(),
-                    detector: detector.map(Into::into),
-                    sources: &sources,
-                    log_dir: &log_dir,
-                    jobs: jobs.unwrap_or(0),
-                    defects,
-                })?;
-                cmd::survey_batch::print_report(&report);
-                return Ok(if report.failed().next().is_some() {
-                    ExitCode::FAILURE
-                } else {
-                    ExitCode::SUCCESS
-                });
-            }
-            let source = sources.into_iter().next().unwrap_or_default();
-            if !headless && pipescout::tui::runner::have_terminal() {
-                let model = match &model {
-                    Some(p) => Some((
-                        pipescout::perception::model::Model::load(p)?,
-                        p.display().to_string(),
-                    )),
-                    None => None,
-                };
-                let log = match log {
-                    Some(l) => l,
-                    None => pipescout::surveylog::new_default_log_path(
-                        &log_dir,
-                        &profile.pipe.name,
-                        chrono::Utc::now(),
-                    )?,
-                };
-                let recorder = match &record {
-                    Some(d) => Some(pipescout::source::RunRecorder::for_survey(
-                        d,
-                        &profile,
-                        record_overlay,
-                        chrono::Local::now(),
-                    )?),
-                    None => None,
-                };
-                let shared_log = pipescout::surveylog::LogHandle::spawn(
-                    pipescout::surveylog::SurveyLogWriter::create(&log)?,
-                )?;
-                // Stops the robot (and waits for the answers) however this arm is left.
-                let live =
-                    pipescout::hw::exit::LiveRobot::start(&profile, Some(shared_log.clone()))?;
-                let console = pipescout::tui::survey::SurveyConsole {
-                    mode: pipescout::tui::app::Mode::Live,
-                    detector: detector
-                        .map(Into::into)
-                        .unwrap_or(profile.detection.detector),
-                    source: pipescout::source::open_source(&source)?,
-                    log: shared_log,
-                    recorder,
-                    keys: profile.keys.with_user_config()?,
-                    pace: true,
-                    robot: Some(live.robot().clone()),
-                    model,
-                    defects: defects.load()?,
-                    profile,
-                };
-                let stats = pipescout::tui::survey::run_survey(console)?;
-                pipescout::tui::runner::report_latency(&stats);
-                eprintln!("log: {}", log.display());
-                return Ok(ExitCode::SUCCESS);
-            }
-            let (summary, log) = cmd::survey::run(cmd::survey::SurveyArgs {
-                profile: &profile,
-                model: model.as_deref(),
-                detector: detector.map(Into::into),
-                source: &source,
-                log,
-                log_dir,
-                record,
-                record_overlay,
-                drive_m_s: drive,
-                inject: inject_failure,
-                defects,
-                progress: true,
-            })?;
-            cmd::survey::print_summary(&summary, &log);
-            Ok(match &summary.ended_by {
-                Some(why) => {
-                    eprintln!("survey ended early by {why}");
-                    ExitCode::from(130)
-                }
-                None => ExitCode::SUCCESS,
-            })
-        }
+        } => cmd::survey::command(cmd::survey::SurveyCommand {
+            headless,
+            profile,
+            model,
+            sources,
+            log,
+            log_dir,
+            jobs,
+            detector: detector.map(Into::into),
+            record,
+            record_overlay,
+            drive_m_s: drive,
+            inject: inject_failure,
+            defects: cmd::DefectModel::from_args(defect_model, no_defects),
+        }),
         Command::Train {
             profile,
             runs,
@@ -856,46 +760,15 @@ fn run(cli: Cli) -> Result<ExitCode> {
             model,
             full_speed,
         } => {
-            if headless || !pipescout::tui::runner::have_terminal() {
-                cmd::demo::run(run_dir, log, record, record_overlay, model.as_deref())?;
-                return Ok(ExitCode::SUCCESS);
-            }
-            let model = match &model {
-                Some(p) => Some((
-                    pipescout::perception::model::Model::load(p)?,
-                    p.display().to_string(),
-                )),
-                None => None,
-            };
-            let profile = pipescout::profile::Profile::demo();
-            let keys = profile.keys.with_user_config()?;
-            let log = match log {
-                Some(l) => l,
-                None => pipescout::surveylog::new_default_log_path(
-                    std::path::Path::new("logs"),
-                    &profile.pipe.name,
-                    chrono::Utc::now(),
-                )?,
-            };
-            let opts = pipescout::tui::demo::DemoOptions {
-                seed: 1,
-                log: Some(log.clone()),
-                record: record.clone(),
+            cmd::demo::command(cmd::demo::DemoCommand {
+                headless,
+                run_dir,
+                log,
+                record,
                 record_overlay,
-                full_speed,
                 model,
-            };
-            let stats = pipescout::tui::demo::run_demo(&profile, keys, &opts)?;
-            pipescout::tui::runner::report_latency(&stats);
-            eprintln!("log: {}", log.display());
-            if let Some(r) = record {
-                eprintln!(
-                    "recorded run: {} (pipescout replay {} --run {})",
-                    r.display(),
-                    log.display(),
-                    r.display()
-                );
-            }
+                full_speed,
+            })?;
             Ok(ExitCode::SUCCESS)
         }
         Command::Calibrate {
