@@ -29,6 +29,9 @@ pub const ZLAC_COMM_TIMEOUT_REG: u16 = 0x2000;
 /// Physics step of the simulated devices.
 pub const SIM_STEP: Duration = Duration::from_millis(5);
 
+/// The longest stretch of time [`SimWorld::advance_to_now`] replays in one call.
+const MAX_CATCH_UP_S: f64 = 1.0;
+
 /// A fault to inject into one simulated device.
 #[derive(Debug, Clone, PartialEq)]
 pub enum SimFault {
@@ -105,6 +108,8 @@ pub struct SimWorld {
     pub record_bus: bool,
     /// The world's monotonic clock starts here.
     start: Instant,
+    /// How far (seconds on that clock) the physics has been advanced by [`Self::advance_to_now`].
+    stepped_to_s: f64,
 }
 
 /// What reached a simulated device, decoded from the bytes on its bus.
@@ -250,6 +255,7 @@ impl SimWorld {
             timed_bus_log: Vec::new(),
             record_bus: false,
             start: Instant::now(),
+            stepped_to_s: 0.0,
         }
     }
 
@@ -377,6 +383,25 @@ impl SimWorld {
             .values()
             .find(|s| s.name == device)
             .map(|s| s.value)
+    }
+
+    /// Advance the physics to the world's clock in steps of at most [`SIM_STEP`]. Called by
+    /// the physics task and before every answer on a bus, so the encoders a driver reads
+    /// always reflect the time that passed, however late the physics task was scheduled on
+    /// a loaded machine (a starved task otherwise left the counts frozen for several polls,
+    /// and the driver's plausibility check rightly called that stale answers and stopped).
+    /// A gap over [`MAX_CATCH_UP_S`] (a suspended process) is skipped, not replayed.
+    pub fn advance_to_now(&mut self) {
+        let now = self.now_s();
+        let behind = now - self.stepped_to_s;
+        let mut left = behind.min(MAX_CATCH_UP_S);
+        let step_s = SIM_STEP.as_secs_f64();
+        while left > 1e-9 {
+            let dt = left.min(step_s);
+            self.step(dt);
+            left -= dt;
+        }
+        self.stepped_to_s = now;
     }
 
     /// Advance the physics by `dt_s`.
@@ -894,13 +919,9 @@ impl SimHandle {
         tokio::spawn(async move {
             let mut iv = tokio::time::interval(SIM_STEP);
             iv.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
-            let mut last = tokio::time::Instant::now();
             loop {
                 iv.tick().await;
-                let now = tokio::time::Instant::now();
-                let dt = (now - last).as_secs_f64().min(0.05);
-                last = now;
-                h.with(|w| w.step(dt));
+                h.with(|w| w.advance_to_now());
             }
         })
     }
@@ -936,6 +957,7 @@ impl SimHandle {
                     break;
                 }
                 let (reply, baud) = self.with(|w| {
+                    w.advance_to_now();
                     w.transactions += 1;
                     let r = w
                         .modbus_answer(bus, &frame[..len - 2])
@@ -989,7 +1011,10 @@ impl SimHandle {
                     Some(b't') | Some(b'T') if open => match slcan_decode(body) {
                         Some(f) => {
                             out.push(b'\r');
-                            if let Some(r) = self.with(|w| w.can_answer(&f)) {
+                            if let Some(r) = self.with(|w| {
+                                w.advance_to_now();
+                                w.can_answer(&f)
+                            }) {
                                 out.extend(slcan_encode(&r).into_bytes());
                             }
                         }
@@ -1256,6 +1281,44 @@ mod tests {
         run_for(&mut w, 0.05);
         assert_eq!(w.hub_enabled(&h.name), Some(true));
         assert!(w.hub_rpm(&h.name).unwrap()[0] > 0.0);
+    }
+
+    #[test]
+    fn advancing_to_now_replays_the_time_a_starved_physics_task_missed() {
+        let hw = HardwareConfig::default();
+        let h = hw.hubs[0].clone();
+        let r = &h.registers;
+        let (bus, id) = (h.bus.as_str(), h.slave);
+        let mut w = SimWorld::new(&hw, 1);
+        for (a, v) in [
+            (r.control, r.cmd_enable),
+            (r.target_speed_left, 30),
+            (r.target_speed_right, 30),
+        ] {
+            write_reg(&mut w, bus, id, a, v);
+        }
+        run_for(&mut w, 1.0); // at speed (the ramp is over)
+        w.advance_to_now();
+        let counts = |w: &SimWorld| w.slaves[&(bus.to_string(), id)].hub[0].counts;
+        let (c0, t0) = (counts(&w), w.now_s());
+        // No physics task ran meanwhile: the time is replayed at the next answer.
+        std::thread::sleep(Duration::from_millis(120));
+        w.advance_to_now();
+        let (c1, t1) = (counts(&w), w.now_s());
+        let rpm = w.hub_rpm(&h.name).expect("a hub")[0];
+        let expected = rpm / 60.0 * h.counts_per_rev * (t1 - t0);
+        assert!(rpm > 1.0, "{rpm}");
+        assert!(
+            (c1 - c0 - expected).abs() < 0.05 * expected,
+            "{} counts for {expected:.0} expected",
+            c1 - c0
+        );
+        // A suspended process's long gap is skipped, not replayed as a jump.
+        w.stepped_to_s -= 30.0;
+        let c2 = counts(&w);
+        w.advance_to_now();
+        let jump = counts(&w) - c2;
+        assert!(jump < rpm / 60.0 * h.counts_per_rev * 1.2, "{jump}");
     }
 
     #[test]
