@@ -1283,21 +1283,28 @@ mod tests {
         assert!(w.hub_rpm(&h.name).unwrap()[0] > 0.0);
     }
 
-    #[test]
-    fn advancing_to_now_replays_the_time_a_starved_physics_task_missed() {
-        let hw = HardwareConfig::default();
-        let h = hw.hubs[0].clone();
+    /// A world whose first hub was enabled and set to 30 on both wheels a second ago (the
+    /// ramp is over).
+    fn hub_at_speed(hw: &HardwareConfig, h: &crate::profile::hardware::HubConfig) -> SimWorld {
         let r = &h.registers;
-        let (bus, id) = (h.bus.as_str(), h.slave);
-        let mut w = SimWorld::new(&hw, 1);
+        let mut w = SimWorld::new(hw, 1);
         for (a, v) in [
             (r.control, r.cmd_enable),
             (r.target_speed_left, 30),
             (r.target_speed_right, 30),
         ] {
-            write_reg(&mut w, bus, id, a, v);
+            write_reg(&mut w, &h.bus, h.slave, a, v);
         }
-        run_for(&mut w, 1.0); // at speed (the ramp is over)
+        run_for(&mut w, 1.0);
+        w
+    }
+
+    #[test]
+    fn advancing_to_now_replays_the_time_a_starved_physics_task_missed() {
+        let hw = HardwareConfig::default();
+        let h = hw.hubs[0].clone();
+        let (bus, id) = (h.bus.as_str(), h.slave);
+        let mut w = hub_at_speed(&hw, &h);
         w.advance_to_now();
         let counts = |w: &SimWorld| w.slaves[&(bus.to_string(), id)].hub[0].counts;
         let (c0, t0) = (counts(&w), w.now_s());
@@ -1327,15 +1334,7 @@ mod tests {
         let h = hw.hubs[0].clone();
         let r = &h.registers;
         let (bus, id) = (h.bus.as_str(), h.slave);
-        let mut w = SimWorld::new(&hw, 1);
-        for (a, v) in [
-            (r.control, r.cmd_enable),
-            (r.target_speed_left, 30),
-            (r.target_speed_right, 30),
-        ] {
-            write_reg(&mut w, bus, id, a, v);
-        }
-        run_for(&mut w, 1.0);
+        let mut w = hub_at_speed(&hw, &h);
         let enc = |w: &mut SimWorld| read_regs(w, bus, id, r.encoder_left_hi, 4);
         let speed = |w: &mut SimWorld| read_regs(w, bus, id, r.actual_speed_left, 2);
         assert!(w.inject(&h.name, SimFault::Stale));
