@@ -715,3 +715,23 @@ fn an_observation_entered_by_hand_is_checked_and_logged() {
     assert!((chainage_m - 6.8).abs() < 1e-9);
     assert_eq!(a.defects.len(), 1, "shown in the defect list");
 }
+
+#[test]
+fn a_defect_logged_when_its_track_ends_is_listed_at_the_time_of_its_best_view() {
+    let mut a = app(Mode::Demo);
+    joint(&mut a, 10.0, 2.0, 1);
+    joint(&mut a, 20.0, 4.0, 2);
+    // Seen best at 15 s, logged after the joint of 20 s (the track ended later).
+    defect(&mut a, 15.0, "roots", "BBA", 3.1, 2.0);
+    let times: Vec<f64> = a.events.iter().map(|e| e.t_s).collect();
+    let mut newest_first = times.clone();
+    newest_first.sort_by(|x, y| y.total_cmp(x));
+    assert_eq!(times, newest_first, "events newest first: {times:?}");
+    assert!(
+        a.events
+            .iter()
+            .any(|e| e.t_s == 15.0 && e.text.contains("roots")),
+        "{:?}",
+        a.events.iter().map(|e| &e.text).collect::<Vec<_>>()
+    );
+}

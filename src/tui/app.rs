@@ -498,8 +498,16 @@ impl App {
         self.source_ended = false;
     }
 
+    /// Add an event line where its time puts it in the newest-first list. Most arrive in
+    /// time order and go on top; a defect is logged when its track ends, after the joints
+    /// passed meanwhile, and goes below them at the time of its best view.
     pub(super) fn push_event(&mut self, t_s: f64, kind: EventKind, text: String) {
-        self.events.push_front(EventLine { t_s, kind, text });
+        let at = self
+            .events
+            .iter()
+            .position(|e| e.t_s <= t_s)
+            .unwrap_or(self.events.len());
+        self.events.insert(at, EventLine { t_s, kind, text });
         self.events.truncate(EVENTS_KEPT);
     }
 
