@@ -2,7 +2,8 @@
 //! (types, unknown keys); [`Profile::validate`] does the meaning (ranges, order, references).
 
 use super::arm::{ArmConfig, CleaningConfig};
-use super::hardware::HardwareConfig;
+// One `invalid` and one range check for every section (hardware, arm, cleaning too).
+use super::hardware::{invalid, range as in_range, HardwareConfig};
 use super::keys::KeyConfig;
 use serde::{Deserialize, Serialize};
 
@@ -12,13 +13,6 @@ use serde::{Deserialize, Serialize};
 pub struct Invalid {
     pub key: String,
     pub message: String,
-}
-
-fn invalid(key: impl Into<String>, message: impl Into<String>) -> Invalid {
-    Invalid {
-        key: key.into(),
-        message: message.into(),
-    }
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -642,15 +636,6 @@ fn finite_positive(key: &str, v: f64, errs: &mut Vec<Invalid>) {
     }
 }
 
-fn in_range(key: &str, v: f64, lo: f64, hi: f64, errs: &mut Vec<Invalid>) {
-    if !v.is_finite() || v < lo || v > hi {
-        errs.push(invalid(
-            key,
-            format!("{key} must be between {lo} and {hi}, found {v}"),
-        ));
-    }
-}
-
 /// A segment's known joints: `first_joint_m` inside the segment, `joints_m` increasing and
 /// strictly between its manholes (`span`, when the manholes resolve), not both.
 fn validate_segment_joints(key: &str, s: &Segment, span: Option<(f64, f64)>, e: &mut Vec<Invalid>) {
@@ -697,454 +682,19 @@ fn validate_segment_joints(key: &str, s: &Segment, span: Option<(f64, f64)>, e: 
 }
 
 impl Profile {
-    /// Semantic checks. Returns every problem found, in file order as far as practical.
+    /// Semantic checks. Returns every problem found, in file order as far as practical:
+    /// one function per section, each pushing onto the same list.
     pub fn validate(&self) -> Result<(), Vec<Invalid>> {
         let mut e = Vec::new();
-        let p = &self.pipe;
-        if p.name.trim().is_empty() {
-            e.push(invalid("pipe.name", "pipe.name must not be empty"));
-        }
-        in_range("pipe.diameter_mm", p.diameter_mm, 50.0, 5000.0, &mut e);
-        if let Some(l) = p.joint_spacing_m {
-            in_range("pipe.joint_spacing_m", l, 0.1, 20.0, &mut e);
-        }
-        in_range("pipe.length_m", p.length_m, 0.5, 10_000.0, &mut e);
-        if let Some(crs) = &p.crs {
-            let code = crs.strip_prefix("EPSG:").unwrap_or("");
-            if code.is_empty() || !code.bytes().all(|b| b.is_ascii_digit()) {
-                e.push(invalid(
-                    "pipe.crs",
-                    format!("pipe.crs must be EPSG:<number> (EPSG:27700), found {crs:?}"),
-                ));
-            }
-        }
-        if self.manholes.is_empty() {
-            e.push(invalid(
-                "manholes",
-                "the profile needs at least one [[manholes]] entry",
-            ));
-        }
-        let mut ids = std::collections::HashSet::new();
-        for (i, m) in self.manholes.iter().enumerate() {
-            let key = format!("manholes[{i}]");
-            if m.id.trim().is_empty() {
-                e.push(invalid(
-                    format!("{key}.id"),
-                    format!("{key}.id must not be empty"),
-                ));
-            }
-            if !ids.insert(m.id.as_str()) {
-                e.push(invalid(
-                    format!("{key}.id"),
-                    format!("manhole id {:?} appears twice", m.id),
-                ));
-            }
-            if !m.chainage_m.is_finite() || m.chainage_m < -10_000.0 || m.chainage_m > 100_000.0 {
-                e.push(invalid(
-                    format!("{key}.chainage_m"),
-                    format!(
-                        "{key}.chainage_m must be a finite distance, found {}",
-                        m.chainage_m
-                    ),
-                ));
-            }
-            if i > 0 && m.chainage_m <= self.manholes[i - 1].chainage_m {
-                e.push(invalid(
-                    format!("{key}.chainage_m"),
-                    format!(
-                        "manholes must be in chainage order: {} at {} m comes after {} at {} m",
-                        m.id,
-                        m.chainage_m,
-                        self.manholes[i - 1].id,
-                        self.manholes[i - 1].chainage_m
-                    ),
-                ));
-            }
-            for (name, v) in [("easting", m.easting), ("northing", m.northing)] {
-                if let Some(v) = v {
-                    if !v.is_finite() {
-                        e.push(invalid(
-                            format!("{key}.{name}"),
-                            format!("{key}.{name} must be finite"),
-                        ));
-                    }
-                }
-            }
-        }
-        if let (Some(first), Some(last)) = (self.manholes.first(), self.manholes.last()) {
-            let span = last.chainage_m - first.chainage_m;
-            if self.manholes.len() > 1 && (span - p.length_m).abs() > 0.05 * p.length_m.max(1.0) {
-                e.push(invalid(
-                    "pipe.length_m",
-                    format!(
-                        "pipe.length_m is {} but the manholes span {span} m (first {} to last {})",
-                        p.length_m, first.id, last.id
-                    ),
-                ));
-            }
-        }
-        for (i, s) in self.segments.iter().enumerate() {
-            let key = format!("segments[{i}]");
-            let from = self.manholes.iter().position(|m| m.id == s.from);
-            let to = self.manholes.iter().position(|m| m.id == s.to);
-            match (from, to) {
-                (Some(a), Some(b)) if b == a + 1 => {}
-                (None, _) => e.push(invalid(
-                    format!("{key}.from"),
-                    format!(
-                        "{key}.from names manhole {:?}, which is not in [[manholes]]",
-                        s.from
-                    ),
-                )),
-                (_, None) => e.push(invalid(
-                    format!("{key}.to"),
-                    format!(
-                        "{key}.to names manhole {:?}, which is not in [[manholes]]",
-                        s.to
-                    ),
-                )),
-                _ => e.push(invalid(
-                    format!("{key}.to"),
-                    format!(
-                        "a segment joins consecutive manholes; {} → {} are not",
-                        s.from, s.to
-                    ),
-                )),
-            }
-            if let Some(l) = s.joint_spacing_m {
-                in_range(&format!("{key}.joint_spacing_m"), l, 0.1, 20.0, &mut e);
-            }
-            if let Some(d) = s.diameter_mm {
-                in_range(&format!("{key}.diameter_mm"), d, 50.0, 5000.0, &mut e);
-            }
-            let span = match (from, to) {
-                (Some(a), Some(b)) if b == a + 1 => {
-                    Some((self.manholes[a].chainage_m, self.manholes[b].chainage_m))
-                }
-                _ => None,
-            };
-            validate_segment_joints(&key, s, span, &mut e);
-        }
-        let c = &self.camera;
-        finite_positive("camera.fx", c.fx, &mut e);
-        finite_positive("camera.fy", c.fy, &mut e);
-        in_range("camera.cx", c.cx, 0.0, 10_000.0, &mut e);
-        in_range("camera.cy", c.cy, 0.0, 10_000.0, &mut e);
-        if c.width == 0 || c.height == 0 || c.width > 8192 || c.height > 8192 {
-            e.push(invalid(
-                "camera.width",
-                "camera.width and camera.height must be 1..8192",
-            ));
-        }
-        for (i, d) in c.dist.iter().enumerate() {
-            if !d.is_finite() || d.abs() > 100.0 {
-                e.push(invalid(
-                    "camera.dist",
-                    format!("camera.dist[{i}] must be finite and small, found {d}"),
-                ));
-            }
-        }
-        let d = &self.detection;
-        in_range(
-            "detection.features.centre_mask_frac",
-            d.features.centre_mask_frac,
-            0.0,
-            0.9,
-            &mut e,
-        );
-        if d.features.max_features == 0 || d.features.max_features > 100_000 {
-            e.push(invalid(
-                "detection.features.max_features",
-                "detection.features.max_features must be 1..100000",
-            ));
-        }
-        let k = &d.keypoints;
-        finite_positive("detection.keypoints.beta", k.beta, &mut e);
-        finite_positive("detection.keypoints.delta1_px", k.delta1_px, &mut e);
-        if !(k.delta2_px[0].is_finite()
-            && k.delta2_px[1].is_finite()
-            && k.delta2_px[0] < k.delta2_px[1])
-        {
-            e.push(invalid(
-                "detection.keypoints.delta2_px",
-                "detection.keypoints.delta2_px must be [min, max] with min < max",
-            ));
-        }
-        if k.clusters == 0 || k.clusters > 4096 {
-            e.push(invalid(
-                "detection.keypoints.clusters",
-                "detection.keypoints.clusters must be 1..4096",
-            ));
-        }
-        let w = &d.window;
-        if w.n_w == 0 || w.n_w > 1000 {
-            e.push(invalid(
-                "detection.window.n_w",
-                format!("detection.window.n_w must be 1..1000, found {}", w.n_w),
-            ));
-        }
-        if w.zeta >= w.n_w {
-            e.push(invalid(
-                "detection.window.zeta",
-                format!(
-                    "detection.window.zeta must be less than n_w ({}), found {}",
-                    w.n_w, w.zeta
-                ),
-            ));
-        }
-        if w.kappa > w.zeta {
-            e.push(invalid(
-                "detection.window.kappa",
-                "detection.window.kappa must not exceed zeta (hysteresis)",
-            ));
-        }
-        for (key, v) in [
-            ("eta1", w.eta1),
-            ("eta2", w.eta2),
-            ("lambda1", w.lambda1),
-            ("lambda2", w.lambda2),
-        ] {
-            finite_positive(&format!("detection.window.{key}"), v, &mut e);
-        }
-        let r = &d.ring;
-        if r.sectors < 8 || r.sectors > 720 {
-            e.push(invalid(
-                "detection.ring.sectors",
-                "detection.ring.sectors must be 8..720",
-            ));
-        }
-        in_range(
-            "detection.ring.min_coherence",
-            r.min_coherence,
-            0.0,
-            1.0,
-            &mut e,
-        );
-        finite_positive("detection.ring.min_contrast", r.min_contrast, &mut e);
-        if !(r.max_false_alarms > 0.0 && r.max_false_alarms <= 1e3) {
-            e.push(invalid(
-                "detection.ring.max_false_alarms",
-                "detection.ring.max_false_alarms must be in (0, 1000]",
-            ));
-        }
-        if r.centre_proposals < 1 || r.centre_proposals > 32 {
-            e.push(invalid(
-                "detection.ring.centre_proposals",
-                "detection.ring.centre_proposals must be 1..32",
-            ));
-        }
-        if !(r.band_frac[0] >= 0.0 && r.band_frac[0] < r.band_frac[1] && r.band_frac[1] <= 1.5) {
-            e.push(invalid(
-                "detection.ring.band_frac",
-                "detection.ring.band_frac must be [lo, hi] with 0 <= lo < hi <= 1.5",
-            ));
-        }
-        let m = &d.manhole;
-        if m.vocabulary < 2 || m.vocabulary > 4096 {
-            e.push(invalid(
-                "detection.manhole.vocabulary",
-                "detection.manhole.vocabulary must be 2..4096",
-            ));
-        }
-        if m.n_w == 0 || m.raise > m.n_w || m.lower >= m.raise {
-            e.push(invalid(
-                "detection.manhole.raise",
-                "detection.manhole needs lower < raise <= n_w",
-            ));
-        }
-        finite_positive(
-            "detection.manhole.snap_tolerance_m",
-            m.snap_tolerance_m,
-            &mut e,
-        );
-        finite_positive("detection.manhole.svm_c", m.svm_c, &mut e);
-        in_range("detection.manhole.lead_m", m.lead_m, 0.0, 5.0, &mut e);
-        in_range(
-            "detection.manhole.lead_max_m",
-            m.lead_max_m,
-            0.0,
-            20.0,
-            &mut e,
-        );
-        if m.lead_max_m < m.lead_m {
-            e.push(invalid(
-                "detection.manhole.lead_max_m",
-                "detection.manhole.lead_max_m must be at least detection.manhole.lead_m",
-            ));
-        }
-        if m.every_n_frames == 0 || m.every_n_frames > m.n_w {
-            e.push(invalid(
-                "detection.manhole.every_n_frames",
-                "detection.manhole.every_n_frames must be 1..=n_w",
-            ));
-        }
-        let h = &d.hough;
-        finite_positive("detection.hough.param1", h.param1, &mut e);
-        finite_positive("detection.hough.param2", h.param2, &mut e);
-        in_range("detection.hough.dp", h.dp, 1.0, 4.0, &mut e);
-        let est = &self.estimator;
-        if !(16..=20_000).contains(&est.particles) {
-            e.push(invalid(
-                "estimator.particles",
-                format!(
-                    "estimator.particles must be 16..=20000, found {}",
-                    est.particles
-                ),
-            ));
-        }
-        in_range(
-            "estimator.max_speed_m_s",
-            est.max_speed_m_s,
-            0.01,
-            5.0,
-            &mut e,
-        );
-        in_range(
-            "estimator.speed_change_m_s",
-            est.speed_change_m_s,
-            0.0,
-            5.0,
-            &mut e,
-        );
-        in_range(
-            "estimator.odometry_noise_frac",
-            est.odometry_noise_frac,
-            0.0,
-            1.0,
-            &mut e,
-        );
-        in_range(
-            "estimator.odometry_scale_sd",
-            est.odometry_scale_sd,
-            0.0,
-            0.5,
-            &mut e,
-        );
-        in_range("estimator.slips_per_m", est.slips_per_m, 0.0, 10.0, &mut e);
-        in_range(
-            "estimator.slip_length_m",
-            est.slip_length_m,
-            0.01,
-            10.0,
-            &mut e,
-        );
-        in_range(
-            "estimator.chamber_half_m",
-            est.chamber_half_m,
-            0.0,
-            5.0,
-            &mut e,
-        );
-        in_range(
-            "estimator.chamber_half_sd_m",
-            est.chamber_half_sd_m,
-            0.01,
-            2.0,
-            &mut e,
-        );
-        in_range(
-            "estimator.mouth_visible_prob",
-            est.mouth_visible_prob,
-            0.0,
-            1.0,
-            &mut e,
-        );
-        in_range(
-            "estimator.ring_radius_sd_px",
-            est.ring_radius_sd_px,
-            0.1,
-            50.0,
-            &mut e,
-        );
-        in_range("estimator.laying_sd_m", est.laying_sd_m, 0.001, 1.0, &mut e);
-        in_range(
-            "estimator.ring_clutter",
-            est.ring_clutter,
-            0.0001,
-            0.99,
-            &mut e,
-        );
-        in_range(
-            "estimator.joint_miss_prob",
-            est.joint_miss_prob,
-            0.001,
-            1.0,
-            &mut e,
-        );
-        in_range("estimator.ring_weight", est.ring_weight, 0.001, 1.0, &mut e);
-        in_range(
-            "estimator.manhole_false_rate",
-            est.manhole_false_rate,
-            0.0001,
-            1.0,
-            &mut e,
-        );
+        validate_pipe(&self.pipe, &mut e);
+        validate_manholes(&self.manholes, &mut e);
+        validate_manhole_span(&self.pipe, &self.manholes, &mut e);
+        validate_segments(&self.segments, &self.manholes, &mut e);
+        validate_camera(&self.camera, &mut e);
+        validate_detection(&self.detection, &mut e);
+        validate_estimator(&self.estimator, &mut e);
         if let Some(s) = &self.synth {
-            in_range("synth.fps", s.fps, 1.0, 120.0, &mut e);
-            in_range("synth.speed_m_s", s.speed_m_s, 0.01, 3.0, &mut e);
-            if !["concrete", "clay", "plastic", "brick", "random"].contains(&s.look.as_str()) {
-                e.push(invalid(
-                    "synth.look",
-                    format!(
-                        "synth.look must be concrete, clay, plastic, brick or random, found {:?}",
-                        s.look
-                    ),
-                ));
-            }
-            if !["drift", "exact", "none"].contains(&s.odometry.as_str()) {
-                e.push(invalid(
-                    "synth.odometry",
-                    format!(
-                        "synth.odometry must be drift, exact or none, found {:?}",
-                        s.odometry
-                    ),
-                ));
-            }
-            in_range(
-                "synth.odometry_scale_error",
-                s.odometry_scale_error,
-                0.0,
-                0.5,
-                &mut e,
-            );
-            if !(1..=100).contains(&s.jpeg_quality) {
-                e.push(invalid(
-                    "synth.jpeg_quality",
-                    "synth.jpeg_quality must be 1..100",
-                ));
-            }
-            if !["plain", "world"].contains(&s.variation.as_str()) {
-                e.push(invalid(
-                    "synth.variation",
-                    format!(
-                        "synth.variation must be plain or world, found {:?}",
-                        s.variation
-                    ),
-                ));
-            }
-            s.world.validate(&mut e);
-            for (i, df) in s.defects.iter().enumerate() {
-                let key = format!("synth.defects[{i}]");
-                if !DEFECT_CLASSES.iter().any(|(c, _)| *c == df.class) {
-                    let names: Vec<&str> = DEFECT_CLASSES.iter().map(|(c, _)| *c).collect();
-                    e.push(invalid(
-                        format!("{key}.class"),
-                        format!(
-                            "{key}.class must be one of {}, found {:?}",
-                            names.join(", "),
-                            df.class
-                        ),
-                    ));
-                }
-                in_range(&format!("{key}.clock"), df.clock, 0.0, 12.0, &mut e);
-                in_range(&format!("{key}.size"), df.size, 0.05, 2.0, &mut e);
-                if !df.chainage_m.is_finite() {
-                    e.push(invalid(
-                        format!("{key}.chainage_m"),
-                        "defect chainage must be finite",
-                    ));
-                }
-            }
+            validate_synth(s, &mut e);
         }
         e.extend(self.hardware.validate());
         e.extend(self.arm.validate());
@@ -1158,4 +708,406 @@ impl Profile {
             Err(e)
         }
     }
+}
+
+/// `[pipe]`: a name, a plausible bore and length, an `EPSG:N` coordinate system.
+fn validate_pipe(p: &Pipe, e: &mut Vec<Invalid>) {
+    if p.name.trim().is_empty() {
+        e.push(invalid("pipe.name", "pipe.name must not be empty"));
+    }
+    in_range("pipe.diameter_mm", p.diameter_mm, 50.0, 5000.0, e);
+    if let Some(l) = p.joint_spacing_m {
+        in_range("pipe.joint_spacing_m", l, 0.1, 20.0, e);
+    }
+    in_range("pipe.length_m", p.length_m, 0.5, 10_000.0, e);
+    if let Some(crs) = &p.crs {
+        let code = crs.strip_prefix("EPSG:").unwrap_or("");
+        if code.is_empty() || !code.bytes().all(|b| b.is_ascii_digit()) {
+            e.push(invalid(
+                "pipe.crs",
+                format!("pipe.crs must be EPSG:<number> (EPSG:27700), found {crs:?}"),
+            ));
+        }
+    }
+}
+
+/// `[[manholes]]`: at least one, unique ids, finite chainages in increasing order.
+fn validate_manholes(manholes: &[Manhole], e: &mut Vec<Invalid>) {
+    if manholes.is_empty() {
+        e.push(invalid(
+            "manholes",
+            "the profile needs at least one [[manholes]] entry",
+        ));
+    }
+    let mut ids = std::collections::HashSet::new();
+    for (i, m) in manholes.iter().enumerate() {
+        let key = format!("manholes[{i}]");
+        if m.id.trim().is_empty() {
+            e.push(invalid(
+                format!("{key}.id"),
+                format!("{key}.id must not be empty"),
+            ));
+        }
+        if !ids.insert(m.id.as_str()) {
+            e.push(invalid(
+                format!("{key}.id"),
+                format!("manhole id {:?} appears twice", m.id),
+            ));
+        }
+        if !m.chainage_m.is_finite() || m.chainage_m < -10_000.0 || m.chainage_m > 100_000.0 {
+            e.push(invalid(
+                format!("{key}.chainage_m"),
+                format!(
+                    "{key}.chainage_m must be a finite distance, found {}",
+                    m.chainage_m
+                ),
+            ));
+        }
+        if i > 0 && m.chainage_m <= manholes[i - 1].chainage_m {
+            e.push(invalid(
+                format!("{key}.chainage_m"),
+                format!(
+                    "manholes must be in chainage order: {} at {} m comes after {} at {} m",
+                    m.id,
+                    m.chainage_m,
+                    manholes[i - 1].id,
+                    manholes[i - 1].chainage_m
+                ),
+            ));
+        }
+        for (name, v) in [("easting", m.easting), ("northing", m.northing)] {
+            if let Some(v) = v {
+                if !v.is_finite() {
+                    e.push(invalid(
+                        format!("{key}.{name}"),
+                        format!("{key}.{name} must be finite"),
+                    ));
+                }
+            }
+        }
+    }
+}
+
+/// `pipe.length_m` agrees (within 5 %) with the span from the first manhole to the last.
+fn validate_manhole_span(p: &Pipe, manholes: &[Manhole], e: &mut Vec<Invalid>) {
+    if let (Some(first), Some(last)) = (manholes.first(), manholes.last()) {
+        let span = last.chainage_m - first.chainage_m;
+        if manholes.len() > 1 && (span - p.length_m).abs() > 0.05 * p.length_m.max(1.0) {
+            e.push(invalid(
+                "pipe.length_m",
+                format!(
+                    "pipe.length_m is {} but the manholes span {span} m (first {} to last {})",
+                    p.length_m, first.id, last.id
+                ),
+            ));
+        }
+    }
+}
+
+/// `[[segments]]`: each joins two consecutive manholes; its overrides and known joints.
+fn validate_segments(segments: &[Segment], manholes: &[Manhole], e: &mut Vec<Invalid>) {
+    for (i, s) in segments.iter().enumerate() {
+        let key = format!("segments[{i}]");
+        let from = manholes.iter().position(|m| m.id == s.from);
+        let to = manholes.iter().position(|m| m.id == s.to);
+        match (from, to) {
+            (Some(a), Some(b)) if b == a + 1 => {}
+            (None, _) => e.push(invalid(
+                format!("{key}.from"),
+                format!(
+                    "{key}.from names manhole {:?}, which is not in [[manholes]]",
+                    s.from
+                ),
+            )),
+            (_, None) => e.push(invalid(
+                format!("{key}.to"),
+                format!(
+                    "{key}.to names manhole {:?}, which is not in [[manholes]]",
+                    s.to
+                ),
+            )),
+            _ => e.push(invalid(
+                format!("{key}.to"),
+                format!(
+                    "a segment joins consecutive manholes; {} → {} are not",
+                    s.from, s.to
+                ),
+            )),
+        }
+        if let Some(l) = s.joint_spacing_m {
+            in_range(&format!("{key}.joint_spacing_m"), l, 0.1, 20.0, e);
+        }
+        if let Some(d) = s.diameter_mm {
+            in_range(&format!("{key}.diameter_mm"), d, 50.0, 5000.0, e);
+        }
+        let span = match (from, to) {
+            (Some(a), Some(b)) if b == a + 1 => {
+                Some((manholes[a].chainage_m, manholes[b].chainage_m))
+            }
+            _ => None,
+        };
+        validate_segment_joints(&key, s, span, e);
+    }
+}
+
+/// `[camera]`: the intrinsics, the calibrated image size and the distortion coefficients.
+fn validate_camera(c: &Camera, e: &mut Vec<Invalid>) {
+    finite_positive("camera.fx", c.fx, e);
+    finite_positive("camera.fy", c.fy, e);
+    in_range("camera.cx", c.cx, 0.0, 10_000.0, e);
+    in_range("camera.cy", c.cy, 0.0, 10_000.0, e);
+    if c.width == 0 || c.height == 0 || c.width > 8192 || c.height > 8192 {
+        e.push(invalid(
+            "camera.width",
+            "camera.width and camera.height must be 1..8192",
+        ));
+    }
+    for (i, d) in c.dist.iter().enumerate() {
+        if !d.is_finite() || d.abs() > 100.0 {
+            e.push(invalid(
+                "camera.dist",
+                format!("camera.dist[{i}] must be finite and small, found {d}"),
+            ));
+        }
+    }
+}
+
+/// `[detection]` and its sub-tables, in file order.
+fn validate_detection(d: &Detection, e: &mut Vec<Invalid>) {
+    validate_features_keypoints(&d.features, &d.keypoints, e);
+    validate_window(&d.window, e);
+    validate_ring(&d.ring, e);
+    validate_manhole_detector(&d.manhole, e);
+    let h = &d.hough;
+    finite_positive("detection.hough.param1", h.param1, e);
+    finite_positive("detection.hough.param2", h.param2, e);
+    in_range("detection.hough.dp", h.dp, 1.0, 4.0, e);
+}
+
+/// `[detection.features]` and `[detection.keypoints]` (Algorithm 1's β, δ1, δ2, K).
+fn validate_features_keypoints(f: &FeatureParams, k: &KeypointParams, e: &mut Vec<Invalid>) {
+    in_range(
+        "detection.features.centre_mask_frac",
+        f.centre_mask_frac,
+        0.0,
+        0.9,
+        e,
+    );
+    if f.max_features == 0 || f.max_features > 100_000 {
+        e.push(invalid(
+            "detection.features.max_features",
+            "detection.features.max_features must be 1..100000",
+        ));
+    }
+    finite_positive("detection.keypoints.beta", k.beta, e);
+    finite_positive("detection.keypoints.delta1_px", k.delta1_px, e);
+    if !(k.delta2_px[0].is_finite()
+        && k.delta2_px[1].is_finite()
+        && k.delta2_px[0] < k.delta2_px[1])
+    {
+        e.push(invalid(
+            "detection.keypoints.delta2_px",
+            "detection.keypoints.delta2_px must be [min, max] with min < max",
+        ));
+    }
+    if k.clusters == 0 || k.clusters > 4096 {
+        e.push(invalid(
+            "detection.keypoints.clusters",
+            "detection.keypoints.clusters must be 1..4096",
+        ));
+    }
+}
+
+/// `[detection.window]` (Algorithm 2): ζ < n_w, κ ≤ ζ, positive variance limits.
+fn validate_window(w: &WindowParams, e: &mut Vec<Invalid>) {
+    if w.n_w == 0 || w.n_w > 1000 {
+        e.push(invalid(
+            "detection.window.n_w",
+            format!("detection.window.n_w must be 1..1000, found {}", w.n_w),
+        ));
+    }
+    if w.zeta >= w.n_w {
+        e.push(invalid(
+            "detection.window.zeta",
+            format!(
+                "detection.window.zeta must be less than n_w ({}), found {}",
+                w.n_w, w.zeta
+            ),
+        ));
+    }
+    if w.kappa > w.zeta {
+        e.push(invalid(
+            "detection.window.kappa",
+            "detection.window.kappa must not exceed zeta (hysteresis)",
+        ));
+    }
+    for (key, v) in [
+        ("eta1", w.eta1),
+        ("eta2", w.eta2),
+        ("lambda1", w.lambda1),
+        ("lambda2", w.lambda2),
+    ] {
+        finite_positive(&format!("detection.window.{key}"), v, e);
+    }
+}
+
+/// `[detection.ring]`: the ring detector's sectors, thresholds and radius band.
+fn validate_ring(r: &RingParams, e: &mut Vec<Invalid>) {
+    if r.sectors < 8 || r.sectors > 720 {
+        e.push(invalid(
+            "detection.ring.sectors",
+            "detection.ring.sectors must be 8..720",
+        ));
+    }
+    in_range("detection.ring.min_coherence", r.min_coherence, 0.0, 1.0, e);
+    finite_positive("detection.ring.min_contrast", r.min_contrast, e);
+    if !(r.max_false_alarms > 0.0 && r.max_false_alarms <= 1e3) {
+        e.push(invalid(
+            "detection.ring.max_false_alarms",
+            "detection.ring.max_false_alarms must be in (0, 1000]",
+        ));
+    }
+    if r.centre_proposals < 1 || r.centre_proposals > 32 {
+        e.push(invalid(
+            "detection.ring.centre_proposals",
+            "detection.ring.centre_proposals must be 1..32",
+        ));
+    }
+    if !(r.band_frac[0] >= 0.0 && r.band_frac[0] < r.band_frac[1] && r.band_frac[1] <= 1.5) {
+        e.push(invalid(
+            "detection.ring.band_frac",
+            "detection.ring.band_frac must be [lo, hi] with 0 <= lo < hi <= 1.5",
+        ));
+    }
+}
+
+/// `[detection.manhole]`: the chamber classifier's vocabulary, hysteresis and snap limits.
+fn validate_manhole_detector(m: &ManholeParams, e: &mut Vec<Invalid>) {
+    if m.vocabulary < 2 || m.vocabulary > 4096 {
+        e.push(invalid(
+            "detection.manhole.vocabulary",
+            "detection.manhole.vocabulary must be 2..4096",
+        ));
+    }
+    if m.n_w == 0 || m.raise > m.n_w || m.lower >= m.raise {
+        e.push(invalid(
+            "detection.manhole.raise",
+            "detection.manhole needs lower < raise <= n_w",
+        ));
+    }
+    finite_positive("detection.manhole.snap_tolerance_m", m.snap_tolerance_m, e);
+    finite_positive("detection.manhole.svm_c", m.svm_c, e);
+    in_range("detection.manhole.lead_m", m.lead_m, 0.0, 5.0, e);
+    in_range("detection.manhole.lead_max_m", m.lead_max_m, 0.0, 20.0, e);
+    if m.lead_max_m < m.lead_m {
+        e.push(invalid(
+            "detection.manhole.lead_max_m",
+            "detection.manhole.lead_max_m must be at least detection.manhole.lead_m",
+        ));
+    }
+    if m.every_n_frames == 0 || m.every_n_frames > m.n_w {
+        e.push(invalid(
+            "detection.manhole.every_n_frames",
+            "detection.manhole.every_n_frames must be 1..=n_w",
+        ));
+    }
+}
+
+/// `[estimator]`: the particle count and each physical spread or rate within its range.
+fn validate_estimator(est: &EstimatorParams, e: &mut Vec<Invalid>) {
+    if !(16..=20_000).contains(&est.particles) {
+        e.push(invalid(
+            "estimator.particles",
+            format!(
+                "estimator.particles must be 16..=20000, found {}",
+                est.particles
+            ),
+        ));
+    }
+    for (key, v, lo, hi) in [
+        ("max_speed_m_s", est.max_speed_m_s, 0.01, 5.0),
+        ("speed_change_m_s", est.speed_change_m_s, 0.0, 5.0),
+        ("odometry_noise_frac", est.odometry_noise_frac, 0.0, 1.0),
+        ("odometry_scale_sd", est.odometry_scale_sd, 0.0, 0.5),
+        ("slips_per_m", est.slips_per_m, 0.0, 10.0),
+        ("slip_length_m", est.slip_length_m, 0.01, 10.0),
+        ("chamber_half_m", est.chamber_half_m, 0.0, 5.0),
+        ("chamber_half_sd_m", est.chamber_half_sd_m, 0.01, 2.0),
+        ("mouth_visible_prob", est.mouth_visible_prob, 0.0, 1.0),
+        ("ring_radius_sd_px", est.ring_radius_sd_px, 0.1, 50.0),
+        ("laying_sd_m", est.laying_sd_m, 0.001, 1.0),
+        ("ring_clutter", est.ring_clutter, 0.0001, 0.99),
+        ("joint_miss_prob", est.joint_miss_prob, 0.001, 1.0),
+        ("ring_weight", est.ring_weight, 0.001, 1.0),
+        ("manhole_false_rate", est.manhole_false_rate, 0.0001, 1.0),
+    ] {
+        in_range(&format!("estimator.{key}"), v, lo, hi, e);
+    }
+}
+
+/// `[synth]`: the renderer's rates and named choices, `[synth.world]`, `[[synth.defects]]`.
+fn validate_synth(s: &SynthParams, e: &mut Vec<Invalid>) {
+    in_range("synth.fps", s.fps, 1.0, 120.0, e);
+    in_range("synth.speed_m_s", s.speed_m_s, 0.01, 3.0, e);
+    one_of(
+        "synth.look",
+        &s.look,
+        &["concrete", "clay", "plastic", "brick", "random"],
+        e,
+    );
+    one_of(
+        "synth.odometry",
+        &s.odometry,
+        &["drift", "exact", "none"],
+        e,
+    );
+    in_range(
+        "synth.odometry_scale_error",
+        s.odometry_scale_error,
+        0.0,
+        0.5,
+        e,
+    );
+    if !(1..=100).contains(&s.jpeg_quality) {
+        e.push(invalid(
+            "synth.jpeg_quality",
+            "synth.jpeg_quality must be 1..100",
+        ));
+    }
+    one_of("synth.variation", &s.variation, &["plain", "world"], e);
+    s.world.validate(e);
+    for (i, df) in s.defects.iter().enumerate() {
+        let key = format!("synth.defects[{i}]");
+        if !DEFECT_CLASSES.iter().any(|(c, _)| *c == df.class) {
+            let names: Vec<&str> = DEFECT_CLASSES.iter().map(|(c, _)| *c).collect();
+            e.push(invalid(
+                format!("{key}.class"),
+                format!(
+                    "{key}.class must be one of {}, found {:?}",
+                    names.join(", "),
+                    df.class
+                ),
+            ));
+        }
+        in_range(&format!("{key}.clock"), df.clock, 0.0, 12.0, e);
+        in_range(&format!("{key}.size"), df.size, 0.05, 2.0, e);
+        if !df.chainage_m.is_finite() {
+            e.push(invalid(
+                format!("{key}.chainage_m"),
+                "defect chainage must be finite",
+            ));
+        }
+    }
+}
+
+/// A named choice: `key must be a, b or c, found "x"` when `v` is none of `allowed`.
+fn one_of(key: &str, v: &str, allowed: &[&str], e: &mut Vec<Invalid>) {
+    if allowed.contains(&v) {
+        return;
+    }
+    let list = match allowed.split_last() {
+        Some((last, rest)) if !rest.is_empty() => format!("{} or {last}", rest.join(", ")),
+        _ => allowed.join(", "),
+    };
+    e.push(invalid(key, format!("{key} must be {list}, found {v:?}")));
 }
