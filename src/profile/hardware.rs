@@ -750,21 +750,46 @@ impl HardwareConfig {
         v
     }
 
+    /// Semantic checks of `[hardware]`, in file order: one method per sub-section, each
+    /// pushing onto the same list.
     pub fn validate(&self) -> Vec<Invalid> {
         let mut e = Vec::new();
+        self.validate_timing(&mut e);
+        self.validate_plausibility(&mut e);
+        self.validate_rs485_buses(&mut e);
+        self.validate_rs485_devices(&mut e);
+        self.validate_hubs(&mut e);
+        validate_actuator("hardware.press", &self.press, &mut e);
+        range(
+            "hardware.press.engaged_stroke_mm",
+            self.press.engaged_stroke_mm,
+            self.press.min_stroke_mm,
+            self.press.max_stroke_mm,
+            &mut e,
+        );
+        for (i, j) in self.arm_pitch.iter().enumerate() {
+            validate_arm_joint(&format!("hardware.arm_pitch[{i}]"), j, &mut e);
+        }
+        self.validate_roll(&mut e);
+        self.validate_cutter_gimbal(&mut e);
+        e
+    }
+
+    /// The control period, the operator timeout and each drive-side watchdog against them.
+    fn validate_timing(&self, e: &mut Vec<Invalid>) {
         range(
             "hardware.control_period_ms",
             self.control_period_ms as f64,
             2.0,
             1000.0,
-            &mut e,
+            e,
         );
         range(
             "hardware.operator_timeout_ms",
             self.operator_timeout_ms as f64,
             50.0,
             60_000.0,
-            &mut e,
+            e,
         );
         for w in self.drive_watchdogs() {
             if let Some(ms) = w.ms {
@@ -785,35 +810,44 @@ impl HardwareConfig {
                 }
             }
         }
+    }
+
+    /// `[hardware.plausibility]`: the stuck-wheel and speed-mismatch limits.
+    fn validate_plausibility(&self, e: &mut Vec<Invalid>) {
         let pl = &self.plausibility;
+        let k = "hardware.plausibility";
         range(
-            "hardware.plausibility.stuck_polls",
+            &format!("{k}.stuck_polls"),
             pl.stuck_polls as f64,
             2.0,
             10_000.0,
-            &mut e,
+            e,
         );
         range(
-            "hardware.plausibility.speed_tolerance_rpm",
+            &format!("{k}.speed_tolerance_rpm"),
             pl.speed_tolerance_rpm,
             0.0,
             3000.0,
-            &mut e,
+            e,
         );
         range(
-            "hardware.plausibility.speed_tolerance_fraction",
+            &format!("{k}.speed_tolerance_fraction"),
             pl.speed_tolerance_fraction,
             0.0,
             10.0,
-            &mut e,
+            e,
         );
         range(
-            "hardware.plausibility.speed_mismatch_ms",
+            &format!("{k}.speed_mismatch_ms"),
             pl.speed_mismatch_ms as f64,
             self.control_period_ms as f64,
             60_000.0,
-            &mut e,
+            e,
         );
+    }
+
+    /// `[[hardware.rs485]]`: at least one bus, unique names, plausible baud and timeouts.
+    fn validate_rs485_buses(&self, e: &mut Vec<Invalid>) {
         if self.rs485.is_empty() {
             e.push(invalid(
                 "hardware.rs485",
@@ -834,29 +868,28 @@ impl HardwareConfig {
                     format!("{k}.name {:?} is used by another bus", b.name),
                 ));
             }
-            range(
-                &format!("{k}.baud"),
-                b.baud as f64,
-                1200.0,
-                4_000_000.0,
-                &mut e,
-            );
+            range(&format!("{k}.baud"), b.baud as f64, 1200.0, 4_000_000.0, e);
             range(
                 &format!("{k}.timeout_ms"),
                 b.timeout_ms as f64,
                 2.0,
                 5000.0,
-                &mut e,
+                e,
             );
-            range(&format!("{k}.retries"), b.retries as f64, 0.0, 10.0, &mut e);
+            range(&format!("{k}.retries"), b.retries as f64, 0.0, 10.0, e);
             range(
                 &format!("{k}.stop_timeout_ms"),
                 b.stop_timeout_ms as f64,
                 2.0,
                 b.timeout_ms.max(2) as f64,
-                &mut e,
+                e,
             );
         }
+    }
+
+    /// Every RS485 device: on a bus of this profile, a valid slave id that no other device
+    /// on that bus uses, a name no other device has.
+    fn validate_rs485_devices(&self, e: &mut Vec<Invalid>) {
         let devs = self.rs485_devices();
         for (i, (key, name, bus, slave)) in devs.iter().enumerate() {
             if !self.rs485.iter().any(|b| b.name == *bus) {
@@ -891,6 +924,11 @@ impl HardwareConfig {
                 ));
             }
         }
+    }
+
+    /// `[[hardware.hubs]]`: at least one, a known model, wheel and speed figures, register
+    /// scalings.
+    fn validate_hubs(&self, e: &mut Vec<Invalid>) {
         if self.hubs.is_empty() {
             e.push(invalid(
                 "hardware.hubs",
@@ -909,200 +947,48 @@ impl HardwareConfig {
                     ),
                 ));
             }
-            range(
-                &format!("{k}.wheel_diameter_mm"),
-                h.wheel_diameter_mm,
-                10.0,
-                2000.0,
-                &mut e,
-            );
-            range(
-                &format!("{k}.counts_per_rev"),
-                h.counts_per_rev,
-                1.0,
-                1e7,
-                &mut e,
-            );
-            range(
-                &format!("{k}.max_speed_rpm"),
-                h.max_speed_rpm,
-                0.1,
-                3000.0,
-                &mut e,
-            );
-            range(
-                &format!("{k}.max_accel_rpm_s"),
-                h.max_accel_rpm_s,
-                0.1,
-                100_000.0,
-                &mut e,
-            );
-            let r = &h.registers;
-            range(
-                &format!("{k}.registers.target_speed_unit_rpm"),
-                r.target_speed_unit_rpm,
-                1e-4,
-                1e4,
-                &mut e,
-            );
-            range(
-                &format!("{k}.registers.actual_speed_unit_rpm"),
-                r.actual_speed_unit_rpm,
-                1e-4,
-                1e4,
-                &mut e,
-            );
-        }
-        let actuator = |k: &str, a: &ActuatorConfig, e: &mut Vec<Invalid>| {
-            range(
-                &format!("{k}.min_stroke_mm"),
-                a.min_stroke_mm,
-                0.0,
-                5000.0,
-                e,
-            );
-            range(
-                &format!("{k}.max_stroke_mm"),
-                a.max_stroke_mm,
-                0.0,
-                5000.0,
-                e,
-            );
-            ordered(
-                &format!("{k}.min_stroke_mm"),
-                a.min_stroke_mm,
-                &format!("{k}.max_stroke_mm"),
-                a.max_stroke_mm,
-                e,
-            );
-            range(
-                &format!("{k}.max_speed_mm_s"),
-                a.max_speed_mm_s,
-                0.01,
-                1000.0,
-                e,
-            );
-            range(
-                &format!("{k}.registers.position_unit_mm"),
-                a.registers.position_unit_mm,
-                1e-6,
-                100.0,
-                e,
-            );
-            range(
-                &format!("{k}.registers.speed_unit_mm_s"),
-                a.registers.speed_unit_mm_s,
-                1e-6,
-                100.0,
-                e,
-            );
-        };
-        actuator("hardware.press", &self.press, &mut e);
-        range(
-            "hardware.press.engaged_stroke_mm",
-            self.press.engaged_stroke_mm,
-            self.press.min_stroke_mm,
-            self.press.max_stroke_mm,
-            &mut e,
-        );
-        for (i, j) in self.arm_pitch.iter().enumerate() {
-            let k = format!("hardware.arm_pitch[{i}]");
-            actuator(&format!("{k}.actuator"), &j.actuator, &mut e);
-            range(&format!("{k}.m_mm"), j.m_mm, 1.0, 5000.0, &mut e);
-            range(&format!("{k}.n_mm"), j.n_mm, 1.0, 5000.0, &mut e);
-            range(
-                &format!("{k}.min_angle_deg"),
-                j.min_angle_deg,
-                -180.0,
-                180.0,
-                &mut e,
-            );
-            range(
-                &format!("{k}.max_angle_deg"),
-                j.max_angle_deg,
-                -180.0,
-                180.0,
-                &mut e,
-            );
-            ordered(
-                &format!("{k}.min_angle_deg"),
-                j.min_angle_deg,
-                &format!("{k}.max_angle_deg"),
-                j.max_angle_deg,
-                &mut e,
-            );
-            range(
-                &format!("{k}.park_deg"),
-                j.park_deg,
-                j.min_angle_deg,
-                j.max_angle_deg,
-                &mut e,
-            );
-            let lo = j.phi_deg + j.min_angle_deg;
-            let hi = j.phi_deg + j.max_angle_deg;
-            if lo <= 0.0 || hi >= 180.0 {
-                e.push(invalid(
-                    format!("{k}.phi_deg"),
-                    format!(
-                        "{k}: phi_deg + joint angle must stay within 0..180° over the joint range, \
-                         found {lo:.1}..{hi:.1}°"
-                    ),
-                ));
-            } else {
-                for (name, angle) in [
-                    ("min_angle_deg", j.min_angle_deg),
-                    ("max_angle_deg", j.max_angle_deg),
-                ] {
-                    let s = crate::hw::arm::geometry::stroke_for_angle_mm(j, angle);
-                    if s < j.actuator.min_stroke_mm - 1e-6 || s > j.actuator.max_stroke_mm + 1e-6 {
-                        e.push(invalid(
-                            format!("{k}.{name}"),
-                            format!(
-                                "{k}.{name} = {angle}° needs an actuator stroke of {s:.1} mm, outside \
-                                 the actuator's {}..{} mm",
-                                j.actuator.min_stroke_mm, j.actuator.max_stroke_mm
-                            ),
-                        ));
-                    }
-                }
+            for (name, v, lo, hi) in [
+                ("wheel_diameter_mm", h.wheel_diameter_mm, 10.0, 2000.0),
+                ("counts_per_rev", h.counts_per_rev, 1.0, 1e7),
+                ("max_speed_rpm", h.max_speed_rpm, 0.1, 3000.0),
+                ("max_accel_rpm_s", h.max_accel_rpm_s, 0.1, 100_000.0),
+                (
+                    "registers.target_speed_unit_rpm",
+                    h.registers.target_speed_unit_rpm,
+                    1e-4,
+                    1e4,
+                ),
+                (
+                    "registers.actual_speed_unit_rpm",
+                    h.registers.actual_speed_unit_rpm,
+                    1e-4,
+                    1e4,
+                ),
+            ] {
+                range(&format!("{k}.{name}"), v, lo, hi, e);
             }
         }
+    }
+
+    /// `[hardware.roll]`: angle limits in order, speed, motor id, on the profile's CAN bus.
+    fn validate_roll(&self, e: &mut Vec<Invalid>) {
         let r = &self.roll;
-        range(
-            "hardware.roll.min_angle_deg",
-            r.min_angle_deg,
-            -36_000.0,
-            36_000.0,
-            &mut e,
-        );
-        range(
-            "hardware.roll.max_angle_deg",
-            r.max_angle_deg,
-            -36_000.0,
-            36_000.0,
-            &mut e,
-        );
-        ordered(
+        range_ordered(
             "hardware.roll.min_angle_deg",
             r.min_angle_deg,
             "hardware.roll.max_angle_deg",
             r.max_angle_deg,
-            &mut e,
+            (-36_000.0, 36_000.0),
+            e,
         );
         range(
             "hardware.roll.max_speed_dps",
             r.max_speed_dps,
             0.1,
             65_535.0,
-            &mut e,
+            e,
         );
-        range(
-            "hardware.roll.motor_id",
-            r.motor_id as f64,
-            1.0,
-            32.0,
-            &mut e,
-        );
+        range("hardware.roll.motor_id", r.motor_id as f64, 1.0, 32.0, e);
         if r.bus != self.can.name {
             e.push(invalid(
                 "hardware.roll.bus",
@@ -1112,36 +998,125 @@ impl HardwareConfig {
                 ),
             ));
         }
+    }
+
+    /// `[hardware.cutter]`'s top speed and `[hardware.gimbal]`'s tilt limits.
+    fn validate_cutter_gimbal(&self, e: &mut Vec<Invalid>) {
         range(
             "hardware.cutter.max_speed_rpm",
             self.cutter.max_speed_rpm,
             1.0,
             65_535.0,
-            &mut e,
+            e,
         );
         let g = &self.gimbal;
-        range(
-            "hardware.gimbal.min_tilt_deg",
-            g.min_tilt_deg,
-            -180.0,
-            180.0,
-            &mut e,
-        );
-        range(
-            "hardware.gimbal.max_tilt_deg",
-            g.max_tilt_deg,
-            -180.0,
-            180.0,
-            &mut e,
-        );
-        ordered(
+        range_ordered(
             "hardware.gimbal.min_tilt_deg",
             g.min_tilt_deg,
             "hardware.gimbal.max_tilt_deg",
             g.max_tilt_deg,
-            &mut e,
+            (-180.0, 180.0),
+            e,
         );
-        e
+    }
+}
+
+/// A pair of limits: each within `bounds`, then the upper above the lower.
+fn range_ordered(
+    key_lo: &str,
+    lo: f64,
+    key_hi: &str,
+    hi: f64,
+    bounds: (f64, f64),
+    e: &mut Vec<Invalid>,
+) {
+    range(key_lo, lo, bounds.0, bounds.1, e);
+    range(key_hi, hi, bounds.0, bounds.1, e);
+    ordered(key_lo, lo, key_hi, hi, e);
+}
+
+/// A linear actuator under `key` (the press, an arm joint's): stroke limits in order, speed,
+/// register scalings.
+fn validate_actuator(k: &str, a: &ActuatorConfig, e: &mut Vec<Invalid>) {
+    range_ordered(
+        &format!("{k}.min_stroke_mm"),
+        a.min_stroke_mm,
+        &format!("{k}.max_stroke_mm"),
+        a.max_stroke_mm,
+        (0.0, 5000.0),
+        e,
+    );
+    range(
+        &format!("{k}.max_speed_mm_s"),
+        a.max_speed_mm_s,
+        0.01,
+        1000.0,
+        e,
+    );
+    range(
+        &format!("{k}.registers.position_unit_mm"),
+        a.registers.position_unit_mm,
+        1e-6,
+        100.0,
+        e,
+    );
+    range(
+        &format!("{k}.registers.speed_unit_mm_s"),
+        a.registers.speed_unit_mm_s,
+        1e-6,
+        100.0,
+        e,
+    );
+}
+
+/// One `[[hardware.arm_pitch]]` joint under `k`: its actuator, link lengths, angle range
+/// and park angle, and that the actuator's stroke reaches both ends of the range.
+fn validate_arm_joint(k: &str, j: &ArmJointConfig, e: &mut Vec<Invalid>) {
+    validate_actuator(&format!("{k}.actuator"), &j.actuator, e);
+    range(&format!("{k}.m_mm"), j.m_mm, 1.0, 5000.0, e);
+    range(&format!("{k}.n_mm"), j.n_mm, 1.0, 5000.0, e);
+    range_ordered(
+        &format!("{k}.min_angle_deg"),
+        j.min_angle_deg,
+        &format!("{k}.max_angle_deg"),
+        j.max_angle_deg,
+        (-180.0, 180.0),
+        e,
+    );
+    range(
+        &format!("{k}.park_deg"),
+        j.park_deg,
+        j.min_angle_deg,
+        j.max_angle_deg,
+        e,
+    );
+    let lo = j.phi_deg + j.min_angle_deg;
+    let hi = j.phi_deg + j.max_angle_deg;
+    if lo <= 0.0 || hi >= 180.0 {
+        e.push(invalid(
+            format!("{k}.phi_deg"),
+            format!(
+                "{k}: phi_deg + joint angle must stay within 0..180° over the joint range, \
+                 found {lo:.1}..{hi:.1}°"
+            ),
+        ));
+        return;
+    }
+    for (name, angle) in [
+        ("min_angle_deg", j.min_angle_deg),
+        ("max_angle_deg", j.max_angle_deg),
+    ] {
+        let s = crate::hw::arm::geometry::stroke_for_angle_mm(j, angle);
+        if s < j.actuator.min_stroke_mm - 1e-6 || s > j.actuator.max_stroke_mm + 1e-6 {
+            e.push(invalid(
+                format!("{k}.{name}"),
+                format!(
+                    "{k}.{name} = {angle}° needs an actuator stroke of {s:.1} mm, outside \
+                     the actuator's {}..{} mm",
+                    j.actuator.min_stroke_mm, j.actuator.max_stroke_mm
+                ),
+            ));
+        }
     }
 }
 
