@@ -56,18 +56,11 @@ fn state(screen: Screen) -> App {
             detected: Default::default(),
         }));
     }
-    a.handle(AppEvent::Record(Record::Pose {
-        frame: 226,
-        t_s: 22.6,
-        chainage_m: 6.8,
-        evidence: Some(Evidence::Odometry),
-        segment: None,
-        from_upstream_m: None,
-        odometry_m: None,
-        ring: None,
-        sigma_m: None,
-        seen: None,
-    }));
+    let mut pose = Record::pose(226, 22.6, 6.8);
+    if let Record::Pose { evidence, .. } = &mut pose {
+        *evidence = Some(Evidence::Odometry);
+    }
+    a.handle(AppEvent::Record(pose));
     a.handle(AppEvent::Robot(RobotView::at_rest()));
     // The simulated camera 6.1 m into the demo pipe, as the console would show it.
     let mut camera = SimCamera::new(&profile, 1, Box::new(|| 6.1), true);

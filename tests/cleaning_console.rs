@@ -64,18 +64,11 @@ impl Console {
     fn round(&mut self) {
         let s = self.robot.state().borrow().clone();
         let t_s = self.t0.elapsed().as_secs_f64();
-        self.app.handle(AppEvent::Record(Record::Pose {
-            frame: 0,
+        self.app.handle(AppEvent::Record(Record::pose(
+            0,
             t_s,
-            chainage_m: self.start_m + s.odometry_m,
-            evidence: None,
-            segment: None,
-            from_upstream_m: None,
-            odometry_m: None,
-            ring: None,
-            sigma_m: None,
-            seen: None,
-        }));
+            self.start_m + s.odometry_m,
+        )));
         self.app.handle(AppEvent::Tick {
             mono_s: t_s,
             wall: String::new(),
@@ -117,21 +110,7 @@ async fn clean_with_the_console(profile: &Profile, defect: Record) -> Record {
         other => panic!("not a defect line: {other:?}"),
     };
     let robot = Arc::new(Robot::start_simulated(profile, None).await.unwrap());
-    common::heartbeat_until(
-        &robot,
-        "devices",
-        Duration::from_secs(5),
-        Duration::from_millis(10),
-        |s| {
-            s.ticks > 2
-                && s.faults.is_empty()
-                && s.hubs.iter().all(|h| h.state.is_some())
-                && s.roll.state.is_some()
-                && s.press.state.is_some()
-                && s.joint_angles_deg.iter().all(Option::is_some)
-        },
-    )
-    .await;
+    common::devices_ready(&robot).await;
     let shared = Arc::new(profile.clone());
     let mut app = App::new(
         Mode::Demo,

@@ -97,21 +97,7 @@ async fn a_root_defect_is_cleaned_end_to_end_on_the_simulated_robot() {
     let robot = Robot::start_simulated(&profile, Some(log.clone()))
         .await
         .unwrap();
-    common::heartbeat_until(
-        &robot,
-        "devices",
-        Duration::from_secs(5),
-        Duration::from_millis(10),
-        |s| {
-            s.ticks > 2
-                && s.faults.is_empty()
-                && s.hubs.iter().all(|h| h.state.is_some())
-                && s.roll.state.is_some()
-                && s.press.state.is_some()
-                && s.joint_angles_deg.iter().all(Option::is_some)
-        },
-    )
-    .await;
+    common::devices_ready(&robot).await;
     assert_eq!(robot.send(OperatorCommand::ClearEStop), Verdict::Accepted);
     let mut run = Run {
         robot,

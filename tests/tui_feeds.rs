@@ -121,18 +121,7 @@ fn vision_thread_sends_records_and_pictures_through_one_channel_and_logs_them() 
 }
 
 fn pose(t: f64) -> Record {
-    Record::Pose {
-        frame: (t * 10.0) as u64,
-        t_s: t,
-        chainage_m: t * 0.3,
-        evidence: None,
-        segment: None,
-        from_upstream_m: None,
-        odometry_m: None,
-        ring: None,
-        sigma_m: None,
-        seen: None,
-    }
+    Record::pose((t * 10.0) as u64, t, t * 0.3)
 }
 
 #[test]

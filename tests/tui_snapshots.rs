@@ -40,18 +40,11 @@ fn key(a: &mut App, code: KeyCode) -> Vec<Effect> {
 }
 
 fn pose(a: &mut App, frame: u64, t_s: f64, chainage_m: f64, ev: Evidence) {
-    a.handle(AppEvent::Record(Record::Pose {
-        frame,
-        t_s,
-        chainage_m,
-        evidence: Some(ev),
-        segment: None,
-        from_upstream_m: None,
-        odometry_m: None,
-        ring: None,
-        sigma_m: None,
-        seen: None,
-    }));
+    let mut r = Record::pose(frame, t_s, chainage_m);
+    if let Record::Pose { evidence, .. } = &mut r {
+        *evidence = Some(ev);
+    }
+    a.handle(AppEvent::Record(r));
 }
 
 fn joint(a: &mut App, t_s: f64, chainage_m: f64, count: u64) {

@@ -178,18 +178,7 @@ mod tests {
 
     #[test]
     fn events_print_one_line_each_and_poses_do_not() {
-        let pose = Record::Pose {
-            frame: 1,
-            t_s: 0.1,
-            chainage_m: 0.5,
-            evidence: None,
-            segment: None,
-            from_upstream_m: None,
-            odometry_m: None,
-            ring: None,
-            sigma_m: None,
-            seen: None,
-        };
+        let pose = Record::pose(1, 0.1, 0.5);
         assert!(describe(&pose).is_none());
         let j = Record::Joint {
             frame: 30,

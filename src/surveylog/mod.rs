@@ -348,6 +348,23 @@ pub enum Record {
 }
 
 impl Record {
+    /// A pose line with only its frame, time and chainage, every optional field absent (as
+    /// replays and tests build them).
+    pub fn pose(frame: u64, t_s: f64, chainage_m: f64) -> Record {
+        Record::Pose {
+            frame,
+            t_s,
+            chainage_m,
+            evidence: None,
+            segment: None,
+            from_upstream_m: None,
+            odometry_m: None,
+            ring: None,
+            sigma_m: None,
+            seen: None,
+        }
+    }
+
     /// Events are fsynced at once; poses ride on the once-a-second sync.
     pub fn is_event(&self) -> bool {
         !matches!(self, Record::Pose { .. } | Record::Actuators { .. })

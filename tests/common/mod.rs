@@ -92,3 +92,23 @@ pub async fn heartbeat_until(
         tokio::time::sleep(poll).await;
     }
 }
+
+/// Wait (up to 5 s, heartbeat alive) until the simulated robot has ticked a few times with
+/// no fault and every device has answered: the hubs, the roll, the press and each arm joint.
+pub async fn devices_ready(robot: &Robot) {
+    heartbeat_until(
+        robot,
+        "devices",
+        Duration::from_secs(5),
+        Duration::from_millis(10),
+        |s| {
+            s.ticks > 2
+                && s.faults.is_empty()
+                && s.hubs.iter().all(|h| h.state.is_some())
+                && s.roll.state.is_some()
+                && s.press.state.is_some()
+                && s.joint_angles_deg.iter().all(Option::is_some)
+        },
+    )
+    .await;
+}
