@@ -473,6 +473,22 @@ fn three(v: &[f64]) -> Result<[f64; 3]> {
     <[f64; 3]>::try_from(v).map_err(|_| anyhow::anyhow!("expected 3 numbers, found {}", v.len()))
 }
 
+/// Success when no file failed (profile check, inspect).
+fn all_passed(failed: usize) -> ExitCode {
+    if failed == 0 {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::FAILURE
+    }
+}
+
+/// The trained model of `--model`, when given.
+fn load_model(path: Option<PathBuf>) -> Result<Option<pipescout::perception::model::Model>> {
+    Ok(path
+        .map(|m| pipescout::perception::model::Model::load(&m))
+        .transpose()?)
+}
+
 /// Hands each subcommand to its arguments' `run`.
 fn run(cli: Cli) -> Result<ExitCode> {
     match cli.command {
@@ -502,11 +518,7 @@ impl ProfileArgs {
         } = self;
         let failed =
             cmd::profile_check::run(&files, &mut std::io::stdout(), &mut std::io::stderr());
-        Ok(if failed == 0 {
-            ExitCode::SUCCESS
-        } else {
-            ExitCode::FAILURE
-        })
+        Ok(all_passed(failed))
     }
 }
 
@@ -651,9 +663,7 @@ impl TuneArgs {
             out,
         } = self;
         let profile = cmd::load_profile(Some(&profile))?;
-        let model = model
-            .map(|m| pipescout::perception::model::Model::load(&m))
-            .transpose()?;
+        let model = load_model(model)?;
         let r = pipescout::tune::tune(&profile, model.as_ref(), &runs, &validate)?;
         eprintln!(
             "cached perception in {:.1} s; searched {} candidates in {:.1} s; best {:?}",
@@ -728,9 +738,7 @@ impl DetectEvalArgs {
             frames_csv,
         } = self;
         let profile = cmd::load_profile(Some(&profile))?;
-        let model = model
-            .map(|m| pipescout::perception::model::Model::load(&m))
-            .transpose()?;
+        let model = load_model(model)?;
         let det = detector
             .map(Into::into)
             .unwrap_or(profile.detection.detector);
@@ -853,9 +861,7 @@ impl InspectArgs {
         } = self;
         let profile = cmd::load_profile(Some(&profile))?;
         let mut defects = cmd::DefectModel::from_args(defect_model, no_defects).load()?;
-        let model = model
-            .map(|m| pipescout::perception::model::Model::load(&m))
-            .transpose()?;
+        let model = load_model(model)?;
         let detector = detector
             .map(Into::into)
             .unwrap_or(profile.detection.detector);
@@ -868,11 +874,7 @@ impl InspectArgs {
             draw.as_deref(),
             &mut std::io::stdout(),
         )?;
-        Ok(if failed == 0 {
-            ExitCode::SUCCESS
-        } else {
-            ExitCode::FAILURE
-        })
+        Ok(all_passed(failed))
     }
 }
 
