@@ -462,7 +462,7 @@ fn main() -> ExitCode {
     match run(cli) {
         Ok(code) => code,
         Err(e) => {
-            eprintln!("pipescout: error: {e:#}");
+            eprintln!("pipescout: error: {}", pipescout::error_line(&e));
             ExitCode::FAILURE
         }
     }

@@ -153,7 +153,7 @@ fn survey_one(args: &BatchArgs, source: &str, log: &Path) -> RunOutcome {
     }));
     let result = match attempt {
         Ok(Ok((summary, _))) => Ok(summary),
-        Ok(Err(e)) => Err(format!("{e:#}")),
+        Ok(Err(e)) => Err(crate::error_line(&e)),
         Err(panic) => Err(format!("the survey panicked: {}", panic_text(&panic))),
     };
     RunOutcome {

@@ -317,7 +317,7 @@ impl Session<'_> {
             tail.push(Record::Fault {
                 t_s: pipeline.last_t_s(),
                 device: "survey".into(),
-                fault: format!("survey stopped: {e:#}"),
+                fault: format!("survey stopped: {}", crate::error_line(&e)),
             });
         }
         tail.extend(pipeline.finish_defects());

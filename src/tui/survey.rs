@@ -196,7 +196,7 @@ pub fn spawn_vision(
                     let _ = tx.send(AppEvent::SourceEnded);
                 }
                 Err(e) => {
-                    let f = log.failure().unwrap_or_else(|| format!("{e:#}"));
+                    let f = log.failure().unwrap_or_else(|| crate::error_line(&e));
                     let _ = tx.send(AppEvent::Hangup(format!("the survey stopped: {f}")));
                 }
             }
