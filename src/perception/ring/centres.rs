@@ -5,6 +5,7 @@
 //! towards the far pipe both point at the ring's centre; a dark, wet invert or debris pulls
 //! a darkness centroid down, but its edges vote for no common centre.
 
+use super::steps_inside;
 use opencv::core::{Mat, Size, CV_16S};
 use opencv::prelude::*;
 
@@ -24,7 +25,9 @@ pub struct CentreVoter {
     acc: Vec<f32>,
     smooth: Vec<f32>,
     mags: Vec<u32>,
-    sorted: Vec<u32>,
+    hist: Vec<u32>,
+    keys: Vec<u64>,
+    rows: Vec<f32>,
 }
 
 /// A proposed centre in working-image pixels, with its share of the votes.
@@ -71,12 +74,11 @@ impl CentreVoter {
                 .map(|(a, b)| (*a as i32 * *a as i32 + *b as i32 * *b as i32) as u32),
         );
         let cut_at = ((1.0 - VOTING_SHARE) * self.mags.len() as f64) as usize;
-        self.sorted.clear();
-        self.sorted.extend_from_slice(&self.mags);
-        let cut = *self
-            .sorted
-            .select_nth_unstable(cut_at.min(self.mags.len().saturating_sub(1)))
-            .1;
+        let cut = kth_smallest(
+            &self.mags,
+            cut_at.min(self.mags.len().saturating_sub(1)),
+            &mut self.hist,
+        );
         // A flat image (a lens cap, a black frame) has no edges to vote with.
         let cut = cut.max(16 * 16);
         self.votes.clear();
@@ -109,8 +111,8 @@ impl CentreVoter {
         }
         self.acc.clear();
         self.acc.extend(self.votes.iter().map(|v| *v as f32));
-        box_blur(&self.acc, &mut self.smooth, wu, hu, 2);
-        Ok(local_maxima(&self.smooth, wu, hu, max, 6)
+        box_blur(&self.acc, &mut self.rows, &mut self.smooth, wu, hu, 2);
+        Ok(local_maxima(&self.smooth, &mut self.keys, wu, hu, max, 6)
             .into_iter()
             .map(|(x, y, v)| Proposal {
                 x: (x as f64 + 0.5) * w0 as f64 / w as f64,
@@ -129,7 +131,8 @@ const FRAC_BITS: u32 = 32;
 /// each of `steps` unit steps from `t0`, until the ray leaves the image. Stepped in 32.32
 /// fixed point (a float multiply and `round` per step were a third of a survey's time);
 /// the drift over a ray is under 10⁻⁸ of a cell, so a vote moves only when a ray passes
-/// within that of a cell boundary.
+/// within that of a cell boundary. How many steps stay inside is worked out before the
+/// loop ([`super::steps_inside`]), so the loop itself tests nothing.
 fn cast_votes(
     votes: &mut [u32],
     (t0, steps): (f64, usize),
@@ -142,20 +145,61 @@ fn cast_votes(
     let (mut fx, mut fy) = (start(x, dx), start(y, dy));
     let (sx, sy) = ((dx * FIX).round() as i64, (dy * FIX).round() as i64);
     let (w, h) = (w as i64, h as i64);
-    for _ in 0..steps {
+    // A position is in a cell when 0 ≤ it < the image's size (the floor is the cell).
+    let n = steps
+        .min(steps_inside(fx, sx, -1, w << FRAC_BITS))
+        .min(steps_inside(fy, sy, -1, h << FRAC_BITS));
+    for _ in 0..n {
         let (vx, vy) = (fx >> FRAC_BITS, fy >> FRAC_BITS);
-        if vx < 0 || vy < 0 || vx >= w || vy >= h {
-            break;
-        }
         votes[(vy * w + vx) as usize] += 1;
         fx += sx;
         fy += sy;
     }
 }
 
-/// Mean over a (2k+1)² window, clipped at the borders.
-fn box_blur(src: &[f32], dst: &mut Vec<f32>, w: usize, h: usize, k: usize) {
-    let mut rows = vec![0f32; w * h];
+/// The `k`-th smallest of `v` (0-based), by two passes of a radix histogram over the
+/// values' bits: the same value as a selection, for squared Sobel magnitudes (< 2²²).
+/// Values from 2²² up fall back to a selection.
+fn kth_smallest(v: &[u32], k: usize, hist: &mut Vec<u32>) -> u32 {
+    const LOW: u32 = 11;
+    const BINS: usize = 1 << LOW;
+    if v.is_empty() {
+        return 0;
+    }
+    if v.iter().any(|&m| m >> (2 * LOW) != 0) {
+        let mut copy = v.to_vec();
+        return *copy.select_nth_unstable(k).1;
+    }
+    // Which high bin holds the k-th value, then which low value within it.
+    let pick = |hist: &[u32], mut k: usize| -> (usize, usize) {
+        for (b, &c) in hist.iter().enumerate() {
+            if k < c as usize {
+                return (b, k);
+            }
+            k -= c as usize;
+        }
+        (hist.len() - 1, 0)
+    };
+    hist.clear();
+    hist.resize(BINS, 0);
+    for &m in v {
+        hist[(m >> LOW) as usize] += 1;
+    }
+    let (high, k_in) = pick(hist, k);
+    hist.iter_mut().for_each(|c| *c = 0);
+    for &m in v.iter().filter(|&&m| (m >> LOW) as usize == high) {
+        hist[(m & (BINS as u32 - 1)) as usize] += 1;
+    }
+    let (low, _) = pick(hist, k_in);
+    ((high as u32) << LOW) | low as u32
+}
+
+/// Mean over a (2k+1)² window, clipped at the borders. `src` holds whole vote counts, so
+/// the row sums are exact in any order; the column sums add the same terms in the same
+/// order (top row first) as a sum per cell would, row by row so that it vectorises.
+fn box_blur(src: &[f32], rows: &mut Vec<f32>, dst: &mut Vec<f32>, w: usize, h: usize, k: usize) {
+    rows.clear();
+    rows.resize(w * h, 0.0);
     for y in 0..h {
         for x in 0..w {
             let (a, b) = (x.saturating_sub(k), (x + k).min(w - 1));
@@ -166,10 +210,14 @@ fn box_blur(src: &[f32], dst: &mut Vec<f32>, w: usize, h: usize, k: usize) {
     dst.resize(w * h, 0.0);
     for y in 0..h {
         let (a, b) = (y.saturating_sub(k), (y + k).min(h - 1));
-        for x in 0..w {
-            let s: f32 = (a..=b).map(|yy| rows[yy * w + x]).sum();
-            dst[y * w + x] = s / (b - a + 1) as f32;
+        let out = &mut dst[y * w..(y + 1) * w];
+        for yy in a..=b {
+            for (o, r) in out.iter_mut().zip(&rows[yy * w..(yy + 1) * w]) {
+                *o += r;
+            }
         }
+        let n = (b - a + 1) as f32;
+        out.iter_mut().for_each(|o| *o /= n);
     }
 }
 
@@ -178,28 +226,42 @@ type Peak = (usize, usize, f32);
 
 /// The `max` highest cells that are the highest within `sep` cells of themselves (ties
 /// broken by position, so the choice never depends on the sort).
-fn local_maxima(v: &[f32], w: usize, h: usize, max: usize, sep: usize) -> Vec<Peak> {
-    let mut order: Vec<usize> = (0..v.len()).filter(|&i| v[i] > 0.0).collect();
-    let higher = |a: &usize, b: &usize| v[*b].total_cmp(&v[*a]).then(a.cmp(b));
+fn local_maxima(
+    v: &[f32],
+    keys: &mut Vec<u64>,
+    w: usize,
+    h: usize,
+    max: usize,
+    sep: usize,
+) -> Vec<Peak> {
+    // One integer key per positive cell, ascending = higher first, then lower index: for
+    // positive floats the bit pattern orders as the value does (`total_cmp`).
+    keys.clear();
+    keys.extend(
+        v.iter()
+            .enumerate()
+            .filter(|(_, x)| **x > 0.0)
+            .map(|(i, x)| (u64::from(u32::MAX - x.to_bits()) << 32) | i as u64),
+    );
     // Picks come from the top of the order: sort only the strongest cells, and all of them
     // only when those did not hold `max` separate peaks (a sort of every cell was a twentieth
     // of a survey's time).
     let head = (max * 64).max(256);
-    if order.len() > head {
-        order.select_nth_unstable_by(head, higher);
-        order[..head].sort_unstable_by(higher);
-        if let Ok(found) = greedy_peaks(&order[..head], v, w, h, max, sep) {
+    if keys.len() > head {
+        keys.select_nth_unstable(head);
+        keys[..head].sort_unstable();
+        if let Ok(found) = greedy_peaks(&keys[..head], v, w, h, max, sep) {
             return found;
         }
     }
-    order.sort_unstable_by(higher);
-    greedy_peaks(&order, v, w, h, max, sep).unwrap_or_else(|partial| partial)
+    keys.sort_unstable();
+    greedy_peaks(keys, v, w, h, max, sep).unwrap_or_else(|partial| partial)
 }
 
 /// Walk `order` (highest first) keeping cells more than `sep` from every kept one:
 /// `Ok` with `max` of them, `Err` with fewer when `order` ran out first.
 fn greedy_peaks(
-    order: &[usize],
+    order: &[u64],
     v: &[f32],
     w: usize,
     h: usize,
@@ -207,7 +269,9 @@ fn greedy_peaks(
     sep: usize,
 ) -> Result<Vec<Peak>, Vec<Peak>> {
     let mut out: Vec<Peak> = Vec::with_capacity(max);
-    for &i in order {
+    for &key in order {
+        // The low half of a key is the cell's index.
+        let i = (key & u64::from(u32::MAX)) as usize;
         let (x, y) = (i % w, i / w);
         if x >= w || y >= h {
             continue;
@@ -229,6 +293,107 @@ fn greedy_peaks(
 mod tests {
     use super::*;
     use opencv::core::{Point, Scalar, CV_8UC1};
+    use rand::{Rng, SeedableRng};
+
+    #[test]
+    fn the_radix_selection_is_a_selection() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let mut hist = Vec::new();
+        for len in [1usize, 2, 7, 500, 19_200] {
+            // Squared Sobel magnitudes, many of them equal (flat wall).
+            let v: Vec<u32> = (0..len)
+                .map(|_| match rng.gen_range(0..3) {
+                    0 => 0,
+                    1 => rng.gen_range(0..300),
+                    _ => rng.gen_range(0..2_080_800),
+                })
+                .collect();
+            for k in [0, len / 2, len * 85 / 100, len - 1] {
+                let mut sorted = v.clone();
+                sorted.sort_unstable();
+                assert_eq!(kth_smallest(&v, k, &mut hist), sorted[k], "len {len} k {k}");
+            }
+        }
+        // Past the radix range it falls back to a selection.
+        assert_eq!(kth_smallest(&[u32::MAX, 5, 1 << 30], 1, &mut hist), 1 << 30);
+    }
+
+    #[test]
+    fn votes_land_where_a_ray_stepped_and_tested_each_step_puts_them() {
+        let (w, h) = (40usize, 30usize);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
+        for _ in 0..2000 {
+            let (x, y) = (rng.gen_range(0..w), rng.gen_range(0..h));
+            let a: f64 = rng.gen_range(0.0..std::f64::consts::TAU);
+            let (dx, dy) = match rng.gen_range(0..5) {
+                // Axis-aligned rays (a zero step) too.
+                0 => (1.0, 0.0),
+                1 => (0.0, -1.0),
+                _ => (a.cos(), a.sin()),
+            };
+            let t0 = rng.gen_range(1.0..10.0);
+            let steps = rng.gen_range(0..60);
+            let mut fast = vec![0u32; w * h];
+            cast_votes(&mut fast, (t0, steps), (x, y), (dx, dy), (w, h));
+            // The loop as it was: every step tested.
+            let mut slow = vec![0u32; w * h];
+            let start = |p: usize, d: f64| ((p as f64 + t0 * d + 0.5) * FIX).floor() as i64;
+            let (mut fx, mut fy) = (start(x, dx), start(y, dy));
+            let (sx, sy) = ((dx * FIX).round() as i64, (dy * FIX).round() as i64);
+            for _ in 0..steps {
+                let (vx, vy) = (fx >> FRAC_BITS, fy >> FRAC_BITS);
+                if vx < 0 || vy < 0 || vx >= w as i64 || vy >= h as i64 {
+                    break;
+                }
+                slow[(vy * w as i64 + vx) as usize] += 1;
+                fx += sx;
+                fy += sy;
+            }
+            assert_eq!(fast, slow, "from ({x}, {y}) along ({dx}, {dy}), t0 {t0}");
+        }
+    }
+
+    #[test]
+    fn peaks_and_blur_match_a_sort_of_every_cell_and_a_sum_per_cell() {
+        let (w, h) = (60usize, 45usize);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let votes: Vec<f32> = (0..w * h)
+            .map(|_| [0.0, 0.0, 1.0, 2.0, 7.0, 30.0][rng.gen_range(0..6)])
+            .collect();
+        let (mut rows, mut smooth) = (Vec::new(), Vec::new());
+        box_blur(&votes, &mut rows, &mut smooth, w, h, 2);
+        for y in 0..h {
+            for x in 0..w {
+                let (xa, xb) = (x.saturating_sub(2), (x + 2).min(w - 1));
+                let (ya, yb) = (y.saturating_sub(2), (y + 2).min(h - 1));
+                let row = |yy: usize| {
+                    votes[yy * w + xa..=yy * w + xb].iter().sum::<f32>() / (xb - xa + 1) as f32
+                };
+                let want = (ya..=yb).map(row).sum::<f32>() / (yb - ya + 1) as f32;
+                assert_eq!(smooth[y * w + x].to_bits(), want.to_bits(), "({x}, {y})");
+            }
+        }
+        // Peaks as a full sort by (value down, index up) walked greedily finds them.
+        let mut order: Vec<usize> = (0..smooth.len()).filter(|&i| smooth[i] > 0.0).collect();
+        order.sort_by(|a, b| smooth[*b].total_cmp(&smooth[*a]).then(a.cmp(b)));
+        for (max, sep) in [(1, 6), (3, 6), (8, 2), (500, 1)] {
+            let mut want = Vec::new();
+            for &i in &order {
+                let (x, y) = (i % w, i / w);
+                if want
+                    .iter()
+                    .all(|&(ox, oy, _): &Peak| ox.abs_diff(x).max(oy.abs_diff(y)) > sep)
+                {
+                    want.push((x, y, smooth[i]));
+                    if want.len() == max {
+                        break;
+                    }
+                }
+            }
+            let got = local_maxima(&smooth, &mut Vec::new(), w, h, max, sep);
+            assert_eq!(got, want, "max {max} sep {sep}");
+        }
+    }
 
     /// A wall of mid grey with a dark ring about (cx, cy) and a black blob low in the image
     /// (a wet invert) that would pull a darkness centroid down.

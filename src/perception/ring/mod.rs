@@ -77,16 +77,20 @@ const MIN_SECTOR_NOISE: f32 = 0.004;
 const FIX: f64 = (1u64 << FRAC_BITS) as f64;
 const FRAC_BITS: u32 = 32;
 
-/// The pixel index a 32.32 coordinate truncates to, when it is inside `0..n`.
-#[inline]
-fn trunc_cell(f: i64, n: isize) -> Option<isize> {
-    // Truncation towards zero: (-1, 0) is pixel 0.
-    let v = if f < 0 {
-        -((-f) >> FRAC_BITS)
-    } else {
-        f >> FRAC_BITS
-    } as isize;
-    (v >= 0 && v < n).then_some(v)
+/// How many of the positions `f, f + s, f + 2s, …` (fixed point) lie strictly between
+/// `lo` and `end` before the first that does not (`usize::MAX` when they all do).
+pub(super) fn steps_inside(f: i64, s: i64, lo: i64, end: i64) -> usize {
+    if f <= lo || f >= end {
+        return 0;
+    }
+    let k = match s.cmp(&0) {
+        // The first i with f + i·s ≥ end.
+        std::cmp::Ordering::Greater => (end - f + s - 1) / s,
+        // The first i with f + i·s ≤ lo.
+        std::cmp::Ordering::Less => (f - lo - s - 1) / -s,
+        std::cmp::Ordering::Equal => return usize::MAX,
+    };
+    k as usize
 }
 
 /// One sector's polar profile about a centre: its noise and how far its rays stay inside
@@ -224,25 +228,46 @@ impl RingDetector {
             owned = grey.try_clone()?;
             &owned
         };
-        let (w, h) = (img.cols() as isize, img.rows() as isize);
+        let (w, h) = (img.cols() as i64, img.rows() as i64);
         let data = img.data_bytes()?;
         let mut sum = vec![0u32; s * nr];
-        let mut cnt = vec![0u16; s * nr];
+        // Rays in each sector still inside at each radius, as a difference array: +1 where
+        // a ray starts, −1 where it leaves.
+        let mut inside = vec![0i32; s * nr];
         for (i, (c, sn)) in self.rays.iter().enumerate() {
             let sec = i / ROWS_PER_SECTOR as usize;
             let base = sec * nr;
             // Stepped in 32.32 fixed point (a float multiply and two conversions per sample
-            // were a sixth of a survey's time); truncation towards zero as `as` did.
+            // were a sixth of a survey's time); truncation towards zero as `as` did, so a
+            // coordinate in (−1, 0) is pixel 0. How far the ray stays inside is worked out
+            // first, so the loop tests nothing.
             let (mut fx, mut fy) = ((cx * FIX) as i64, (cy * FIX) as i64);
             let (sx, sy) = ((c * FIX).round() as i64, (sn * FIX).round() as i64);
-            for r in 0..nr {
-                let (Some(x), Some(y)) = (trunc_cell(fx, w), trunc_cell(fy, h)) else {
-                    break;
-                };
-                sum[base + r] += data[(y * w + x) as usize] as u32;
-                cnt[base + r] += 1;
+            // A position is a pixel when −1 < it < the image's size (truncation towards zero).
+            let lo = -(1i64 << FRAC_BITS);
+            let n = nr
+                .min(steps_inside(fx, sx, lo, w << FRAC_BITS))
+                .min(steps_inside(fy, sy, lo, h << FRAC_BITS));
+            for acc in &mut sum[base..base + n] {
+                let (x, y) = (fx.max(0) >> FRAC_BITS, fy.max(0) >> FRAC_BITS);
+                *acc += data[(y * w + x) as usize] as u32;
                 fx += sx;
                 fy += sy;
+            }
+            if n > 0 {
+                inside[base] += 1;
+                // A ray inside to the end leaves nothing to undo in this sector's row.
+                if n < nr {
+                    inside[base + n] -= 1;
+                }
+            }
+        }
+        let mut cnt = vec![0u32; s * nr];
+        for sec in 0..s {
+            let mut running = 0i32;
+            for r in 0..nr {
+                running += inside[sec * nr + r];
+                cnt[sec * nr + r] = running as u32;
             }
         }
         let mut prof = vec![0f32; s * nr];
@@ -254,8 +279,8 @@ impl RingDetector {
                 // Past the image edge a sector keeps its last value: no false edge there.
                 // It counts as seen while at least half its rays are inside.
                 if cnt[k] > 0 {
-                    last = self.log_lut
-                        [((sum[k] * 8 / cnt[k] as u32) as usize).min(self.log_lut.len() - 1)];
+                    last =
+                        self.log_lut[((sum[k] * 8 / cnt[k]) as usize).min(self.log_lut.len() - 1)];
                 }
                 if cnt[k] as i32 * 2 >= ROWS_PER_SECTOR {
                     *sec_reach = r;
@@ -290,10 +315,12 @@ impl RingDetector {
             // rings in the dark far pipe.
             let mut informative = false;
             for &(b0, b1) in &blocks {
+                // Non-negative floats order as their bit patterns: select on those.
                 scratch.clear();
-                scratch.extend((b0..b1).map(|r| (p[r] - 0.5 * (p[r - 2] + p[r + 2])).abs()));
+                scratch
+                    .extend((b0..b1).map(|r| (p[r] - 0.5 * (p[r - 2] + p[r + 2])).abs().to_bits()));
                 let mid = scratch.len() / 2;
-                let mad = *scratch.select_nth_unstable_by(mid, |a, b| a.total_cmp(b)).1;
+                let mad = f32::from_bits(*scratch.select_nth_unstable(mid).1);
                 let sigma = 1.4826 * mad;
                 informative |= sigma >= MIN_SECTOR_NOISE;
                 sigma_at[b0..b1].fill(sigma.max(MIN_SECTOR_NOISE));
@@ -309,8 +336,7 @@ impl RingDetector {
                 sigma_at[last.1..].fill(hi_sigma);
             }
             for r in 3..nr {
-                // The groove's width grows with the ring's radius.
-                let half = ((r as f64 * 0.035).round() as usize).clamp(2, 6);
+                let half = groove_half_width(r);
                 if r < half || r + half >= nr {
                     continue;
                 }
@@ -453,6 +479,14 @@ fn surrounds(o: &RingObservation, far_end: Option<(f64, f64)>) -> bool {
     })
 }
 
+/// Half the width (px) of a groove or ridge at radius `r` px: it grows with the ring's
+/// radius.
+fn groove_half_width(r: usize) -> usize {
+    // round(0.035·r) clamped to 2..=6, in integers (the libm call was 2 % of a survey).
+    // The one tie below the clamp, r = 100, rounds up either way.
+    ((35 * r + 500) / 1000).clamp(2, 6)
+}
+
 /// Radius blocks `[a, b)` covering `[from, to)` for the noise estimate: each a quarter of
 /// its radius wide and at least 8 samples, so the noise follows the radius.
 fn noise_blocks(from: usize, to: usize) -> Vec<(usize, usize)> {
@@ -540,6 +574,9 @@ impl RadiusScan {
         f: &LnFactorials,
     ) -> Option<(usize, f64, f64)> {
         let mut best: Option<(usize, f64, f64)> = None;
+        // The chance rate is the scan's: memoise ln NFA per (seen, agreeing).
+        let s1 = self.sectors + 1;
+        let mut memo = vec![f64::NAN; s1 * s1];
         for r in lo.max(self.lo)..=hi {
             let row = r - self.lo;
             if row >= self.seen.len() {
@@ -554,7 +591,11 @@ impl RadiusScan {
                 .iter()
                 .filter(|a| **a)
                 .count();
-            let ln_nfa = nfa::ln_false_alarms(f, hypotheses, n, k, self.p_chance);
+            let cell = &mut memo[n * s1 + k];
+            if cell.is_nan() {
+                *cell = nfa::ln_false_alarms(f, hypotheses, n, k, self.p_chance);
+            }
+            let ln_nfa = *cell;
             if best.is_none_or(|b| ln_nfa < b.1) {
                 best = Some((r, ln_nfa, k as f64 / n as f64));
             }
@@ -676,6 +717,88 @@ mod tests {
             claimed, 0,
             "rings claimed on {claimed} of 20 joint-free frames"
         );
+    }
+
+    /// `sector_means` as it was: every sample tested against the image and counted.
+    fn sector_means_per_step(
+        det: &RingDetector,
+        img: &Mat,
+        (cx, cy): (f64, f64),
+        nr: usize,
+    ) -> (Vec<f32>, Vec<usize>) {
+        let trunc_cell = |f: i64, n: isize| {
+            let v = if f < 0 {
+                -((-f) >> FRAC_BITS)
+            } else {
+                f >> FRAC_BITS
+            } as isize;
+            (v >= 0 && v < n).then_some(v)
+        };
+        let s = det.params.sectors as usize;
+        let (w, h) = (img.cols() as isize, img.rows() as isize);
+        let data = img.data_bytes().unwrap();
+        let (mut sum, mut cnt) = (vec![0u32; s * nr], vec![0u32; s * nr]);
+        for (i, (c, sn)) in det.rays.iter().enumerate() {
+            let base = i / ROWS_PER_SECTOR as usize * nr;
+            let (mut fx, mut fy) = ((cx * FIX) as i64, (cy * FIX) as i64);
+            let (sx, sy) = ((c * FIX).round() as i64, (sn * FIX).round() as i64);
+            for r in 0..nr {
+                let (Some(x), Some(y)) = (trunc_cell(fx, w), trunc_cell(fy, h)) else {
+                    break;
+                };
+                sum[base + r] += data[(y * w + x) as usize] as u32;
+                cnt[base + r] += 1;
+                fx += sx;
+                fy += sy;
+            }
+        }
+        let (mut prof, mut reach) = (vec![0f32; s * nr], vec![0usize; s]);
+        for (sec, sec_reach) in reach.iter_mut().enumerate() {
+            let mut last = 0f32;
+            for r in 0..nr {
+                let k = sec * nr + r;
+                if cnt[k] > 0 {
+                    last = det.log_lut[((sum[k] * 8 / cnt[k]) as usize).min(2040)];
+                }
+                if cnt[k] as i32 * 2 >= ROWS_PER_SECTOR {
+                    *sec_reach = r;
+                }
+                prof[k] = last;
+            }
+        }
+        (prof, reach)
+    }
+
+    #[test]
+    fn sector_means_sample_what_a_ray_tested_at_every_step_samples() {
+        let mut det = RingDetector::new(&RingParams::default());
+        let img = pipe_frame(7, Some((150, 110, 70, 260.0)));
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(8);
+        let mut centres = vec![(160.0, 120.0), (0.0, 0.0), (-0.4, 239.7), (319.99, 3.0)];
+        // Odd integers (the voter's cells), fitted centres anywhere, some off the image.
+        centres.extend((0..40).map(|_| {
+            (
+                (2 * rng.gen_range(0..160) + 1) as f64,
+                (2 * rng.gen_range(0..120) + 1) as f64,
+            )
+        }));
+        centres.extend((0..40).map(|_| (rng.gen_range(-30.0..350.0), rng.gen_range(-30.0..270.0))));
+        for c in centres {
+            let fast = det.sector_means(&img, c.0, c.1, 150).unwrap();
+            let slow = sector_means_per_step(&det, &img, c, 150);
+            // (Compared whole; printed only where they first differ.)
+            let first = (0..fast.0.len()).find(|&k| fast.0[k].to_bits() != slow.0[k].to_bits());
+            assert_eq!(first, None, "about {c:?}");
+            assert_eq!(fast.1, slow.1, "about {c:?}");
+        }
+    }
+
+    #[test]
+    fn the_groove_width_is_the_rounded_float_formula() {
+        for r in 0..5000 {
+            let float = ((r as f64 * 0.035).round() as usize).clamp(2, 6);
+            assert_eq!(groove_half_width(r), float, "r = {r}");
+        }
     }
 
     #[test]

@@ -36,12 +36,11 @@ impl LnFactorials {
         }
         let p = p.clamp(1e-6, 1.0 - 1e-6);
         let (lp, lq) = (p.ln(), (1.0 - p).ln());
-        // Sum in log space from the largest term down: terms fall fast past the mode.
-        let terms: Vec<f64> = (k..=n)
-            .map(|i| self.ln_choose(n, i) + i as f64 * lp + (n - i) as f64 * lq)
-            .collect();
-        let top = terms.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-        top + terms.iter().map(|t| (t - top).exp()).sum::<f64>().ln()
+        // Sum in log space relative to the largest term: terms fall fast past the mode.
+        // The terms are computed twice rather than kept (no allocation per call).
+        let term = |i: usize| self.ln_choose(n, i) + i as f64 * lp + (n - i) as f64 * lq;
+        let top = (k..=n).map(term).fold(f64::NEG_INFINITY, f64::max);
+        top + (k..=n).map(|i| (term(i) - top).exp()).sum::<f64>().ln()
     }
 }
 
