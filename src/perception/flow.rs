@@ -4,9 +4,11 @@
 //! pipe's vanishing point, so unrolling the wall about that point into (angle, d) turns
 //! forward motion Δ into a plain shift of Δ along d. Each sector of the unrolled wall (the
 //! invert left out: water and debris are not at radius R) is matched between the frames
-//! by the shift of least difference, and the sectors' shifts are combined by median and
-//! MAD. The vanishing point is the focus of expansion of Lucas–Kanade tracks (a tilted
-//! camera moves it), bounded about the usual centre. Tracking features and using
+//! by the shift of least difference where that match stands out of the noise, and the
+//! sectors' shifts are combined as an inlier/outlier mixture ([`StepMixture`]) whose
+//! inlier spread and outlier rate are learned over the run. The vanishing point is the
+//! focus of expansion of Lucas–Kanade tracks (a tilted camera moves it), bounded about the
+//! usual centre. Tracking features and using
 //! Δ = f·R·(1/r − 1/r') per track was tried first and measured biased towards zero on the
 //! faint synthetic textures (tracks stick to the lamp's static falloff), see
 //! docs/accuracy.md. Knows nothing of chainage or of what the estimator makes of the step.
@@ -21,8 +23,8 @@ pub struct VisualStep {
     pub step_m: f64,
     /// Its standard deviation, m.
     pub sd_m: f64,
-    /// Tracks that agreed on it.
-    pub tracks: usize,
+    /// Sectors' worth that agreed on it (the mixture's inlier responsibilities, summed).
+    pub sectors: usize,
 }
 
 /// Tuning of the visual odometry (fixed: they follow from the working image size).
@@ -57,11 +59,9 @@ impl Default for FlowParams {
     }
 }
 
-/// A per-step floor on the standard deviation, m: the tracks' errors are not independent
-/// (the camera off the axis, the vanishing point's error), so n of them do not shrink it
-/// as 1/√n.
-const SD_FLOOR_M: f64 = 0.003;
-/// ... and a share of the step itself, for the same reason (a scale error).
+/// A share of the step added to its standard deviation: an error common to every sector
+/// (the vanishing point's, the camera off the axis) is a scale error the sectors' spread
+/// does not show.
 const SD_FRACTION: f64 = 0.12;
 
 /// Tracks wall features from frame to frame and turns them into steps along the pipe.
@@ -77,6 +77,8 @@ pub struct VisualOdometry {
     prev: Option<(Mat, Vector<Point2f>)>,
     /// The unrolling's sampling maps, for the vanishing point (in half pixels) they are for.
     maps: Option<((i32, i32), Mat, Mat)>,
+    /// How the sectors' shifts scatter about the step, learned over the run.
+    mixture: StepMixture,
 }
 
 impl VisualOdometry {
@@ -91,6 +93,7 @@ impl VisualOdometry {
             usual_centre: centre,
             prev: None,
             maps: None,
+            mixture: StepMixture::new(),
         }
     }
 
@@ -172,11 +175,18 @@ impl VisualOdometry {
         let width = grid.cols / SECTORS;
         let mut steps = Vec::new();
         for k in 0..SECTORS {
-            if let Some(rows) = best_shift(&a, &b, k * width, width)? {
+            let cost = shift_costs(&a, &b, k * width, width)?;
+            if let Some(rows) = best_shift(&cost, MIN_SNR) {
                 steps.push(rows * grid.row_m);
             }
         }
-        Ok(robust_step(&mut steps, self.p.min_sectors))
+        let span_m = (SHIFTS.end() - SHIFTS.start()) as f64 * grid.row_m;
+        // The whole wall's match (the sectors' costs pooled) was tried for frames where no
+        // three sectors agree: it reads the noise's static pattern as "standing" (4.4 m
+        // short over 20 m on seed 402), docs/accuracy.md.
+        Ok(self
+            .mixture
+            .combine(&steps, span_m, self.p.min_sectors as f64))
     }
 }
 
@@ -189,14 +199,16 @@ const SECTORS: i32 = 6;
 /// Shifts tried, rows of the unrolled wall (a row is a few millimetres): from a little
 /// backwards to faster than the robot drives.
 const SHIFTS: std::ops::RangeInclusive<i32> = -10..=30;
-/// A sector's best match must be this much better than its worst (a bare or dark sector
-/// matches every shift alike).
-const MIN_CONTRAST: f64 = 1.05;
+/// A sector's match must stand out of the noise: aligned, the difference of two frames is
+/// their pixel noise alone; misaligned (the median over the shifts tried) it is noise and
+/// texture. Their ratio below this, the sector's texture is too faint to say (a bare or
+/// dark stretch, the noise's own pattern): on development seed 11, 84 % of the sectors
+/// below 1.2 were more than 1.5 rows from the true shift, and 80 % above it within.
+const MIN_SNR: f64 = 1.2;
 
-/// The shift `s` (rows, sub-row by a parabola through the best three) for which row j of
-/// `b` best matches row j + s of `a` (a wall point d ahead is d − Δ ahead a frame later),
-/// in the columns `x0 .. x0 + w`; None when no shift stands out.
-fn best_shift(a: &Mat, b: &Mat, x0: i32, w: i32) -> opencv::Result<Option<f64>> {
+/// The mean absolute difference between row j of `b` and row j + s of `a` (a wall point d
+/// ahead is d − Δ ahead a frame later) in the columns `x0 .. x0 + w`, for every shift s.
+fn shift_costs(a: &Mat, b: &Mat, x0: i32, w: i32) -> opencv::Result<Vec<f64>> {
     let rows = a.rows();
     let span = SHIFTS.end() - SHIFTS.start();
     let h = rows - span;
@@ -210,16 +222,22 @@ fn best_shift(a: &Mat, b: &Mat, x0: i32, w: i32) -> opencv::Result<Option<f64>> 
         opencv::core::absdiff(&ra, &rb, &mut diff)?;
         cost.push(opencv::core::mean_def(&diff)?[0]);
     }
+    Ok(cost)
+}
+
+/// The shift (rows, sub-row by a parabola through the best three) of least cost; None when
+/// it does not stand out of the noise by `min_snr` or lies at the end of the shifts tried.
+fn best_shift(cost: &[f64], min_snr: f64) -> Option<f64> {
     let (i, best) = cost
         .iter()
         .enumerate()
         .min_by(|x, y| x.1.total_cmp(y.1))
         .map(|(i, c)| (i, *c))
         .unwrap_or((0, 0.0));
-    let worst = cost.iter().copied().fold(0.0, f64::max);
-
-    if best <= 0.0 || worst / best < MIN_CONTRAST || i == 0 || i + 1 == cost.len() {
-        return Ok(None);
+    let mut sorted = cost.to_vec();
+    let unaligned = median(&mut sorted);
+    if best <= 0.0 || unaligned / best < min_snr || i == 0 || i + 1 == cost.len() {
+        return None;
     }
     let (l, c, r) = (cost[i - 1], cost[i], cost[i + 1]);
     let curve = l - 2.0 * c + r;
@@ -228,7 +246,7 @@ fn best_shift(a: &Mat, b: &Mat, x0: i32, w: i32) -> opencv::Result<Option<f64>> 
     } else {
         0.0
     };
-    Ok(Some(*SHIFTS.start() as f64 + i as f64 + sub))
+    Some(*SHIFTS.start() as f64 + i as f64 + sub)
 }
 
 /// The unrolled wall: columns are angles round the pipe (the invert left out), rows
@@ -401,31 +419,128 @@ fn solve_foe(tracks: &[&Track]) -> Option<(f64, f64)> {
     Some(((a22 * b1 - a12 * b2) / det, (a11 * b2 - a12 * b1) / det))
 }
 
-/// Median of the per-track steps, then the mean of those within 3 MAD-sigmas of it, with
-/// its standard deviation; None when fewer than `min_tracks` agree.
-fn robust_step(steps: &mut [f64], min_tracks: usize) -> Option<VisualStep> {
-    if steps.len() < min_tracks {
-        return None;
+/// The sectors' shifts as a mixture: a sector either sees the camera's step Δ, with a
+/// spread σ (a camera off the axis puts each sector's wall at its own distance; sub-row
+/// matching), or something else — a joint ring, water, the noise's own pattern — anywhere
+/// among the shifts tried (uniform). Δ is the mixture's most likely value; σ and the
+/// outlier rate ε are re-estimated from every frame's responsibilities with exponential
+/// forgetting (online EM), so each run learns its own wall: a median with a fixed cut
+/// would treat a faint wall's scatter and a busy one's alike.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StepMixture {
+    /// Spread of one inlying sector's shift about the step, m.
+    pub sector_sd_m: f64,
+    /// Share of the sectors whose shift is no evidence of the step.
+    pub outlier_rate: f64,
+}
+
+/// Weight of one frame in what the mixture learns (a memory of about 50 frames, a few
+/// metres of pipe: a wall's look changes over segments, not frames).
+const MIXTURE_FORGET: f64 = 0.02;
+/// What the spread may be learned as, m: sub-row matching at best, a third of the shifts
+/// tried at worst (wider, "inlier" would mean anything).
+const SECTOR_SD_BOUNDS_M: (f64, f64) = (0.001, 0.03);
+/// ... and the outlier rate (never sure that no sector is wrong; never that all are).
+const OUTLIER_RATE_BOUNDS: (f64, f64) = (0.02, 0.8);
+
+impl Default for StepMixture {
+    fn default() -> Self {
+        StepMixture::new()
     }
-    let med = median(steps);
-    let mut dev: Vec<f64> = steps.iter().map(|s| (s - med).abs()).collect();
-    let spread = (1.4826 * median(&mut dev)).max(1e-4);
-    let inliers: Vec<f64> = steps
-        .iter()
-        .copied()
-        .filter(|s| (s - med).abs() <= 3.0 * spread)
-        .collect();
-    if inliers.len() < min_tracks {
-        return None;
+}
+
+impl StepMixture {
+    /// A first guess, before the run teaches better: 5 mm (about a row of the unrolled
+    /// wall), one sector in five wrong.
+    pub fn new() -> Self {
+        StepMixture {
+            sector_sd_m: 0.005,
+            outlier_rate: 0.2,
+        }
     }
-    let n = inliers.len() as f64;
-    let mean = inliers.iter().sum::<f64>() / n;
-    let sd = spread / n.sqrt() + SD_FLOOR_M + SD_FRACTION * mean.abs();
-    Some(VisualStep {
-        step_m: mean,
-        sd_m: sd,
-        tracks: inliers.len(),
-    })
+
+    /// Each shift's probability of being an inlier of a step `d` (outliers of density
+    /// `uniform`).
+    fn responsibilities(&self, steps: &[f64], d: f64, uniform: f64) -> Vec<f64> {
+        let eps = self.outlier_rate;
+        steps
+            .iter()
+            .map(|s| {
+                let inlier = (1.0 - eps) * gaussian(s - d, self.sector_sd_m);
+                inlier / (inlier + eps * uniform)
+            })
+            .collect()
+    }
+
+    fn log_likelihood(&self, steps: &[f64], d: f64, uniform: f64) -> f64 {
+        let eps = self.outlier_rate;
+        steps
+            .iter()
+            .map(|s| ((1.0 - eps) * gaussian(s - d, self.sector_sd_m) + eps * uniform).ln())
+            .sum()
+    }
+
+    /// The step from one frame's sector shifts `steps` (m; an outlier lies anywhere in
+    /// `span_m`), or None when fewer than `min_inliers` sectors' worth agree on one. Learns
+    /// from the frame either way.
+    pub fn combine(&mut self, steps: &[f64], span_m: f64, min_inliers: f64) -> Option<VisualStep> {
+        let uniform = 1.0 / span_m.max(1e-6);
+        // The mode: from the sector shift the mixture likes best, EM for Δ alone.
+        let mut d = *steps.iter().max_by(|a, b| {
+            let la = self.log_likelihood(steps, **a, uniform);
+            la.total_cmp(&self.log_likelihood(steps, **b, uniform))
+        })?;
+        let mut r = Vec::new();
+        for _ in 0..5 {
+            r = self.responsibilities(steps, d, uniform);
+            let n: f64 = r.iter().sum();
+            if n <= 1e-9 {
+                break;
+            }
+            d = steps.iter().zip(&r).map(|(s, w)| s * w).sum::<f64>() / n;
+        }
+        let n_in: f64 = r.iter().sum();
+        self.learn(steps, d, &r);
+        if n_in < min_inliers {
+            return None;
+        }
+        Some(VisualStep {
+            step_m: d,
+            sd_m: self.step_sd(d, n_in),
+            sectors: n_in.round() as usize,
+        })
+    }
+
+    /// The standard deviation of a step `d` that `n_in` sectors' worth agree on.
+    pub fn step_sd(&self, d: f64, n_in: f64) -> f64 {
+        (self.sector_sd_m.powi(2) / n_in.max(1.0) + (SD_FRACTION * d).powi(2)).sqrt()
+    }
+
+    /// One online EM step: the frame's outlier share and inlier scatter about `d`, blended
+    /// into what was learned.
+    fn learn(&mut self, steps: &[f64], d: f64, r: &[f64]) {
+        let n = steps.len() as f64;
+        let n_in: f64 = r.iter().sum();
+        if n < 2.0 {
+            return;
+        }
+        let rate = 1.0 - n_in / n;
+        self.outlier_rate = ((1.0 - MIXTURE_FORGET) * self.outlier_rate + MIXTURE_FORGET * rate)
+            .clamp(OUTLIER_RATE_BOUNDS.0, OUTLIER_RATE_BOUNDS.1);
+        if n_in > 1.5 {
+            // Scatter about a mean fitted to the same shifts: n/(n − 1) undoes its shrinking.
+            let ss: f64 = steps.iter().zip(r).map(|(s, w)| w * (s - d).powi(2)).sum();
+            let var = ss / (n_in - 1.0);
+            let blended = (1.0 - MIXTURE_FORGET) * self.sector_sd_m.powi(2) + MIXTURE_FORGET * var;
+            self.sector_sd_m = blended
+                .sqrt()
+                .clamp(SECTOR_SD_BOUNDS_M.0, SECTOR_SD_BOUNDS_M.1);
+        }
+    }
+}
+
+fn gaussian(r: f64, sd: f64) -> f64 {
+    (-0.5 * (r / sd).powi(2)).exp() / (sd * std::f64::consts::TAU.sqrt())
 }
 
 fn median(v: &mut [f64]) -> f64 {
@@ -467,20 +582,45 @@ mod tests {
         );
     }
 
+    const SPAN_M: f64 = 0.15;
+
     #[test]
-    fn robust_step_ignores_a_minority_of_wild_tracks() {
-        let mut s: Vec<f64> = (0..40)
-            .map(|i| 0.04 + 0.001 * ((i % 5) as f64 - 2.0))
-            .collect();
-        s.extend([0.5, -0.3, 0.9, 0.0, 0.0]);
-        let v = robust_step(&mut s, 12).unwrap();
-        assert!((v.step_m - 0.04).abs() < 0.002, "{v:?}");
-        assert!(v.tracks == 40);
+    fn the_mixture_ignores_a_minority_of_wild_sectors() {
+        let mut m = StepMixture::new();
+        let v = m.combine(&[0.041, 0.039, 0.040, 0.042, 0.11, -0.03], SPAN_M, 3.0);
+        let v = v.expect("four sectors agree");
+        assert!((v.step_m - 0.0405).abs() < 0.001, "{v:?}");
+        assert_eq!(v.sectors, 4);
     }
 
     #[test]
-    fn too_few_tracks_give_no_step() {
-        let mut s = vec![0.04; 5];
-        assert!(robust_step(&mut s, 12).is_none());
+    fn the_mixture_learns_the_spread_and_outlier_rate_of_the_run() {
+        // Sectors scattered by 8 mm about the step, one in three wild: after a run of such
+        // frames the learned spread is near 8 mm and the outlier rate near a third, and the
+        // step's σ follows the spread rather than a floor.
+        let mut m = StepMixture::new();
+        let mut last = None;
+        for k in 0..400 {
+            let step = 0.03 + 0.01 * ((k % 7) as f64 / 7.0);
+            let e = [-1.2, -0.4, 0.4, 1.2];
+            let mut s: Vec<f64> = e.iter().map(|z| step + 0.008 * z).collect();
+            s.push(step + 0.1 * (if k % 2 == 0 { 1.0 } else { -1.0 }));
+            s.push(-0.04 + 0.001 * (k % 3) as f64);
+            last = m.combine(&s, SPAN_M, 3.0).or(last);
+        }
+        assert!((m.sector_sd_m - 0.008).abs() < 0.003, "{m:?}");
+        // A third of the sectors are wild; the mixture also counts a share of the inliers'
+        // tails as outliers (measured 0.42 here), never none and never most.
+        assert!(m.outlier_rate > 0.3 && m.outlier_rate < 0.5, "{m:?}");
+        let v = last.expect("steps");
+        assert!(v.sd_m > 0.004, "{v:?}");
+    }
+
+    #[test]
+    fn sectors_that_disagree_give_no_step() {
+        let mut m = StepMixture::new();
+        assert!(m.combine(&[0.0, 0.05, 0.1, -0.03], SPAN_M, 3.0).is_none());
+        assert!(m.combine(&[0.04, 0.04], SPAN_M, 3.0).is_none());
+        assert!(m.combine(&[], SPAN_M, 3.0).is_none());
     }
 }
