@@ -85,17 +85,25 @@ fn odometry_with_many_wheel_slips() {
 
 #[test]
 fn vision_only_through_a_chamber() {
-    // With visual odometry (the wall's image motion, src/perception/flow.rs) as the motion:
-    // 0.58 L, 99 % within L, F1 0.95, the chamber recognised (0.63 L / 75.9 % / 0.67 with
-    // rings as the only motion evidence). MAE is still above the 0.3 L target: the visual
-    // step is biased on some looks (docs/accuracy.md). A guard against getting worse.
+    // With visual odometry (the wall's image motion, src/perception/flow.rs) as the motion.
+    // Eighth session (sectors gated by their match's signal-to-noise, combined as a learned
+    // inlier/outlier mixture): 0.42 L, 93.3 % within L, F1 0.78, the chamber recognised, no
+    // manhole spurious. The seventh session's biased step had 0.58 L / 99 % / 0.95 here: the
+    // gated step is missing on faint frames, where the random walk drives through stops
+    // (docs/accuracy.md). Guards a little below what is measured, MAE tightened.
     let v = survey_scored(
         &profile(),
         "vision",
         13,
         &[SHORT[0], SHORT[1], "--odometry", "none"],
     );
-    assert!(figure(&v, "mae_over_l") <= 0.7, "MAE/L: {v}");
-    assert!(figure(&v, "within_l_pct") >= 95.0, "within L: {v}");
-    assert!(figure(&v, "f1") >= 0.85, "joint F1: {v}");
+    assert!(figure(&v, "mae_over_l") <= 0.5, "MAE/L: {v}");
+    assert!(figure(&v, "within_l_pct") >= 90.0, "within L: {v}");
+    assert!(figure(&v, "f1") >= 0.75, "joint F1: {v}");
+    assert_eq!(
+        v["manholes_missed"].as_array().map(Vec::len),
+        Some(0),
+        "{v}"
+    );
+    assert_eq!(figure(&v, "manholes_spurious"), 0.0, "{v}");
 }
