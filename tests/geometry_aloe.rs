@@ -15,7 +15,9 @@ use opencv::core::{Mat, Rect};
 use opencv::imgcodecs;
 use opencv::prelude::*;
 
-use pipescout::perception::geometry::two_view::{measure, MotionModel, TwoViewParams, View};
+use pipescout::perception::geometry::two_view::{
+    measure, BoxMatching, MotionModel, TwoViewParams, View,
+};
 use pipescout::perception::geometry::{CameraModel, PixelBox};
 
 const DATA: &str = "/usr/share/doc/opencv-doc/examples/data";
@@ -101,6 +103,9 @@ fn aloe_depth_ratios(model: MotionModel, min_regions: usize, tolerance: f64) {
         max_rotation_deg: 5.0,
         min_parallax_deg: 0.3,
         max_off_axis_deg: 90.0,
+        // The epipolar search follows rays out of the epipole of a camera moving forwards;
+        // a sideways stereo pair has its epipole at infinity: the box's ORB matches.
+        matching: BoxMatching::Orb,
         ..TwoViewParams::default()
     };
     let (cols, rows, side) = (4, 3, 220.0);

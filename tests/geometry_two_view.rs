@@ -13,7 +13,7 @@ use rand_chacha::ChaCha8Rng;
 
 use pipescout::perception::geometry::bore::{intrusion, PipeAxis};
 use pipescout::perception::geometry::two_view::{
-    measure, DefectPosition, TwoViewFailure, TwoViewParams, View,
+    measure, BoxMatching, DefectPosition, TwoViewFailure, TwoViewParams, View,
 };
 use pipescout::perception::geometry::{CameraModel, PixelBox};
 use pipescout::profile::{Profile, SynthDefect};
@@ -105,6 +105,7 @@ fn measure_pair(
     second: (&Mat, Option<PixelBox>),
     cam: &CameraModel,
     travelled_m: f64,
+    matching: BoxMatching,
 ) -> Result<DefectPosition, TwoViewFailure> {
     measure(
         View {
@@ -117,7 +118,10 @@ fn measure_pair(
         },
         cam,
         travelled_m,
-        &TwoViewParams::default(),
+        &TwoViewParams {
+            matching,
+            ..TwoViewParams::default()
+        },
     )
 }
 
@@ -145,7 +149,7 @@ struct Trial {
 
 /// Roots on the wall (the demo pipe, DN 450), seen from `ahead_m` along the pipe and again
 /// `baseline_m` nearer, the world built from `seed`.
-fn roots_trial(ahead_m: f64, baseline_m: f64, clock: f64, seed: u64) -> Trial {
+fn roots_trial(ahead_m: f64, baseline_m: f64, clock: f64, seed: u64, m: BoxMatching) -> Trial {
     let d = SynthDefect {
         class: "roots".into(),
         chainage_m: 10.6,
@@ -160,7 +164,7 @@ fn roots_trial(ahead_m: f64, baseline_m: f64, clock: f64, seed: u64) -> Trial {
     let (g1, g2) = (grey_frame(&w, &k, z1), grey_frame(&w, &k, z2));
     let b1 = wall_box(&w, &k, z1, &d, half_arc, 0.5 * d.size);
     let b2 = wall_box(&w, &k, z2, &d, half_arc, 0.5 * d.size);
-    let got = measure_pair((&g1, Some(b1)), (&g2, Some(b2)), &cam, baseline_m);
+    let got = measure_pair((&g1, Some(b1)), (&g2, Some(b2)), &cam, baseline_m, m);
     Trial {
         centre_m: truth_in_camera(&w, &d, z1).norm(),
         got: got.map(|p| {
@@ -175,11 +179,11 @@ fn roots_trial(ahead_m: f64, baseline_m: f64, clock: f64, seed: u64) -> Trial {
 /// along the measured line of sight (what two views measure; the bearing comes from the
 /// pixels), beside the patch centre's range, and the intrusion (truth 0 %: painted roots).
 /// Returns the |range errors| by distance ahead and the number of pairs tried.
-fn range_table(seed: u64) -> (Vec<(f64, f64)>, Vec<f64>, usize) {
+fn range_table(seed: u64, m: BoxMatching) -> (Vec<(f64, f64)>, Vec<f64>, usize) {
     let mut errors = Vec::new();
     let mut intrusions = Vec::new();
     let mut tried = 0;
-    println!("world seed {seed}:");
+    println!("world seed {seed}, {m:?} matching:");
     println!("| ahead (m) | baseline (m) | clock | centre range (m) | range along sight: true → measured (m) | error | intrusion (% of D) |");
     println!("|---|---|---|---|---|---|---|");
     for ahead in [0.3, 0.4, 0.6, 0.8, 1.0, 1.5, 2.0] {
@@ -187,7 +191,7 @@ fn range_table(seed: u64) -> (Vec<(f64, f64)>, Vec<f64>, usize) {
             for clock in [2.0, 10.0] {
                 let base = ahead * base_frac;
                 tried += 1;
-                let t = roots_trial(ahead, base, clock, seed);
+                let t = roots_trial(ahead, base, clock, seed, m);
                 let cell = match &t.got {
                     Ok((p, along, pct)) => {
                         let e = p.range_m / along - 1.0;
@@ -224,58 +228,143 @@ fn median(mut v: Vec<f64>) -> f64 {
     v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
 }
 
-fn summary(seed: u64) -> (usize, usize, f64, f64, f64, f64) {
-    let (errors, intrusions, tried) = range_table(seed);
-    let near: Vec<f64> = errors
-        .iter()
-        .filter(|(a, _)| *a <= 1.0)
-        .map(|(_, e)| *e)
-        .collect();
-    let far: Vec<f64> = errors
-        .iter()
-        .filter(|(a, _)| *a > 1.0)
-        .map(|(_, e)| *e)
-        .collect();
-    let (mn, mf) = (median(near), median(far));
-    let all = median(errors.iter().map(|(_, e)| *e).collect());
-    let intr = median(intrusions.iter().map(|v| v.abs()).collect());
-    println!(
-        "seed {seed}: measured {} of {tried} pairs; median |range error| {:.1} % (≤ 1 m ahead {:.1} %, beyond {:.1} %); median |intrusion error| {intr:.1} % of D",
-        errors.len(),
-        all * 100.0,
-        mn * 100.0,
-        mf * 100.0
-    );
-    (errors.len(), tried, all, mn, mf, intr)
+/// What one seed's table measured.
+struct Summary {
+    measured: usize,
+    tried: usize,
+    /// Median |range error| of all, of those ≤ 1 m ahead and of those 1–2 m ahead.
+    all: f64,
+    near: f64,
+    far: f64,
+    intrusion: f64,
 }
 
-/// Seed 3 is the world the parameters were tuned on; seeds 11 and 12 were not looked at
-/// while tuning. The bounds asserted are what is measured (docs/defects-geometry.md), with
-/// a margin, so a regression cannot pass unseen.
+fn summary(seed: u64, m: BoxMatching) -> Summary {
+    let (errors, intrusions, tried) = range_table(seed, m);
+    let within = |lo: f64, hi: f64| -> Vec<f64> {
+        errors
+            .iter()
+            .filter(|(a, _)| *a > lo && *a <= hi)
+            .map(|(_, e)| *e)
+            .collect()
+    };
+    println!("seed {seed}, {m:?} matching, by distance (as the paper's Fig. 12):");
+    println!("| ahead (m) | measured | median abs error | worst |");
+    println!("|---|---|---|---|");
+    for ahead in [0.3, 0.4, 0.6, 0.8, 1.0, 1.5, 2.0] {
+        let e = within(ahead - 0.01, ahead + 0.01);
+        let worst = e.iter().copied().fold(f64::NAN, f64::max);
+        println!(
+            "| {ahead} | {} of 6 | {:.1} % | {:.1} % |",
+            e.len(),
+            median(e.clone()) * 100.0,
+            worst * 100.0
+        );
+    }
+    let s = Summary {
+        measured: errors.len(),
+        tried,
+        all: median(errors.iter().map(|(_, e)| *e).collect()),
+        near: median(within(0.0, 1.0)),
+        far: median(within(1.0, 2.0)),
+        intrusion: median(intrusions.iter().map(|v| v.abs()).collect()),
+    };
+    println!(
+        "seed {seed} ({m:?}): measured {} of {tried} pairs; median |range error| {:.1} % (≤ 1 m ahead {:.1} %, 1–2 m {:.1} %); median |intrusion error| {:.1} % of D",
+        s.measured,
+        s.all * 100.0,
+        s.near * 100.0,
+        s.far * 100.0,
+        s.intrusion
+    );
+    s
+}
+
+/// The guards of one seed: at least `min_measured` pairs of 42 measured, the medians
+/// within the bounds (fractions of range; intrusion in % of D).
+fn check(
+    seed: u64,
+    m: BoxMatching,
+    min_measured: usize,
+    near_max: f64,
+    far_max: f64,
+    intr_max: f64,
+) {
+    let s = summary(seed, m);
+    assert!(
+        s.measured >= min_measured,
+        "seed {seed}: only {} of {} measured",
+        s.measured,
+        s.tried
+    );
+    assert!(
+        s.near <= near_max,
+        "seed {seed}: median range error to 1 m {:.1} %",
+        s.near * 100.0
+    );
+    assert!(
+        s.far <= far_max,
+        "seed {seed}: median range error 1–2 m {:.1} %",
+        s.far * 100.0
+    );
+    assert!(
+        s.intrusion <= intr_max,
+        "seed {seed}: median intrusion error {:.1} % of D",
+        s.intrusion
+    );
+}
+
+/// Seeds 3 and 11 are the worlds the parameters were tuned on. The bounds asserted are
+/// what is measured (docs/defects-geometry.md), with a margin, so a regression fails here.
 #[test]
-fn roots_range_on_synthetic_pairs_by_distance() {
-    for seed in [3, 11, 12] {
-        let (measured, tried, all, near, _far, intr) = summary(seed);
-        assert!(
-            measured * 2 >= tried,
-            "seed {seed}: only {measured} of {tried} measured"
-        );
-        assert!(
-            all < 0.12,
-            "seed {seed}: median range error {:.1} %",
-            all * 100.0
-        );
-        assert!(
-            near < 0.12,
-            "seed {seed}: median range error to 1 m {:.1} %",
-            near * 100.0
-        );
-        assert!(
-            intr < 5.0,
-            "seed {seed}: median intrusion error {intr:.1} % of D"
+fn roots_range_on_synthetic_pairs_by_distance_dev_seeds() {
+    for seed in [3, 11] {
+        check(
+            seed,
+            BoxMatching::Epipolar,
+            DEV_MIN_MEASURED,
+            DEV_NEAR_MAX,
+            DEV_FAR_MAX,
+            5.0,
         );
     }
 }
+
+/// The paper's chain (ORB on the box's edges, Hamming matching) stays selectable and keeps
+/// what it measured before the epipolar search replaced it as the default.
+#[test]
+fn the_orb_chain_still_ranges_the_dev_seeds() {
+    for seed in [3, 11] {
+        // Measured: 32 / 30 of 42, to 1 m 4.4 / 4.0 %, 1–2 m 5.2 / 0.3 %.
+        check(seed, BoxMatching::Orb, 26, 0.06, 0.10, 5.0);
+    }
+}
+
+/// Seeds 12, 31 and 32 were held out: run once with the final code, reported as such in
+/// docs/defects-geometry.md; the guards below sit under what they measured then.
+#[test]
+fn roots_range_on_synthetic_pairs_by_distance_held_out_seeds() {
+    for seed in [12, 31, 32] {
+        check(
+            seed,
+            BoxMatching::Epipolar,
+            HELD_MIN_MEASURED,
+            HELD_NEAR_MAX,
+            HELD_FAR_MAX,
+            5.0,
+        );
+    }
+}
+
+// Measured 2026-12-20 (docs/defects-geometry.md): seeds 3 / 11 measured 37 / 34 of 42,
+// median |error| to 1 m 4.4 / 4.2 %, 1–2 m 7.1 / 1.9 %.
+const DEV_MIN_MEASURED: usize = 30;
+const DEV_NEAR_MAX: f64 = 0.06;
+const DEV_FAR_MAX: f64 = 0.12;
+// Set before the held-out seeds were run (the dev guards with a little more room).
+const HELD_MIN_MEASURED: usize = 25;
+const HELD_NEAR_MAX: f64 = 0.08;
+const HELD_FAR_MAX: f64 = 0.15;
 
 /// A box on bare wall (no defect, nothing drawn) gives no position: a typed failure. (With
 /// Canny's thresholds relative to the box's contrast the wall's own texture has edges, so
@@ -301,7 +390,13 @@ fn a_textureless_box_gives_no_position() {
     let z1 = 10.3;
     let (g1, g2) = (grey_frame(&w, &k, z1), grey_frame(&w, &k, z1 + 0.1));
     let b1 = wall_box(&w, &k, z1, &blank, 0.3, 0.1);
-    let got = measure_pair((&g1, Some(b1)), (&g2, None), &cam, 0.1);
+    let got = measure_pair(
+        (&g1, Some(b1)),
+        (&g2, None),
+        &cam,
+        0.1,
+        BoxMatching::Epipolar,
+    );
     assert!(
         matches!(
             got,

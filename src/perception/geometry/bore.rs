@@ -32,6 +32,25 @@ impl PipeAxis {
     }
 }
 
+/// The pipe ruler: how far the line of sight `dir` (camera frame) runs from the camera
+/// before it meets the wall of a pipe of `radius_m` about `axis`, metres. A point on the
+/// wall at image radius r from the pipe's centre lies at d = f·R/r; this is the same for
+/// any bearing and any camera offset. None when the camera is outside the pipe or the ray
+/// runs along the axis. A defect that reaches into the bore is nearer than this, never
+/// farther: a two-view range well beyond it is a wrong measurement.
+pub fn wall_range_m(axis: &PipeAxis, dir: &Vector3<f64>, radius_m: f64) -> Option<f64> {
+    let a = axis.direction.try_normalize(1e-12)?;
+    let u = dir.try_normalize(1e-12)?;
+    let across = |v: Vector3<f64>| v - a * v.dot(&a);
+    let (v, w) = (across(u), across(-axis.point_m));
+    let (qa, qb, qc) = (v.dot(&v), 2.0 * v.dot(&w), w.dot(&w) - radius_m * radius_m);
+    if qa < 1e-12 || qc > 0.0 {
+        return None;
+    }
+    let t = (-qb + (qb * qb - 4.0 * qa * qc).sqrt()) / (2.0 * qa);
+    (t.is_finite() && t > 0.0).then_some(t)
+}
+
 /// How far into the bore, and how the figure was made.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Intrusion {
@@ -79,6 +98,13 @@ mod tests {
         let expect = (0.3 - (0.05f64.hypot(0.18))) / 0.6 * 100.0;
         assert!((c.percent_of_diameter - expect).abs() < 1e-9, "{c:?}");
         assert!(intrusion(&[], &axis, 0.6).is_none());
+        // The ruler: from 0.03 m above the axis, straight down, the wall is 0.33 m away;
+        // a ray 45° up and forward meets it where 0.27 = t·sin 45°.
+        let down = wall_range_m(&axis, &Vector3::new(0.0, 1.0, 0.0), 0.3).unwrap();
+        assert!((down - 0.33).abs() < 1e-9, "{down}");
+        let up = wall_range_m(&axis, &Vector3::new(0.0, -1.0, 1.0), 0.3).unwrap();
+        assert!((up - 0.27 * 2f64.sqrt()).abs() < 1e-9, "{up}");
+        assert!(wall_range_m(&axis, &Vector3::new(0.0, 0.0, 1.0), 0.3).is_none());
         assert!(intrusion(&wall, &axis, 0.0).is_none());
     }
 }

@@ -7,6 +7,7 @@
 
 pub mod bore;
 pub mod calibration;
+pub mod epipolar;
 pub mod pair;
 pub mod two_view;
 

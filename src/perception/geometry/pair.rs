@@ -118,6 +118,60 @@ pub fn choose(
     })
 }
 
+/// Up to `max_pairs` pairs that meet `params`, for ranging a track from several pairs and
+/// combining them: for each view (in the track's order) its longest-baseline partner, then
+/// an even spread over those (the longest baseline of all always among them). Empty when no
+/// pair qualifies ([`choose`] says why).
+pub fn candidates(
+    views: &[TrackView],
+    width: i32,
+    height: i32,
+    params: &PairParams,
+    max_pairs: usize,
+) -> Vec<FramePair> {
+    let mut per_first: Vec<FramePair> = Vec::new();
+    for a in 0..views.len() {
+        let mut best: Option<FramePair> = None;
+        for b in 0..views.len() {
+            if views[b].frame <= views[a].frame {
+                continue;
+            }
+            let Ok(p) = choose(&[views[a], views[b]], width, height, params) else {
+                continue;
+            };
+            if best.is_none_or(|q| p.travelled_m > q.travelled_m) {
+                best = Some(FramePair {
+                    first: a,
+                    second: b,
+                    ..p
+                });
+            }
+        }
+        per_first.extend(best);
+    }
+    if per_first.len() <= max_pairs || max_pairs == 0 {
+        return per_first;
+    }
+    let longest = per_first
+        .iter()
+        .enumerate()
+        .max_by(|x, y| x.1.travelled_m.total_cmp(&y.1.travelled_m))
+        .map_or(0, |(i, _)| i);
+    let step = per_first.len() as f64 / max_pairs as f64;
+    let mut picked: Vec<usize> = (0..max_pairs)
+        .map(|k| ((k as f64 + 0.5) * step) as usize)
+        .collect();
+    if !picked.contains(&longest) {
+        // Replace the nearest pick: the count stays `max_pairs`.
+        if let Some(near) = picked.iter_mut().min_by_key(|i| i.abs_diff(longest)) {
+            *near = longest;
+        }
+    }
+    picked.sort_unstable();
+    picked.dedup();
+    picked.into_iter().map(|i| per_first[i]).collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -160,6 +214,37 @@ mod tests {
             choose(&cut, 320, 240, &PairParams::default()),
             Err(PairFailure::TooFewViews(1))
         );
+    }
+
+    #[test]
+    fn candidates_give_each_view_its_longest_partner_within_the_limits() {
+        let views: Vec<TrackView> = (0..10)
+            .map(|i| {
+                view(
+                    i,
+                    5.0 + 0.05 * i as f64,
+                    150.0,
+                    20.0 * 1.05f64.powi(i as i32),
+                )
+            })
+            .collect();
+        let params = PairParams {
+            max_baseline_m: 0.2,
+            ..PairParams::default()
+        };
+        let all = candidates(&views, 320, 240, &params, 0);
+        assert!(!all.is_empty());
+        for p in &all {
+            assert!(
+                p.travelled_m <= 0.2 + 1e-9 && p.travelled_m >= 0.05,
+                "{p:?}"
+            );
+            assert!(views[p.first].frame < views[p.second].frame);
+        }
+        // The first view's partner is four views on (0.2 m).
+        assert_eq!((all[0].first, all[0].second), (0, 4));
+        let few = candidates(&views, 320, 240, &params, 3);
+        assert_eq!(few.len(), 3, "{few:?}");
     }
 
     #[test]

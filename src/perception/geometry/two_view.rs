@@ -66,6 +66,33 @@ pub struct TwoViewParams {
     pub model: MotionModel,
     /// Which matches the fundamental matrix is fitted to (see [`PoseSupport`]).
     pub pose_support: PoseSupport,
+    /// How the box's points are matched between the views (see [`BoxMatching`]).
+    pub matching: BoxMatching,
+    /// [`BoxMatching::Epipolar`]: least normalised cross-correlation of a point's patch at
+    /// its best place along the ray, and by how much it must beat any other peak there.
+    pub epipolar_min_ncc: f64,
+    pub epipolar_uniqueness: f64,
+    /// One edge point per cell of this many pixels, at most `epipolar_points` of them.
+    pub epipolar_cell_px: i32,
+    pub epipolar_points: usize,
+    /// Least |cos| between a point's gradient and its ray: along-ray texture locates it.
+    pub epipolar_min_cos: f64,
+    /// Depths searched along the ray, metres from the first camera.
+    pub epipolar_near_m: f64,
+    pub epipolar_far_m: f64,
+}
+
+/// How the box's points are put in correspondence.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum BoxMatching {
+    /// The direction of travel is fitted from the whole frame's ORB matches first; each edge
+    /// point of the first view's box is then searched along its epipolar line in the second
+    /// view by normalised cross-correlation ([`super::epipolar`]). Many more points than
+    /// ORB finds inside a small box, each placed to a fraction of a pixel.
+    Epipolar,
+    /// The paper's: ORB keypoints on the box's edge image, Hamming matching (ratio test and
+    /// cross check), each match refined by correlation.
+    Orb,
 }
 
 /// The model RANSAC fits to the matches before E is decomposed.
@@ -122,6 +149,14 @@ impl Default for TwoViewParams {
             max_off_axis_deg: 25.0,
             model: MotionModel::Translation,
             pose_support: PoseSupport::Frame,
+            matching: BoxMatching::Epipolar,
+            epipolar_min_ncc: 0.85,
+            epipolar_uniqueness: 0.03,
+            epipolar_cell_px: 3,
+            epipolar_points: 200,
+            epipolar_min_cos: 0.5,
+            epipolar_near_m: 0.15,
+            epipolar_far_m: 8.0,
         }
     }
 }
@@ -210,6 +245,36 @@ pub fn measure(
         .ok_or_else(|| TwoViewFailure::BadInput("the first view has no box".into()))?;
     check_frame(first.grey, "first")?;
     check_frame(second.grey, "second")?;
+    match params.matching {
+        BoxMatching::Orb => measure_orb(first, second, box1, cam, travelled_m, params),
+        BoxMatching::Epipolar => {
+            measure_epipolar((first, second), box1, cam, (travelled_m, params))
+        }
+    }
+}
+
+/// The whole frame's ORB matches (undistorted pixels): what the motion is fitted to.
+fn frame_matches(
+    g1: &Mat,
+    g2: &Mat,
+    cam: &CameraModel,
+    params: &TwoViewParams,
+) -> Result<(Vec<Point2f>, Vec<Point2f>), TwoViewFailure> {
+    let whole = |g: &Mat| PixelBox::new(0.0, 0.0, g.cols() as f64, g.rows() as f64);
+    let f1 = box_features(g1, whole(g1), 1, params)?;
+    let f2 = box_features(g2, whole(g2), 2, params)?;
+    let (q1, q2) = mutual_matches(&f1, &f2, params.ratio)?;
+    Ok((undistorted(&q1, cam)?, undistorted(&q2, cam)?))
+}
+
+/// The box's ORB matches (edge keypoints, Hamming, ratio and cross check), refined; pixels
+/// as in the frames (not undistorted).
+fn box_orb_matches(
+    first: View<'_>,
+    second: View<'_>,
+    box1: PixelBox,
+    params: &TwoViewParams,
+) -> Result<(Vec<Point2f>, Vec<Point2f>), TwoViewFailure> {
     let (w, h) = (second.grey.cols(), second.grey.rows());
     let box2 = second
         .bbox
@@ -227,6 +292,19 @@ pub fn measure(
     } else {
         p2
     };
+    Ok((p1, p2))
+}
+
+/// [`BoxMatching::Orb`]: the box's ORB matches, refined, then [`from_matches`].
+fn measure_orb(
+    first: View<'_>,
+    second: View<'_>,
+    box1: PixelBox,
+    cam: &CameraModel,
+    travelled_m: f64,
+    params: &TwoViewParams,
+) -> Result<DefectPosition, TwoViewFailure> {
+    let (p1, p2) = box_orb_matches(first, second, box1, params)?;
     if p1.len() < params.min_matches {
         return Err(TwoViewFailure::TooFewMatches {
             found: p1.len(),
@@ -236,15 +314,80 @@ pub fn measure(
     let (p1, p2) = (undistorted(&p1, cam)?, undistorted(&p2, cam)?);
     let support = match params.pose_support {
         PoseSupport::Box => None,
-        PoseSupport::Frame => {
-            let whole = |g: &Mat| PixelBox::new(0.0, 0.0, g.cols() as f64, g.rows() as f64);
-            let g1 = box_features(first.grey, whole(first.grey), 1, params)?;
-            let g2 = box_features(second.grey, whole(second.grey), 2, params)?;
-            let (q1, q2) = mutual_matches(&g1, &g2, params.ratio)?;
-            Some((undistorted(&q1, cam)?, undistorted(&q2, cam)?))
-        }
+        PoseSupport::Frame => Some(frame_matches(first.grey, second.grey, cam, params)?),
     };
     from_matches(&p1, &p2, support.as_ref(), cam, travelled_m, params)
+}
+
+/// [`BoxMatching::Epipolar`]: the direction of travel from the whole frame (and the box's
+/// ORB matches), the box's edge points searched along their epipolar lines, triangulated
+/// with that motion. Frames with lens distortion are undistorted first, so that epipolar
+/// lines are straight.
+fn measure_epipolar(
+    (first, second): (View<'_>, View<'_>),
+    box1: PixelBox,
+    cam: &CameraModel,
+    (travelled_m, params): (f64, &TwoViewParams),
+) -> Result<DefectPosition, TwoViewFailure> {
+    let (g1, g2, cam) = if cam.distorted() {
+        let k = cam.k_mat()?;
+        let d = Mat::from_slice(&cam.dist)?;
+        let (mut u1, mut u2) = (Mat::default(), Mat::default());
+        calib3d::undistort(first.grey, &mut u1, &k, &d, &k)?;
+        calib3d::undistort(second.grey, &mut u2, &k, &d, &k)?;
+        let pinhole = CameraModel {
+            dist: [0.0; 5],
+            ..*cam
+        };
+        (u1, u2, pinhole)
+    } else {
+        (first.grey.try_clone()?, second.grey.try_clone()?, *cam)
+    };
+    // The motion as the ORB chain fits it: the whole frame's matches and the box's (which
+    // are refined by correlation; on the pipe's repetitive wall few of the frame's alone
+    // meet the 1 px threshold, measured).
+    let (mut s1, mut s2) = frame_matches(&g1, &g2, &cam, params)?;
+    let views = |g, b| View { grey: g, bbox: b };
+    if let Ok((b1, b2)) = box_orb_matches(
+        views(&g1, first.bbox),
+        views(&g2, second.bbox),
+        box1,
+        params,
+    ) {
+        s1.extend(b1);
+        s2.extend(b2);
+    }
+    let (fitted, pose) = translation_pose(&s1, &s2, &cam, params)?;
+    let d = -pose.t;
+    let ep = super::epipolar::Epipolar::of(
+        &cam,
+        &d,
+        travelled_m,
+        params.epipolar_near_m,
+        params.epipolar_far_m,
+    )
+    .ok_or_else(|| {
+        TwoViewFailure::DegenerateMotion(format!(
+            "the direction of travel ({:.2}, {:.2}, {:.2}) does not point into the view",
+            d.x, d.y, d.z
+        ))
+    })?;
+    let rect = box1.rect(g1.cols(), g1.rows());
+    let canny = if params.canny_relative {
+        relative_thresholds(&g1, rect, params)?
+    } else {
+        (params.canny_low, params.canny_high)
+    };
+    let (p1, p2) = super::epipolar::box_matches(&g1, &g2, box1, canny, &ep, params)?;
+    if p1.len() < params.min_matches {
+        return Err(TwoViewFailure::TooFewMatches {
+            found: p1.len(),
+            needed: params.min_matches,
+        });
+    }
+    // The box's points lie on the epipolar lines of this motion by construction: they are
+    // triangulated with it, not refitted (their own fit would follow their few errors).
+    locate(&p1, &p2, &fitted.f, pose, &cam, travelled_m, params)
 }
 
 /// The geometric half of [`measure`]: from the box's matched points (undistorted pixels,
@@ -259,12 +402,11 @@ pub fn from_matches(
     params: &TwoViewParams,
 ) -> Result<DefectPosition, TwoViewFailure> {
     check_baseline(travelled_m)?;
-    let matches = p1.len();
     let (mut s1, mut s2) = support.cloned().unwrap_or_default();
     s1.extend_from_slice(p1);
     s2.extend_from_slice(p2);
     let k = cam.k_mat()?;
-    let (support, mut pose) = match params.model {
+    let (support, pose) = match params.model {
         MotionModel::Translation => translation_pose(&s1, &s2, cam, params)?,
         MotionModel::Fundamental | MotionModel::Essential => {
             let support = fundamental_inliers(&s1, &s2, cam, params)?;
@@ -272,7 +414,23 @@ pub fn from_matches(
             (support, pose)
         }
     };
-    let inl = box_inliers(&support.f, p1, p2, params)?;
+    locate(p1, p2, &support.f, pose, cam, travelled_m, params)
+}
+
+/// The box's matches that agree with the fitted motion (`f`, `pose`), triangulated and
+/// scaled by the distance travelled: the defect's position.
+fn locate(
+    p1: &[Point2f],
+    p2: &[Point2f],
+    f: &Matrix3<f64>,
+    mut pose: Pose,
+    cam: &CameraModel,
+    travelled_m: f64,
+    params: &TwoViewParams,
+) -> Result<DefectPosition, TwoViewFailure> {
+    let matches = p1.len();
+    let k = cam.k_mat()?;
+    let inl = box_inliers(f, p1, p2, params)?;
     // The parallax that matters is the defect's own.
     pose.parallax_deg = median_parallax_deg(&inl, cam, &pose.r);
     let rotation_deg = rotation_angle_deg(&pose.r);
@@ -297,10 +455,14 @@ pub fn from_matches(
             needed: params.min_inliers,
         });
     }
-    let position_m = median_point(&points);
+    // The range is the median of the points' own ranges, along the median point's line of
+    // sight: the median of the coordinates lies inside a curved wall (short by a few % at
+    // 0.3–0.4 m, measured), each point's range does not.
+    let range_m = median_of(points.iter().map(|p| p.norm()).collect());
+    let position_m = median_point(&points).normalize() * range_m;
     let position_second_m = pose.r * position_m + pose.t * travelled_m;
     Ok(DefectPosition {
-        range_m: position_m.norm(),
+        range_m,
         position_m,
         range_second_m: position_second_m.norm(),
         position_second_m,
@@ -1015,12 +1177,14 @@ fn mat3(m: &Mat) -> Result<Matrix3<f64>, TwoViewFailure> {
 }
 
 fn median_point(points: &[Vector3<f64>]) -> Vector3<f64> {
-    let med = |axis: usize| {
-        let mut v: Vec<f64> = points.iter().map(|p| p[axis]).collect();
-        v.sort_by(f64::total_cmp);
-        v[v.len() / 2]
-    };
+    let med = |axis: usize| median_of(points.iter().map(|p| p[axis]).collect());
     Vector3::new(med(0), med(1), med(2))
+}
+
+/// The median (the upper one of an even count); NaN of nothing.
+fn median_of(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
 }
 
 fn rotation_angle_deg(r: &Matrix3<f64>) -> f64 {
