@@ -82,6 +82,9 @@ fn the_detector_finds_held_out_synthetic_defects_with_precision_and_recall() {
 const MIN_PRECISION: f64 = 0.78;
 const MIN_RECALL: f64 = 0.45;
 
+/// Defects of the seed-21 survey that must carry a range (within tolerance of the truth).
+const MIN_RANGED: usize = 2;
+
 /// The demo pipe with six defects, one of each class, in its first 20 m.
 fn profile_with_six_defects() -> Profile {
     let mut p = Profile::demo();
@@ -190,9 +193,14 @@ fn a_short_survey_logs_one_defect_line_per_true_defect_near_its_chainage() {
         assert!(dir.path().join(snap).is_file(), "{snap}");
     }
     eprintln!("ranged {} of {}: {ranged:?}", ranged.len(), defects.len());
-    // Measured on this run (seed 21): 1 of 6 ranged (the roots); the others are refused
-    // with typed reasons (docs/defects-geometry.md). At least that one must stay ranged.
-    assert!(!ranged.is_empty(), "no defect ranged:\n{text}");
+    assert_eq!(summary["defects_ranged"], ranged.len(), "{summary}");
+    // Measured on this run (seed 21): 1 of 6 ranged with the first pair that passed, 2 of 6
+    // with every pair's median and the pipe ruler (docs/defects-geometry.md).
+    assert!(
+        ranged.len() >= MIN_RANGED,
+        "ranged {}:\n{text}",
+        ranged.len()
+    );
     let crack = defects.iter().find(|d| d["class"] == "crack").unwrap();
     let (s, f) = (
         crack["start_chainage_m"]

@@ -125,6 +125,12 @@ pub struct Camera {
     pub cy: f64,
     #[serde(default)]
     pub dist: [f64; 5],
+    /// Where the camera sits off the pipe's axis, [right, below] in metres (camera frame:
+    /// x right, y down); default on the axis. A defect's intrusion into the bore is measured
+    /// from the axis, so a camera 3 cm under it would otherwise read 3 cm of intrusion into
+    /// the crown's defects. Must lie inside the bore.
+    #[serde(default)]
+    pub mount_offset_m: [f64; 2],
     /// Image size the intrinsics were calibrated at; frames of another size are rescaled.
     /// When the profile gives no size, the intrinsics are taken to be the frames' own, and
     /// the size is the frames' (see [`Profile::adopting_frame_size`]); 320 × 240 until then.
@@ -843,6 +849,17 @@ impl Profile {
                     format!("camera.dist[{i}] must be finite and small, found {d}"),
                 ));
             }
+        }
+        let (ox, oy) = (c.mount_offset_m[0], c.mount_offset_m[1]);
+        let radius_m = self.pipe.diameter_mm / 2000.0;
+        if !(ox.is_finite() && oy.is_finite()) || ox.hypot(oy) >= radius_m {
+            e.push(invalid(
+                "camera.mount_offset_m",
+                format!(
+                    "camera.mount_offset_m [{ox}, {oy}] must be finite and inside the bore \
+                     (within {radius_m} m of the axis)"
+                ),
+            ));
         }
         let d = &self.detection;
         in_range(

@@ -461,3 +461,17 @@ fn a_crs_that_is_not_an_epsg_code_is_refused_naming_the_key() {
         Some("EPSG:27700")
     );
 }
+
+#[test]
+fn the_camera_mount_offset_defaults_to_the_axis_and_must_lie_inside_the_bore() {
+    assert_eq!(parse(BASE).unwrap().camera.mount_offset_m, [0.0, 0.0]);
+    let below = with_line("cy = 120.0", "cy = 120.0\nmount_offset_m = [0.0, 0.04]");
+    assert_eq!(parse(&below).unwrap().camera.mount_offset_m, [0.0, 0.04]);
+    // DN 450: the axis is 0.225 m from the wall.
+    let outside = with_line("cy = 120.0", "cy = 120.0\nmount_offset_m = [0.2, 0.2]");
+    let lines = error_lines(&outside);
+    assert!(
+        lines.iter().any(|l| l.contains("camera.mount_offset_m")),
+        "{lines:?}"
+    );
+}

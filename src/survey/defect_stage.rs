@@ -12,13 +12,15 @@
 use super::defect_track::{DefectEvent, DefectTracker, TrackGeometry, TrackParams};
 use crate::estimate::round3;
 use crate::perception::defects::{DefectDetector, DefectError};
-use crate::perception::geometry::bore::{intrusion, PipeAxis};
+use crate::perception::geometry::bore::{intrusion, wall_range_m, PipeAxis};
 use crate::perception::geometry::pair::{self, PairFailure, PairParams, TrackView};
-use crate::perception::geometry::two_view::{self, TwoViewFailure, TwoViewParams};
+use crate::perception::geometry::two_view::{self, BoxMatching, TwoViewFailure, TwoViewParams};
 use crate::perception::geometry::{CameraModel, PixelBox};
 use crate::profile::Profile;
 use crate::survey::codes::CodeTable;
-use crate::surveylog::{DefectView, DetectedDefect, RangeFailure, RangeFailureKind, Record};
+use crate::surveylog::{
+    DefectView, DetectedDefect, RangeFailure, RangeFailureKind, RangePairs, Record,
+};
 use opencv::core::{Mat, Rect, Scalar, Vector};
 use opencv::prelude::*;
 use std::collections::{HashMap, VecDeque};
@@ -60,6 +62,7 @@ struct Ranged {
     frame: u64,
     second_frame: u64,
     intrusion_pct: Option<f64>,
+    pairs: RangePairs,
 }
 
 pub struct DefectStage {
@@ -212,7 +215,9 @@ impl DefectStage {
             .map(|(_, m)| m)
     }
 
-    /// The defect's range and intrusion from two of its views, or why not.
+    /// The defect's range and intrusion from pairs of its views, or why not: every suitable
+    /// pair ([`pair::candidates`], at most [`MAX_PAIRS`]) is measured, each vetted by the
+    /// pipe ruler, and the survivors combined ([`combine`]).
     fn range(&self, e: &DefectEvent) -> Result<Ranged, RangeFailure> {
         let views: Vec<&super::defect_track::View> = e
             .views
@@ -234,42 +239,44 @@ impl DefectStage {
             })
             .collect();
         let cam = CameraModel::of(&self.camera, w);
-        let mut last = failure(RangeFailureKind::NoPair, "no pair tried".into());
-        for params in pair_tries() {
-            let pair = match pair::choose(&track, w, h, &params) {
-                Ok(p) => p,
-                Err(p) => {
-                    let kind = match p {
-                        PairFailure::TooFewViews(_) if views.len() < e.views.len() => {
-                            RangeFailureKind::FramesGone
-                        }
-                        _ => RangeFailureKind::NoPair,
-                    };
-                    last = failure(kind, p.to_string());
-                    continue;
-                }
+        let params = pair_params();
+        let pairs = pair::candidates(&track, w, h, &params, MAX_PAIRS);
+        if pairs.is_empty() {
+            let why = match pair::choose(&track, w, h, &params) {
+                Err(p) => p,
+                Ok(_) => PairFailure::TooFewViews(track.len()),
             };
-            match self.measure_pair(
-                &track[pair.first],
-                &track[pair.second],
-                pair.travelled_m,
-                &cam,
-            ) {
-                Ok(r) => return Ok(r),
+            let kind = match why {
+                PairFailure::TooFewViews(_) if views.len() < e.views.len() => {
+                    RangeFailureKind::FramesGone
+                }
+                _ => RangeFailureKind::NoPair,
+            };
+            return Err(failure(kind, why.to_string()));
+        }
+        let mut measured = Vec::new();
+        let mut last = failure(RangeFailureKind::NoPair, "no pair tried".into());
+        for pair in &pairs {
+            let (a, b) = (&track[pair.first], &track[pair.second]);
+            match self.measure_pair(a, b, pair.travelled_m, &cam) {
+                Ok(m) => measured.push(m),
                 Err(f) => last = f,
             }
         }
-        Err(last)
+        if measured.is_empty() {
+            return Err(last);
+        }
+        combine(measured, pairs.len(), self.radius_m)
     }
 
-    /// Triangulate the defect from two of its views.
+    /// Triangulate the defect from two of its views, and put the pipe ruler beside it.
     fn measure_pair(
         &self,
         a: &TrackView,
         b: &TrackView,
         travelled_m: f64,
         cam: &CameraModel,
-    ) -> Result<Ranged, RangeFailure> {
+    ) -> Result<PairRange, RangeFailure> {
         let (ga, gb) = match (self.frame(a.frame), self.frame(b.frame)) {
             (Some(ga), Some(gb)) => (ga, gb),
             _ => {
@@ -288,19 +295,30 @@ impl DefectStage {
             view(gb, b),
             cam,
             travelled_m,
-            &TwoViewParams::default(),
+            &TwoViewParams {
+                matching: SURVEY_MATCHING,
+                ..TwoViewParams::default()
+            },
         )
         .map_err(|f| failure(kind_of(&f), f.to_string()))?;
-        // The profile gives no camera mount offset: the camera is taken to be on the axis.
-        let axis = PipeAxis::camera_parallel(0.0, 0.0);
-        let intrusion_pct = intrusion(&p.points_m, &axis, 2.0 * self.radius_m)
-            .map(|i| (i.percent_of_diameter * 10.0).round() / 10.0);
-        Ok(Ranged {
-            range_m: round3(p.range_m),
-            position_m: [p.position_m.x, p.position_m.y, p.position_m.z].map(round3),
+        // The pipe's axis runs along the direction the camera travelled, through the
+        // camera's mount offset (profile `camera.mount_offset_m`).
+        let [right_m, below_m] = self.camera.mount_offset_m;
+        let axis = PipeAxis {
+            direction: p.motion_dir,
+            ..PipeAxis::camera_parallel(right_m, below_m)
+        };
+        let ruler_m = wall_range_m(&axis, &p.position_m, self.radius_m);
+        let intrusion_pct =
+            intrusion(&p.points_m, &axis, 2.0 * self.radius_m).map(|i| i.percent_of_diameter);
+        Ok(PairRange {
+            ahead_m: p.position_m.dot(&p.motion_dir) + a.chainage_m,
+            position_m: p.position_m,
+            along: p.motion_dir,
             frame: a.frame,
             second_frame: b.frame,
             intrusion_pct,
+            ruler_m,
         })
     }
 
@@ -369,6 +387,7 @@ impl DefectStage {
                 position_m: ranged.as_ref().ok().map(|r| r.position_m),
                 range_frame: ranged.as_ref().ok().map(|r| r.frame),
                 range_second_frame: ranged.as_ref().ok().map(|r| r.second_frame),
+                range_pairs: ranged.as_ref().ok().map(|r| r.pairs.clone()),
                 range_failure: ranged.err(),
             }),
         }
@@ -391,23 +410,129 @@ impl DefectStage {
     }
 }
 
-/// The pairs tried, in order: a short baseline first (the defect's look changes least, so
-/// most features match), then longer ones (more parallax) when that one fails.
-fn pair_tries() -> [PairParams; 3] {
-    let d = PairParams::default();
-    [
-        PairParams {
-            max_baseline_m: 0.25,
-            max_growth: 1.35,
-            ..d.clone()
+/// The pairs a track is ranged from: 0.1–0.5 m apart with the box grown ×1.08–×1.6
+/// (below, too little parallax; beyond, the defect's look changes past matching).
+fn pair_params() -> PairParams {
+    PairParams {
+        min_baseline_m: 0.1,
+        max_baseline_m: 0.5,
+        max_growth: 1.6,
+        ..PairParams::default()
+    }
+}
+
+/// How the survey matches a box's points: ORB, not the epipolar search that is the
+/// default on single pairs. Measured on the seed-21 survey (docs/defects-geometry.md): ORB
+/// ranged 2 of 6 within the test's tolerance, the epipolar search 2 with one of them 12 %
+/// of D off in intrusion (the camera's wobble between views breaks the pure translation the
+/// search relies on more than it does ORB's matches).
+const SURVEY_MATCHING: BoxMatching = BoxMatching::Orb;
+
+/// Pairs measured per track at most: each costs two ORB passes over the whole frame.
+pub const MAX_PAIRS: usize = 8;
+
+/// A pair's range this far beyond the pipe ruler's (the wall along the same line of sight)
+/// puts the defect outside the pipe: the pair is refused.
+const RULER_TOLERANCE: f64 = 0.15;
+
+/// Pairs agree when their places along the pipe lie within this fraction of the range of
+/// the combined median; fewer than half agreeing refuses the defect.
+const PAIR_AGREEMENT: f64 = 0.10;
+
+/// One pair's measurement, in terms that compare across pairs.
+#[derive(Debug, Clone)]
+struct PairRange {
+    /// The defect's place along the direction of travel: the camera's chainage at the
+    /// first view plus the point's distance ahead of it, metres.
+    ahead_m: f64,
+    /// In the first view's camera frame, m; `along` the direction of travel there.
+    position_m: nalgebra::Vector3<f64>,
+    along: nalgebra::Vector3<f64>,
+    frame: u64,
+    second_frame: u64,
+    intrusion_pct: Option<f64>,
+    /// The pipe ruler along the same line of sight, m.
+    ruler_m: Option<f64>,
+}
+
+/// The pairs' measurements combined: those beyond the wall refused (the ruler), the median
+/// of the rest's places along the pipe, the pairs that agree with it counted; refused when
+/// fewer than half agree. Reported in the camera frame of the pair nearest the median,
+/// moved along its line of travel to the median place.
+fn combine(measured: Vec<PairRange>, tried: usize, radius_m: f64) -> Result<Ranged, RangeFailure> {
+    let n_measured = measured.len();
+    let inside: Vec<PairRange> = measured
+        .into_iter()
+        .filter(|m| {
+            m.ruler_m
+                .is_none_or(|r| m.position_m.norm() <= r * (1.0 + RULER_TOLERANCE))
+        })
+        .collect();
+    if inside.is_empty() {
+        return Err(failure(
+            RangeFailureKind::BeyondWall,
+            format!(
+                "all {n_measured} ranged pairs put the defect more than {:.0} % beyond the \
+                 pipe wall (R = {radius_m} m) along its line of sight",
+                RULER_TOLERANCE * 100.0
+            ),
+        ));
+    }
+    let mut aheads: Vec<f64> = inside.iter().map(|m| m.ahead_m).collect();
+    aheads.sort_by(f64::total_cmp);
+    let median = aheads[aheads.len() / 2];
+    let reference = inside
+        .iter()
+        .min_by(|a, b| {
+            (a.ahead_m - median)
+                .abs()
+                .total_cmp(&(b.ahead_m - median).abs())
+        })
+        .cloned()
+        .ok_or_else(|| failure(RangeFailureKind::NoPair, "no pair".into()))?;
+    let position = reference.position_m + reference.along * (median - reference.ahead_m);
+    let range_m = position.norm();
+    let agree: Vec<&PairRange> = inside
+        .iter()
+        .filter(|m| (m.ahead_m - median).abs() <= PAIR_AGREEMENT * range_m)
+        .collect();
+    if agree.len() * 2 < inside.len() {
+        return Err(failure(
+            RangeFailureKind::PairsDisagree,
+            format!(
+                "{} of {} pairs agree within {:.0} % of the range ({range_m:.2} m): places \
+                 along the pipe {:.2}–{:.2} m",
+                agree.len(),
+                inside.len(),
+                PAIR_AGREEMENT * 100.0,
+                aheads[0],
+                aheads[aheads.len() - 1]
+            ),
+        ));
+    }
+    let spread_m = agree
+        .iter()
+        .map(|m| (m.ahead_m - median).abs())
+        .fold(0.0, f64::max);
+    let mut intr: Vec<f64> = agree.iter().filter_map(|m| m.intrusion_pct).collect();
+    intr.sort_by(f64::total_cmp);
+    let ruler = reference
+        .ruler_m
+        .map(|r| r * range_m / reference.position_m.norm());
+    Ok(Ranged {
+        range_m: round3(range_m),
+        position_m: [position.x, position.y, position.z].map(round3),
+        frame: reference.frame,
+        second_frame: reference.second_frame,
+        intrusion_pct: intr.get(intr.len() / 2).map(|v| (v * 10.0).round() / 10.0),
+        pairs: RangePairs {
+            tried: tried as u64,
+            ranged: n_measured as u64,
+            agreeing: agree.len() as u64,
+            spread_m: round3(spread_m),
+            ruler_range_m: ruler.map(round3),
         },
-        PairParams {
-            max_baseline_m: 0.5,
-            max_growth: 1.6,
-            ..d.clone()
-        },
-        d,
-    ]
+    })
 }
 
 fn failure(kind: RangeFailureKind, message: String) -> RangeFailure {

@@ -265,6 +265,7 @@ impl Pipeline {
             joints: self.joints_counted,
             manholes: self.manholes_recognised,
             defects: self.defects.as_ref().map_or(0, |d| d.logged),
+            defects_ranged: self.defects.as_ref().map(|d| d.ranged),
             final_chainage_m: round3(self.last_chainage_m),
             joint_spacing_m: None,
         }

@@ -89,9 +89,27 @@ pub struct DetectedDefect {
     pub range_frame: Option<u64>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub range_second_frame: Option<u64>,
+    /// How the range was combined from pairs of views, and the pipe ruler beside it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub range_pairs: Option<RangePairs>,
     /// Why the defect was not ranged (depth_m, position_m and intrusion_pct are then null).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub range_failure: Option<RangeFailure>,
+}
+
+/// A defect's range from several pairs of views: how many pairs were tried, ranged and
+/// agree with the median (the reported range is the median's), the largest distance of an
+/// agreeing pair's place from it along the pipe (m), and the pipe ruler's range along the
+/// same line of sight (where it meets the wall; a defect reaching into the bore is nearer).
+/// `depth_m` is always the two-view range; the ruler only vets it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RangePairs {
+    pub tried: u64,
+    pub ranged: u64,
+    pub agreeing: u64,
+    pub spread_m: f64,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ruler_range_m: Option<f64>,
 }
 
 /// Why a defect has no measured position: a kind a script can switch on, and the words.
@@ -114,6 +132,10 @@ pub enum RangeFailureKind {
     TooFewInliers,
     DegenerateMotion,
     BehindCamera,
+    /// Every ranged pair put the defect beyond the pipe wall (the pipe ruler's vet).
+    BeyondWall,
+    /// The pairs' ranges disagree beyond their agreement tolerance.
+    PairsDisagree,
     BadInput,
     OpenCv,
 }
@@ -330,6 +352,9 @@ pub enum Record {
         joints: u64,
         manholes: u64,
         defects: u64,
+        /// Of `defects`, how many carry a measured range (absent without a detector).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        defects_ranged: Option<u64>,
         final_chainage_m: f64,
         #[serde(default, skip_serializing_if = "Option::is_none")]
         joint_spacing_m: Option<f64>,
