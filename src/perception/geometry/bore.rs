@@ -98,12 +98,12 @@ mod tests {
         let expect = (0.3 - (0.05f64.hypot(0.18))) / 0.6 * 100.0;
         assert!((c.percent_of_diameter - expect).abs() < 1e-9, "{c:?}");
         assert!(intrusion(&[], &axis, 0.6).is_none());
-        // The ruler: from 0.03 m above the axis, straight down, the wall is 0.33 m away;
-        // a ray 45° up and forward meets it where 0.27 = t·sin 45°.
+        // The ruler: from 0.03 m below the axis, straight down, the wall is 0.27 m away;
+        // a ray 45° up and forward meets it where 0.33 = t·sin 45°.
         let down = wall_range_m(&axis, &Vector3::new(0.0, 1.0, 0.0), 0.3).unwrap();
-        assert!((down - 0.33).abs() < 1e-9, "{down}");
+        assert!((down - 0.27).abs() < 1e-9, "{down}");
         let up = wall_range_m(&axis, &Vector3::new(0.0, -1.0, 1.0), 0.3).unwrap();
-        assert!((up - 0.27 * 2f64.sqrt()).abs() < 1e-9, "{up}");
+        assert!((up - 0.33 * 2f64.sqrt()).abs() < 1e-9, "{up}");
         assert!(wall_range_m(&axis, &Vector3::new(0.0, 0.0, 1.0), 0.3).is_none());
         assert!(intrusion(&wall, &axis, 0.0).is_none());
     }

@@ -228,8 +228,9 @@ mod tests {
                 )
             })
             .collect();
+        // 0.205: the chainages 0.05 apart add up to a hair over 0.2.
         let params = PairParams {
-            max_baseline_m: 0.2,
+            max_baseline_m: 0.205,
             ..PairParams::default()
         };
         let all = candidates(&views, 320, 240, &params, 0);
