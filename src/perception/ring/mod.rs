@@ -278,9 +278,8 @@ impl RingDetector {
                 let k = sec * nr + r;
                 // Past the image edge a sector keeps its last value: no false edge there.
                 // It counts as seen while at least half its rays are inside.
-                if cnt[k] > 0 {
-                    last =
-                        self.log_lut[((sum[k] * 8 / cnt[k]) as usize).min(self.log_lut.len() - 1)];
+                if let Some(mean8) = (sum[k] * 8).checked_div(cnt[k]) {
+                    last = self.log_lut[(mean8 as usize).min(self.log_lut.len() - 1)];
                 }
                 if cnt[k] as i32 * 2 >= ROWS_PER_SECTOR {
                     *sec_reach = r;
@@ -757,8 +756,8 @@ mod tests {
             let mut last = 0f32;
             for r in 0..nr {
                 let k = sec * nr + r;
-                if cnt[k] > 0 {
-                    last = det.log_lut[((sum[k] * 8 / cnt[k]) as usize).min(2040)];
+                if let Some(mean8) = (sum[k] * 8).checked_div(cnt[k]) {
+                    last = det.log_lut[(mean8 as usize).min(2040)];
                 }
                 if cnt[k] as i32 * 2 >= ROWS_PER_SECTOR {
                     *sec_reach = r;
