@@ -277,113 +277,19 @@ impl SafetyGate {
             C::Drive {
                 left_rpm,
                 right_rpm,
-            } => {
-                let max = self.max_wheel_rpm();
-                within("left wheel speed", *left_rpm, -max, max, " rpm")?;
-                within("right wheel speed", *right_rpm, -max, max, " rpm")?;
-                if self.cutter_running() && (*left_rpm != 0.0 || *right_rpm != 0.0) {
-                    return Err("the cutter is running; stop it before driving".into());
-                }
-                self.wheel_target = (*left_rpm, *right_rpm);
-                Ok(())
-            }
+            } => self.check_drive(*left_rpm, *right_rpm),
             C::Stop => {
                 self.wheel_target = (0.0, 0.0);
                 self.stop_cutter();
                 Ok(())
             }
-            C::Press { stroke_mm } => {
-                let p = &self.hw.press;
-                within(
-                    "press stroke",
-                    *stroke_mm,
-                    p.min_stroke_mm,
-                    p.max_stroke_mm,
-                    " mm",
-                )?;
-                if self.cutter_running()
-                    && self.hw.cutter.require_press_engaged
-                    && *stroke_mm < p.engaged_stroke_mm
-                {
-                    return Err("the cutter is running; the press must stay engaged".into());
-                }
-                self.pending.push(DeviceCommand::Actuator {
-                    device: p.name.clone(),
-                    stroke_mm: *stroke_mm,
-                    speed_mm_s: p.max_speed_mm_s,
-                });
-                Ok(())
-            }
-            C::Joint { joint, angle_deg } => {
-                let Some(j) = self.hw.arm_pitch.get(*joint) else {
-                    return Err(format!("no {}", self.hw.arm_joint_name(*joint)));
-                };
-                if let Err(why) = within(
-                    &format!("{} angle", j.actuator.name),
-                    *angle_deg,
-                    j.min_angle_deg,
-                    j.max_angle_deg,
-                    "°",
-                ) {
-                    // A joint found outside its limits (moved by hand, a fault) may go back
-                    // towards them, never further out; the stroke check below still holds.
-                    let out = |a: f64| (j.min_angle_deg - a).max(a - j.max_angle_deg);
-                    let now = self.inputs.joint_angles_deg.get(*joint).copied().flatten();
-                    let back = angle_deg.is_finite()
-                        && now.is_some_and(|n| out(n) > 0.0 && out(*angle_deg) < out(n));
-                    if !back {
-                        return Err(why);
-                    }
-                }
-                let stroke = stroke_for_angle_mm(j, *angle_deg);
-                within(
-                    &format!("{} stroke", j.actuator.name),
-                    stroke,
-                    j.actuator.min_stroke_mm,
-                    j.actuator.max_stroke_mm,
-                    " mm",
-                )?;
-                self.pending.push(DeviceCommand::Actuator {
-                    device: j.actuator.name.clone(),
-                    stroke_mm: stroke,
-                    speed_mm_s: j.actuator.max_speed_mm_s,
-                });
-                Ok(())
-            }
+            C::Press { stroke_mm } => self.check_press(*stroke_mm),
+            C::Joint { joint, angle_deg } => self.check_joint(*joint, *angle_deg),
             C::Roll {
                 angle_deg,
                 speed_dps,
-            } => {
-                let r = &self.hw.roll;
-                within(
-                    "roll angle",
-                    *angle_deg,
-                    r.min_angle_deg,
-                    r.max_angle_deg,
-                    "°",
-                )?;
-                let speed = speed_dps.unwrap_or(r.max_speed_dps);
-                within("roll speed", speed, 0.1, r.max_speed_dps, " °/s")?;
-                self.pending.push(DeviceCommand::Roll {
-                    angle_deg: *angle_deg,
-                    speed_dps: speed,
-                });
-                Ok(())
-            }
-            C::Gimbal { tilt_deg } => {
-                let g = &self.hw.gimbal;
-                within(
-                    "gimbal tilt",
-                    *tilt_deg,
-                    g.min_tilt_deg,
-                    g.max_tilt_deg,
-                    "°",
-                )?;
-                self.pending.push(DeviceCommand::Gimbal {
-                    tilt_deg: *tilt_deg,
-                });
-                Ok(())
-            }
+            } => self.check_roll(*angle_deg, *speed_dps),
+            C::Gimbal { tilt_deg } => self.check_gimbal(*tilt_deg),
             C::ArmCutter => {
                 if !self.robot_stopped() {
                     return Err(
@@ -398,76 +304,178 @@ impl SafetyGate {
                 self.stop_cutter();
                 Ok(())
             }
-            C::Cutter { speed_rpm } => {
-                within(
-                    "cutter speed",
-                    *speed_rpm,
-                    0.0,
-                    self.hw.cutter.max_speed_rpm,
-                    " rpm",
-                )?;
-                if *speed_rpm == 0.0 {
-                    self.stop_cutter();
-                    return Ok(());
-                }
-                if !self.cutter_armed {
-                    return Err("the cutter is not armed by the operator".into());
-                }
-                if let Some(why) = self.cutter_blocked() {
-                    return Err(format!("cutter refused: {why}"));
-                }
-                if !self.inputs.all_devices_ok {
-                    return Err("cutter refused: a device is lost or faulted".into());
-                }
-                self.cutter_rpm = *speed_rpm;
-                self.pending.push(DeviceCommand::Cutter {
-                    enabled: true,
-                    speed_rpm: *speed_rpm,
-                });
-                Ok(())
-            }
+            C::Cutter { speed_rpm } => self.check_cutter(*speed_rpm),
             C::EStop => {
                 self.estop("e-stop command");
                 Ok(())
             }
-            C::ClearEStop => {
-                if self.estop.is_none() {
-                    return Ok(());
-                }
-                // A device that has not answered its stop is re-sent it until it does: were
-                // the latch released, that repeat would e-stop the drive under a gate that
-                // believes it is driving.
-                let stops = &self.unanswered_stops;
-                if stops.in_flight {
-                    return Err(
-                        "e-stop stays latched: its stop frames are still going out; \
-                                clear it again once the devices have answered them"
-                            .into(),
-                    );
-                }
-                if !stops.devices.is_empty() {
-                    return Err(format!(
-                        "e-stop stays latched: no answer yet to the stop sent to {} (re-sent \
-                         until it answers; check its link if this persists)",
-                        stops.devices.join(", ")
-                    ));
-                }
-                if !self.inputs.all_devices_ok {
-                    return Err(match self.inputs.unhealthy_devices.as_slice() {
-                        [] => "e-stop stays latched: the devices have not all answered since \
-                               the fault"
-                            .into(),
-                        names => format!(
-                            "e-stop stays latched: {} lost or reporting a fault",
-                            names.join(", ")
-                        ),
-                    });
-                }
-                self.estop = None;
-                self.pending.push(DeviceCommand::EnableDrives);
-                Ok(())
+            C::ClearEStop => self.clear_estop(),
+        }
+    }
+
+    fn check_drive(&mut self, left_rpm: f64, right_rpm: f64) -> Result<(), String> {
+        let max = self.max_wheel_rpm();
+        within("left wheel speed", left_rpm, -max, max, " rpm")?;
+        within("right wheel speed", right_rpm, -max, max, " rpm")?;
+        if self.cutter_running() && (left_rpm != 0.0 || right_rpm != 0.0) {
+            return Err("the cutter is running; stop it before driving".into());
+        }
+        self.wheel_target = (left_rpm, right_rpm);
+        Ok(())
+    }
+
+    fn check_press(&mut self, stroke_mm: f64) -> Result<(), String> {
+        let p = &self.hw.press;
+        within(
+            "press stroke",
+            stroke_mm,
+            p.min_stroke_mm,
+            p.max_stroke_mm,
+            " mm",
+        )?;
+        if self.cutter_running()
+            && self.hw.cutter.require_press_engaged
+            && stroke_mm < p.engaged_stroke_mm
+        {
+            return Err("the cutter is running; the press must stay engaged".into());
+        }
+        self.pending.push(DeviceCommand::Actuator {
+            device: p.name.clone(),
+            stroke_mm,
+            speed_mm_s: p.max_speed_mm_s,
+        });
+        Ok(())
+    }
+
+    fn check_joint(&mut self, joint: usize, angle_deg: f64) -> Result<(), String> {
+        let Some(j) = self.hw.arm_pitch.get(joint) else {
+            return Err(format!("no {}", self.hw.arm_joint_name(joint)));
+        };
+        if let Err(why) = within(
+            &format!("{} angle", j.actuator.name),
+            angle_deg,
+            j.min_angle_deg,
+            j.max_angle_deg,
+            "°",
+        ) {
+            // A joint found outside its limits (moved by hand, a fault) may go back
+            // towards them, never further out; the stroke check below still holds.
+            let out = |a: f64| (j.min_angle_deg - a).max(a - j.max_angle_deg);
+            let now = self.inputs.joint_angles_deg.get(joint).copied().flatten();
+            let back = angle_deg.is_finite()
+                && now.is_some_and(|n| out(n) > 0.0 && out(angle_deg) < out(n));
+            if !back {
+                return Err(why);
             }
         }
+        let stroke = stroke_for_angle_mm(j, angle_deg);
+        within(
+            &format!("{} stroke", j.actuator.name),
+            stroke,
+            j.actuator.min_stroke_mm,
+            j.actuator.max_stroke_mm,
+            " mm",
+        )?;
+        self.pending.push(DeviceCommand::Actuator {
+            device: j.actuator.name.clone(),
+            stroke_mm: stroke,
+            speed_mm_s: j.actuator.max_speed_mm_s,
+        });
+        Ok(())
+    }
+
+    fn check_roll(&mut self, angle_deg: f64, speed_dps: Option<f64>) -> Result<(), String> {
+        let r = &self.hw.roll;
+        within(
+            "roll angle",
+            angle_deg,
+            r.min_angle_deg,
+            r.max_angle_deg,
+            "°",
+        )?;
+        let speed = speed_dps.unwrap_or(r.max_speed_dps);
+        within("roll speed", speed, 0.1, r.max_speed_dps, " °/s")?;
+        self.pending.push(DeviceCommand::Roll {
+            angle_deg,
+            speed_dps: speed,
+        });
+        Ok(())
+    }
+
+    fn check_gimbal(&mut self, tilt_deg: f64) -> Result<(), String> {
+        let g = &self.hw.gimbal;
+        within("gimbal tilt", tilt_deg, g.min_tilt_deg, g.max_tilt_deg, "°")?;
+        self.pending.push(DeviceCommand::Gimbal { tilt_deg });
+        Ok(())
+    }
+
+    fn check_cutter(&mut self, speed_rpm: f64) -> Result<(), String> {
+        within(
+            "cutter speed",
+            speed_rpm,
+            0.0,
+            self.hw.cutter.max_speed_rpm,
+            " rpm",
+        )?;
+        if speed_rpm == 0.0 {
+            self.stop_cutter();
+            return Ok(());
+        }
+        if !self.cutter_armed {
+            return Err("the cutter is not armed by the operator".into());
+        }
+        if let Some(why) = self.cutter_blocked() {
+            return Err(format!("cutter refused: {why}"));
+        }
+        if !self.inputs.all_devices_ok {
+            return Err("cutter refused: a device is lost or faulted".into());
+        }
+        self.cutter_rpm = speed_rpm;
+        self.pending.push(DeviceCommand::Cutter {
+            enabled: true,
+            speed_rpm,
+        });
+        Ok(())
+    }
+
+    /// Release the e-stop latch, only once every stop has been answered and every device
+    /// is healthy again.
+    fn clear_estop(&mut self) -> Result<(), String> {
+        if self.estop.is_none() {
+            return Ok(());
+        }
+        // A device that has not answered its stop is re-sent it until it does: were
+        // the latch released, that repeat would e-stop the drive under a gate that
+        // believes it is driving.
+        let stops = &self.unanswered_stops;
+        if stops.in_flight {
+            return Err(
+                "e-stop stays latched: its stop frames are still going out; \
+                        clear it again once the devices have answered them"
+                    .into(),
+            );
+        }
+        if !stops.devices.is_empty() {
+            return Err(format!(
+                "e-stop stays latched: no answer yet to the stop sent to {} (re-sent \
+                 until it answers; check its link if this persists)",
+                stops.devices.join(", ")
+            ));
+        }
+        if !self.inputs.all_devices_ok {
+            return Err(match self.inputs.unhealthy_devices.as_slice() {
+                [] => "e-stop stays latched: the devices have not all answered since \
+                       the fault"
+                    .into(),
+                names => format!(
+                    "e-stop stays latched: {} lost or reporting a fault",
+                    names.join(", ")
+                ),
+            });
+        }
+        self.estop = None;
+        self.pending.push(DeviceCommand::EnableDrives);
+        Ok(())
     }
 
     fn stop_cutter(&mut self) {
