@@ -20,7 +20,9 @@ use super::can::{slcan_decode, slcan_encode, CanFrame};
 use super::devices::{
     RMD_ABS_POSITION, RMD_COMM_TIMEOUT, RMD_MOTOR_OFF, RMD_STATUS1, RMD_STATUS2, RMD_STOP,
 };
-use crate::profile::hardware::{ArmJointConfig, HardwareConfig};
+use crate::profile::hardware::{
+    ActuatorConfig, ArmJointConfig, CutterConfig, GimbalConfig, HardwareConfig, HubConfig,
+};
 
 /// ZLAC8015D "communication offline time" register (ms, 0 = off): on expiry both channels
 /// decelerate to 0 and the drive stays disabled until an enable control word arrives.
@@ -139,6 +141,36 @@ struct SimRoll {
     since_frame_s: f64,
     /// The motor as it was when `Stale` was injected (status replies repeat it).
     frozen: Option<Box<SimRoll>>,
+}
+
+impl SimRoll {
+    /// The roll motor (CAN): turns to its target at its speed limit; a lapsed frame
+    /// watchdog stops it and holds the angle until a new motion command.
+    fn step(&mut self, dt_s: f64) {
+        self.since_frame_s += dt_s;
+        if let Some(ms) = self.comm_timeout_ms.filter(|ms| *ms > 0) {
+            if self.running && self.since_frame_s * 1000.0 > f64::from(ms) {
+                // Comm interruption: stop and hold until a new motion command.
+                self.running = false;
+                self.target_deg = self.angle_deg;
+            }
+        }
+        if self.running {
+            let step = self.speed_limit_dps * dt_s;
+            let before = self.angle_deg;
+            self.angle_deg += (self.target_deg - self.angle_deg).clamp(-step, step);
+            self.speed_dps = (self.angle_deg - before) / dt_s.max(1e-9);
+        } else {
+            self.speed_dps = 0.0;
+        }
+        self.current_a = if self.faults.contains(&SimFault::OverCurrent) {
+            30.0
+        } else if self.speed_dps.abs() > 0.0 {
+            1.2
+        } else {
+            0.2
+        };
+    }
 }
 
 impl SimWorld {
@@ -411,184 +443,22 @@ impl SimWorld {
             s.since_traffic_s += dt_s;
             match s.kind {
                 Kind::Hub => {
-                    let Some(h) = hw.hubs.iter().find(|h| &h.bus == bus && h.slave == *slave)
-                    else {
-                        continue;
-                    };
-                    let r = &h.registers;
-                    let timeout_ms = hub_watchdog_reg(h).map_or(0, |a| s.reg(a));
-                    if timeout_ms > 0 && s.since_traffic_s * 1000.0 > f64::from(timeout_ms) {
-                        // ZLAC: offline → ramp down at the decel time, disabled until enabled.
-                        s.hub_enabled = false;
+                    if let Some(h) = hw.hubs.iter().find(|h| &h.bus == bus && h.slave == *slave) {
+                        step_hub(s, h, dt_s);
                     }
-                    let targets = [r.target_speed_left, r.target_speed_right];
-                    let accel = [r.accel_time_left, r.accel_time_right];
-                    let decel = [r.decel_time_left, r.decel_time_right];
-                    let slip = s.faults.iter().find_map(|f| match f {
-                        SimFault::SlipLeft(k) => Some(*k),
-                        _ => None,
-                    });
-                    for ch in 0..2 {
-                        let target = if s.hub_enabled {
-                            f64::from(s.reg(targets[ch]) as i16) * r.target_speed_unit_rpm
-                        } else {
-                            0.0
-                        };
-                        // Accel / decel time registers: ms between 0 and 3000 rpm (ZLAC
-                        // convention); decel while the speed's magnitude goes down.
-                        let slowing =
-                            s.hub[ch].rpm != 0.0 && (target - s.hub[ch].rpm) * s.hub[ch].rpm < 0.0;
-                        let reg = if slowing { decel[ch] } else { accel[ch] };
-                        let t_ms = f64::from(s.reg(reg).max(1));
-                        let rate = 3000.0 / (t_ms / 1000.0);
-                        let c = &mut s.hub[ch];
-                        let step = rate * dt_s;
-                        let next = c.rpm + (target - c.rpm).clamp(-step, step);
-                        // Slowing through zero stops at zero for this step (then accelerates).
-                        c.rpm = if slowing && next * c.rpm < 0.0 {
-                            0.0
-                        } else {
-                            next
-                        };
-                        let k = if ch == 0 { slip.unwrap_or(1.0) } else { 1.0 };
-                        c.counts += c.rpm / 60.0 * h.counts_per_rev * dt_s * k;
-                        let v = (c.rpm / r.actual_speed_unit_rpm).round() as i16 as u16;
-                        let cnt = c.counts.round() as i64 as i32 as u32;
-                        let (sp, hi) = if ch == 0 {
-                            (r.actual_speed_left, r.encoder_left_hi)
-                        } else {
-                            (r.actual_speed_right, r.encoder_right_hi)
-                        };
-                        s.regs.insert(sp, v);
-                        s.regs.insert(hi, (cnt >> 16) as u16);
-                        s.regs.insert(hi + 1, (cnt & 0xFFFF) as u16);
-                    }
-                    let mut fl = 0u16;
-                    for f in &s.faults {
-                        match f {
-                            SimFault::FaultBits(b) => fl |= b,
-                            SimFault::OverCurrent => fl |= 0x0004,
-                            _ => {}
-                        }
-                    }
-                    s.regs.insert(r.fault_left, fl);
                 }
                 Kind::Actuator => {
                     let mut all = vec![&hw.press];
                     all.extend(hw.arm_pitch.iter().map(|j| &j.actuator));
-                    let Some(a) = all.into_iter().find(|a| &a.bus == bus && a.slave == *slave)
-                    else {
-                        continue;
-                    };
-                    let r = &a.registers;
-                    let timeout_ms = r.comm_timeout.map_or(0, |x| s.reg(x));
-                    if timeout_ms > 0 && s.since_traffic_s * 1000.0 > f64::from(timeout_ms) {
-                        s.moving = false;
+                    if let Some(a) = all.into_iter().find(|a| &a.bus == bus && a.slave == *slave) {
+                        step_actuator(s, a, dt_s);
                     }
-                    let target = f64::from(
-                        (u32::from(s.reg(r.target_position_hi)) << 16)
-                            | u32::from(s.reg(r.target_position_hi + 1)),
-                    ) * r.position_unit_mm;
-                    let speed = f64::from(s.reg(r.speed)) * r.speed_unit_mm_s;
-                    if s.moving {
-                        let step = speed * dt_s;
-                        s.value += (target - s.value).clamp(-step, step);
-                        if (target - s.value).abs() < 1e-9 {
-                            s.moving = false;
-                        }
-                    }
-                    let counts = (s.value / r.position_unit_mm).round().max(0.0) as u32;
-                    s.regs.insert(r.actual_position_hi, (counts >> 16) as u16);
-                    s.regs
-                        .insert(r.actual_position_hi + 1, (counts & 0xFFFF) as u16);
-                    let mut fl = 0u16;
-                    let mut amps = if s.moving { 1.5 } else { 0.1 };
-                    for f in &s.faults {
-                        match f {
-                            SimFault::FaultBits(b) => fl |= b,
-                            SimFault::OverCurrent => {
-                                fl |= 0x0001;
-                                amps = 25.0;
-                            }
-                            _ => {}
-                        }
-                    }
-                    s.regs.insert(r.fault, fl);
-                    s.regs
-                        .insert(r.current, (amps / r.current_unit_a).round() as u16);
                 }
-                Kind::Gimbal => {
-                    let g = &hw.gimbal;
-                    let target = f64::from(s.reg(g.reg_target) as i16) * g.angle_unit_deg;
-                    let step = 30.0 * dt_s;
-                    s.value += (target - s.value).clamp(-step, step);
-                    s.regs.insert(
-                        g.reg_actual,
-                        (s.value / g.angle_unit_deg).round() as i16 as u16,
-                    );
-                    let fl = s.faults.iter().fold(0u16, |a, f| match f {
-                        SimFault::FaultBits(b) => a | b,
-                        _ => a,
-                    });
-                    s.regs.insert(g.reg_fault, fl);
-                }
-                Kind::Cutter => {
-                    let c = &hw.cutter;
-                    let timeout_ms = c.comm_timeout.map_or(0, |x| s.reg(x));
-                    if timeout_ms > 0 && s.since_traffic_s * 1000.0 > f64::from(timeout_ms) {
-                        s.regs.insert(c.reg_enable, 0);
-                    }
-                    let target = if s.reg(c.reg_enable) != 0 {
-                        f64::from(s.reg(c.reg_speed))
-                    } else {
-                        0.0
-                    };
-                    let step = 6000.0 * dt_s;
-                    s.value += (target - s.value).clamp(-step, step);
-                    s.regs
-                        .insert(c.reg_actual_speed, s.value.round().max(0.0) as u16);
-                    let mut fl = 0u16;
-                    let mut amps = s.value / 3000.0 * 20.0;
-                    for f in &s.faults {
-                        match f {
-                            SimFault::FaultBits(b) => fl |= b,
-                            SimFault::OverCurrent => {
-                                fl |= 0x0001;
-                                amps = 40.0;
-                            }
-                            _ => {}
-                        }
-                    }
-                    s.regs.insert(c.reg_fault, fl);
-                    s.regs
-                        .insert(c.reg_current, (amps / c.current_unit_a).round() as u16);
-                }
+                Kind::Gimbal => step_gimbal(s, &hw.gimbal, dt_s),
+                Kind::Cutter => step_cutter(s, &hw.cutter, dt_s),
             }
         }
-        let r = &mut self.roll;
-        r.since_frame_s += dt_s;
-        if let Some(ms) = r.comm_timeout_ms.filter(|ms| *ms > 0) {
-            if r.running && r.since_frame_s * 1000.0 > f64::from(ms) {
-                // Comm interruption: stop and hold until a new motion command.
-                r.running = false;
-                r.target_deg = r.angle_deg;
-            }
-        }
-        if r.running {
-            let step = r.speed_limit_dps * dt_s;
-            let before = r.angle_deg;
-            r.angle_deg += (r.target_deg - r.angle_deg).clamp(-step, step);
-            r.speed_dps = (r.angle_deg - before) / dt_s.max(1e-9);
-        } else {
-            r.speed_dps = 0.0;
-        }
-        r.current_a = if r.faults.contains(&SimFault::OverCurrent) {
-            30.0
-        } else if r.speed_dps.abs() > 0.0 {
-            1.2
-        } else {
-            0.2
-        };
+        self.roll.step(dt_s);
     }
 
     /// Answer one complete Modbus RTU request frame (CRC checked by the caller).
@@ -823,6 +693,154 @@ impl SimSlave {
             Kind::Gimbal | Kind::Cutter => false,
         }
     }
+}
+
+/// A ZLAC-style hub: both wheels ramp to their set-points, encoders count, a lapsed
+/// watchdog disables the drive.
+fn step_hub(s: &mut SimSlave, h: &HubConfig, dt_s: f64) {
+    let r = &h.registers;
+    let timeout_ms = hub_watchdog_reg(h).map_or(0, |a| s.reg(a));
+    if timeout_ms > 0 && s.since_traffic_s * 1000.0 > f64::from(timeout_ms) {
+        // ZLAC: offline → ramp down at the decel time, disabled until enabled.
+        s.hub_enabled = false;
+    }
+    let targets = [r.target_speed_left, r.target_speed_right];
+    let accel = [r.accel_time_left, r.accel_time_right];
+    let decel = [r.decel_time_left, r.decel_time_right];
+    let slip = s.faults.iter().find_map(|f| match f {
+        SimFault::SlipLeft(k) => Some(*k),
+        _ => None,
+    });
+    for ch in 0..2 {
+        let target = if s.hub_enabled {
+            f64::from(s.reg(targets[ch]) as i16) * r.target_speed_unit_rpm
+        } else {
+            0.0
+        };
+        // Accel / decel time registers: ms between 0 and 3000 rpm (ZLAC
+        // convention); decel while the speed's magnitude goes down.
+        let slowing = s.hub[ch].rpm != 0.0 && (target - s.hub[ch].rpm) * s.hub[ch].rpm < 0.0;
+        let reg = if slowing { decel[ch] } else { accel[ch] };
+        let t_ms = f64::from(s.reg(reg).max(1));
+        let rate = 3000.0 / (t_ms / 1000.0);
+        let c = &mut s.hub[ch];
+        let step = rate * dt_s;
+        let next = c.rpm + (target - c.rpm).clamp(-step, step);
+        // Slowing through zero stops at zero for this step (then accelerates).
+        c.rpm = if slowing && next * c.rpm < 0.0 {
+            0.0
+        } else {
+            next
+        };
+        let k = if ch == 0 { slip.unwrap_or(1.0) } else { 1.0 };
+        c.counts += c.rpm / 60.0 * h.counts_per_rev * dt_s * k;
+        let v = (c.rpm / r.actual_speed_unit_rpm).round() as i16 as u16;
+        let cnt = c.counts.round() as i64 as i32 as u32;
+        let (sp, hi) = if ch == 0 {
+            (r.actual_speed_left, r.encoder_left_hi)
+        } else {
+            (r.actual_speed_right, r.encoder_right_hi)
+        };
+        s.regs.insert(sp, v);
+        s.regs.insert(hi, (cnt >> 16) as u16);
+        s.regs.insert(hi + 1, (cnt & 0xFFFF) as u16);
+    }
+    let mut fl = 0u16;
+    for f in &s.faults {
+        match f {
+            SimFault::FaultBits(b) => fl |= b,
+            SimFault::OverCurrent => fl |= 0x0004,
+            _ => {}
+        }
+    }
+    s.regs.insert(r.fault_left, fl);
+}
+
+/// A linear actuator: moves to its target at its set speed, stops when its link lapses.
+fn step_actuator(s: &mut SimSlave, a: &ActuatorConfig, dt_s: f64) {
+    let r = &a.registers;
+    let timeout_ms = r.comm_timeout.map_or(0, |x| s.reg(x));
+    if timeout_ms > 0 && s.since_traffic_s * 1000.0 > f64::from(timeout_ms) {
+        s.moving = false;
+    }
+    let target = f64::from(
+        (u32::from(s.reg(r.target_position_hi)) << 16) | u32::from(s.reg(r.target_position_hi + 1)),
+    ) * r.position_unit_mm;
+    let speed = f64::from(s.reg(r.speed)) * r.speed_unit_mm_s;
+    if s.moving {
+        let step = speed * dt_s;
+        s.value += (target - s.value).clamp(-step, step);
+        if (target - s.value).abs() < 1e-9 {
+            s.moving = false;
+        }
+    }
+    let counts = (s.value / r.position_unit_mm).round().max(0.0) as u32;
+    s.regs.insert(r.actual_position_hi, (counts >> 16) as u16);
+    s.regs
+        .insert(r.actual_position_hi + 1, (counts & 0xFFFF) as u16);
+    let mut fl = 0u16;
+    let mut amps = if s.moving { 1.5 } else { 0.1 };
+    for f in &s.faults {
+        match f {
+            SimFault::FaultBits(b) => fl |= b,
+            SimFault::OverCurrent => {
+                fl |= 0x0001;
+                amps = 25.0;
+            }
+            _ => {}
+        }
+    }
+    s.regs.insert(r.fault, fl);
+    s.regs
+        .insert(r.current, (amps / r.current_unit_a).round() as u16);
+}
+
+/// The gimbal: tilts to its target at 30 °/s.
+fn step_gimbal(s: &mut SimSlave, g: &GimbalConfig, dt_s: f64) {
+    let target = f64::from(s.reg(g.reg_target) as i16) * g.angle_unit_deg;
+    let step = 30.0 * dt_s;
+    s.value += (target - s.value).clamp(-step, step);
+    s.regs.insert(
+        g.reg_actual,
+        (s.value / g.angle_unit_deg).round() as i16 as u16,
+    );
+    let fl = s.faults.iter().fold(0u16, |a, f| match f {
+        SimFault::FaultBits(b) => a | b,
+        _ => a,
+    });
+    s.regs.insert(g.reg_fault, fl);
+}
+
+/// The cutter's motor: spins up to its set speed while enabled, off when its link lapses.
+fn step_cutter(s: &mut SimSlave, c: &CutterConfig, dt_s: f64) {
+    let timeout_ms = c.comm_timeout.map_or(0, |x| s.reg(x));
+    if timeout_ms > 0 && s.since_traffic_s * 1000.0 > f64::from(timeout_ms) {
+        s.regs.insert(c.reg_enable, 0);
+    }
+    let target = if s.reg(c.reg_enable) != 0 {
+        f64::from(s.reg(c.reg_speed))
+    } else {
+        0.0
+    };
+    let step = 6000.0 * dt_s;
+    s.value += (target - s.value).clamp(-step, step);
+    s.regs
+        .insert(c.reg_actual_speed, s.value.round().max(0.0) as u16);
+    let mut fl = 0u16;
+    let mut amps = s.value / 3000.0 * 20.0;
+    for f in &s.faults {
+        match f {
+            SimFault::FaultBits(b) => fl |= b,
+            SimFault::OverCurrent => {
+                fl |= 0x0001;
+                amps = 40.0;
+            }
+            _ => {}
+        }
+    }
+    s.regs.insert(c.reg_fault, fl);
+    s.regs
+        .insert(c.reg_current, (amps / c.current_unit_a).round() as u16);
 }
 
 /// The register a hub driver's comm-loss watchdog lives in: the profile's, else the
