@@ -558,9 +558,6 @@ impl App {
 
     pub(super) fn record(&mut self, r: Record) {
         match r {
-            Record::Header { profile, .. } => {
-                self.push_event(0.0, EventKind::Info, format!("survey of {profile} started"))
-            }
             Record::Pose {
                 frame,
                 t_s,
@@ -597,22 +594,6 @@ impl App {
                     EventKind::Joint,
                     format!("joint {count} at {chainage_m:.2} m{how}"),
                 );
-            }
-            Record::Origin {
-                t_s,
-                chainage_m,
-                manhole,
-                ..
-            } => {
-                let at = manhole.map(|m| format!("{m}, ")).unwrap_or_default();
-                self.push_event(
-                    t_s,
-                    EventKind::Info,
-                    format!("survey starts at {at}{chainage_m:.2} m"),
-                )
-            }
-            Record::JointRejected { t_s, reason, .. } => {
-                self.push_event(t_s, EventKind::Info, format!("joint not counted: {reason}"))
             }
             Record::Manhole {
                 t_s,
@@ -669,59 +650,11 @@ impl App {
                     self.selected_defect = Some(self.defects.len() - 1);
                 }
             }
-            Record::JointSpacing {
-                joint_spacing_m, ..
-            } => self.push_event(
-                self.t_s,
-                EventKind::Info,
-                format!("joint spacing learned: {joint_spacing_m:.2} m"),
-            ),
-            Record::FrameSkipped { frame, reason } => self.push_event(
-                self.t_s,
-                EventKind::Info,
-                format!("frame {frame} skipped: {reason}"),
-            ),
-            Record::Command { .. }
-            | Record::Actuators { .. }
-            | Record::Smoothed { .. }
-            | Record::Other => {}
-            Record::Refused {
-                t_s,
-                device,
-                command,
-                reason,
-            } => self.push_event(
-                t_s,
-                EventKind::Refused,
-                format!("refused {command} on {device}: {reason}"),
-            ),
-            Record::Fault { t_s, device, fault } => {
-                self.push_event(t_s, EventKind::Fault, format!("FAULT {device}: {fault}"))
+            other => {
+                if let Some((t_s, kind, text)) = event_line(other, self.t_s) {
+                    self.push_event(t_s, kind, text);
+                }
             }
-            Record::Operator { t_s, action } => self.push_event(t_s, EventKind::Operator, action),
-            Record::Cleaning {
-                t_s,
-                class,
-                chainage_m,
-                outcome,
-                tool,
-                duration_s,
-                ..
-            } => self.push_event(
-                t_s,
-                EventKind::Operator,
-                format!("{class} at {chainage_m:.2} m {outcome} ({tool}, {duration_s:.0} s)"),
-            ),
-            Record::Summary {
-                joints,
-                defects,
-                final_chainage_m,
-                ..
-            } => self.push_event(
-                self.t_s,
-                EventKind::Info,
-                format!("survey done: {final_chainage_m:.2} m, {joints} joints, {defects} defects"),
-            ),
         }
     }
 
@@ -878,40 +811,13 @@ impl App {
         let action = self.keymap.action(&k, replay);
         // E-stop works from every screen, over help and over a question.
         if action == Some(Action::EStop) {
-            self.confirm = None;
-            self.estop = true;
-            self.speed_setpoint_m_s = 0.0;
-            if let Some(c) = self.cleaning.as_mut() {
-                // Nothing resumes by itself when the e-stop is released.
-                c.work.halt();
-            }
-            return self.operator(OperatorIntent::EStop);
+            return self.estop_key();
         }
         if self.entry.is_some() {
             return self.entry_key(k);
         }
         if let Some(q) = self.confirm {
-            return match k.code {
-                KeyCode::Char('y') | KeyCode::Char('Y') => {
-                    self.confirm = None;
-                    match q {
-                        Confirm::ArmCutter => self.operator(OperatorIntent::ArmCutter),
-                        Confirm::ReleaseEStop => {
-                            if self.robot.is_none() {
-                                self.estop = false;
-                            }
-                            self.operator(OperatorIntent::ReleaseEStop)
-                        }
-                        Confirm::QuitWhileMoving => self.quit("q pressed, robot stopped".into()),
-                        Confirm::ToTarget => self.cleaning_step(CleaningStep::ToTarget),
-                    }
-                }
-                KeyCode::Char('n') | KeyCode::Char('N') | KeyCode::Esc => {
-                    self.confirm = None;
-                    Vec::new()
-                }
-                _ => Vec::new(),
-            };
+            return self.answer(q, k);
         }
         let Some(action) = action else {
             if k.code == KeyCode::Esc {
@@ -919,6 +825,48 @@ impl App {
             }
             return Vec::new();
         };
+        self.act(action)
+    }
+
+    /// The e-stop key: latch at once, drop any question, halt a cleaning step.
+    fn estop_key(&mut self) -> Vec<Effect> {
+        self.confirm = None;
+        self.estop = true;
+        self.speed_setpoint_m_s = 0.0;
+        if let Some(c) = self.cleaning.as_mut() {
+            // Nothing resumes by itself when the e-stop is released.
+            c.work.halt();
+        }
+        self.operator(OperatorIntent::EStop)
+    }
+
+    /// A key pressed while a yes/no question is on screen.
+    fn answer(&mut self, q: Confirm, k: KeyPress) -> Vec<Effect> {
+        match k.code {
+            KeyCode::Char('y') | KeyCode::Char('Y') => {
+                self.confirm = None;
+                match q {
+                    Confirm::ArmCutter => self.operator(OperatorIntent::ArmCutter),
+                    Confirm::ReleaseEStop => {
+                        if self.robot.is_none() {
+                            self.estop = false;
+                        }
+                        self.operator(OperatorIntent::ReleaseEStop)
+                    }
+                    Confirm::QuitWhileMoving => self.quit("q pressed, robot stopped".into()),
+                    Confirm::ToTarget => self.cleaning_step(CleaningStep::ToTarget),
+                }
+            }
+            KeyCode::Char('n') | KeyCode::Char('N') | KeyCode::Esc => {
+                self.confirm = None;
+                Vec::new()
+            }
+            _ => Vec::new(),
+        }
+    }
+
+    /// An action of the key map, outside any question or text entry.
+    fn act(&mut self, action: Action) -> Vec<Effect> {
         match action {
             Action::EStop => Vec::new(),
             Action::Quit if self.robot_moving() => {
@@ -979,6 +927,14 @@ impl App {
                 );
                 Vec::new()
             }
+            _ => self.motion_action(action),
+        }
+    }
+
+    /// An action that moves something or works the cleaning; `act` has refused these
+    /// while the e-stop is latched.
+    fn motion_action(&mut self, action: Action) -> Vec<Effect> {
+        match action {
             Action::Faster | Action::Slower => {
                 let d = if action == Action::Faster {
                     SPEED_STEP_M_S
@@ -1038,11 +994,96 @@ impl App {
                 }
                 self.cleaning_step(CleaningStep::Finish(Outcome::Abandoned))
             }
+            // Screen, replay and selection actions are `act`'s and never reach here.
+            _ => Vec::new(),
         }
     }
 
     fn go(&mut self, s: Screen) -> Vec<Effect> {
         self.screen = s;
         Vec::new()
+    }
+}
+
+/// What the event list says of a record that changes nothing else on screen (None: it
+/// says nothing). `now_t_s` stamps records that carry no time of their own.
+fn event_line(r: Record, now_t_s: f64) -> Option<(f64, EventKind, String)> {
+    match r {
+        Record::Header { profile, .. } => {
+            Some((0.0, EventKind::Info, format!("survey of {profile} started")))
+        }
+        Record::Origin {
+            t_s,
+            chainage_m,
+            manhole,
+            ..
+        } => {
+            let at = manhole.map(|m| format!("{m}, ")).unwrap_or_default();
+            Some((
+                t_s,
+                EventKind::Info,
+                format!("survey starts at {at}{chainage_m:.2} m"),
+            ))
+        }
+        Record::JointRejected { t_s, reason, .. } => {
+            Some((t_s, EventKind::Info, format!("joint not counted: {reason}")))
+        }
+        Record::JointSpacing {
+            joint_spacing_m, ..
+        } => Some((
+            now_t_s,
+            EventKind::Info,
+            format!("joint spacing learned: {joint_spacing_m:.2} m"),
+        )),
+        Record::FrameSkipped { frame, reason } => Some((
+            now_t_s,
+            EventKind::Info,
+            format!("frame {frame} skipped: {reason}"),
+        )),
+        Record::Command { .. }
+        | Record::Actuators { .. }
+        | Record::Smoothed { .. }
+        | Record::Other
+        | Record::Pose { .. }
+        | Record::Joint { .. }
+        | Record::Manhole { .. }
+        | Record::Defect { .. } => None,
+        Record::Refused {
+            t_s,
+            device,
+            command,
+            reason,
+        } => Some((
+            t_s,
+            EventKind::Refused,
+            format!("refused {command} on {device}: {reason}"),
+        )),
+        Record::Fault { t_s, device, fault } => {
+            Some((t_s, EventKind::Fault, format!("FAULT {device}: {fault}")))
+        }
+        Record::Operator { t_s, action } => Some((t_s, EventKind::Operator, action)),
+        Record::Cleaning {
+            t_s,
+            class,
+            chainage_m,
+            outcome,
+            tool,
+            duration_s,
+            ..
+        } => Some((
+            t_s,
+            EventKind::Operator,
+            format!("{class} at {chainage_m:.2} m {outcome} ({tool}, {duration_s:.0} s)"),
+        )),
+        Record::Summary {
+            joints,
+            defects,
+            final_chainage_m,
+            ..
+        } => Some((
+            now_t_s,
+            EventKind::Info,
+            format!("survey done: {final_chainage_m:.2} m, {joints} joints, {defects} defects"),
+        )),
     }
 }
