@@ -745,14 +745,7 @@ fn step_hub(s: &mut SimSlave, h: &HubConfig, dt_s: f64) {
         s.regs.insert(hi, (cnt >> 16) as u16);
         s.regs.insert(hi + 1, (cnt & 0xFFFF) as u16);
     }
-    let mut fl = 0u16;
-    for f in &s.faults {
-        match f {
-            SimFault::FaultBits(b) => fl |= b,
-            SimFault::OverCurrent => fl |= 0x0004,
-            _ => {}
-        }
-    }
+    let (fl, _) = fault_word(&s.faults, 0x0004);
     s.regs.insert(r.fault_left, fl);
 }
 
@@ -778,18 +771,12 @@ fn step_actuator(s: &mut SimSlave, a: &ActuatorConfig, dt_s: f64) {
     s.regs.insert(r.actual_position_hi, (counts >> 16) as u16);
     s.regs
         .insert(r.actual_position_hi + 1, (counts & 0xFFFF) as u16);
-    let mut fl = 0u16;
-    let mut amps = if s.moving { 1.5 } else { 0.1 };
-    for f in &s.faults {
-        match f {
-            SimFault::FaultBits(b) => fl |= b,
-            SimFault::OverCurrent => {
-                fl |= 0x0001;
-                amps = 25.0;
-            }
-            _ => {}
-        }
-    }
+    let (fl, over_current) = fault_word(&s.faults, 0x0001);
+    let amps = match (over_current, s.moving) {
+        (true, _) => 25.0,
+        (false, true) => 1.5,
+        (false, false) => 0.1,
+    };
     s.regs.insert(r.fault, fl);
     s.regs
         .insert(r.current, (amps / r.current_unit_a).round() as u16);
@@ -804,10 +791,8 @@ fn step_gimbal(s: &mut SimSlave, g: &GimbalConfig, dt_s: f64) {
         g.reg_actual,
         (s.value / g.angle_unit_deg).round() as i16 as u16,
     );
-    let fl = s.faults.iter().fold(0u16, |a, f| match f {
-        SimFault::FaultBits(b) => a | b,
-        _ => a,
-    });
+    // The gimbal has no current sensing: an over-current shows as nothing.
+    let (fl, _) = fault_word(&s.faults, 0);
     s.regs.insert(g.reg_fault, fl);
 }
 
@@ -826,21 +811,26 @@ fn step_cutter(s: &mut SimSlave, c: &CutterConfig, dt_s: f64) {
     s.value += (target - s.value).clamp(-step, step);
     s.regs
         .insert(c.reg_actual_speed, s.value.round().max(0.0) as u16);
-    let mut fl = 0u16;
-    let mut amps = s.value / 3000.0 * 20.0;
-    for f in &s.faults {
-        match f {
-            SimFault::FaultBits(b) => fl |= b,
-            SimFault::OverCurrent => {
-                fl |= 0x0001;
-                amps = 40.0;
-            }
-            _ => {}
-        }
-    }
+    let (fl, over_current) = fault_word(&s.faults, 0x0001);
+    let amps = if over_current {
+        40.0
+    } else {
+        s.value / 3000.0 * 20.0
+    };
     s.regs.insert(c.reg_fault, fl);
     s.regs
         .insert(c.reg_current, (amps / c.current_unit_a).round() as u16);
+}
+
+/// A device's fault register under the injected faults: their bits, and
+/// `over_current_bit` when an over-current is injected (also returned as a flag, for the
+/// current reading).
+fn fault_word(faults: &[SimFault], over_current_bit: u16) -> (u16, bool) {
+    faults.iter().fold((0, false), |(bits, over), f| match f {
+        SimFault::FaultBits(b) => (bits | b, over),
+        SimFault::OverCurrent => (bits | over_current_bit, true),
+        _ => (bits, over),
+    })
 }
 
 /// The register a hub driver's comm-loss watchdog lives in: the profile's, else the
