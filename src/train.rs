@@ -11,7 +11,7 @@ use crate::perception::features::FeatureExtractor;
 use crate::perception::manhole::frame_vector;
 use crate::perception::model::{Centres, ClassifierMetrics, ManholeModel, Model, MODEL_FORMAT};
 use crate::perception::to_working_grey;
-use crate::profile::Profile;
+use crate::profile::{Detection, Profile};
 use crate::source::boxes::{read_boxes, YoloBox, JOINT_CLASS};
 use crate::source::{list_frames, read_labels, FrameSource, Labels, RunDirSource};
 use anyhow::{bail, Context, Result};
@@ -20,6 +20,7 @@ use opencv::ml::{SVMTrait, SVMTraitConst, StatModelTrait};
 use opencv::prelude::*;
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
 use std::path::PathBuf;
 
 pub struct TrainReport {
@@ -36,7 +37,7 @@ fn kmeans(rows: &[f32], dim: usize, k: usize, seed: u64) -> Result<Centres> {
         bail!("only {n} descriptors for {k} clusters");
     }
     let mut idx: Vec<usize> = (0..n).collect();
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
     idx.shuffle(&mut rng);
     idx.truncate(MAX_KMEANS_ROWS);
     let mut data = Vec::with_capacity(idx.len() * dim);
@@ -183,24 +184,32 @@ fn has_any_boxes(runs: &[PathBuf]) -> bool {
     runs.iter().any(|r| r.join("boxes").is_dir())
 }
 
-pub fn train(profile: &Profile, runs: &[PathBuf], seed: u64) -> Result<TrainReport> {
-    // A profile without a camera size takes the training frames'.
-    let adopted = match runs.first() {
-        Some(r) => RunDirSource::open(r)?
-            .frame_size()
-            .and_then(|s| profile.adopting_frame_size(s)),
-        None => None,
-    };
-    let profile = adopted.as_ref().unwrap_or(profile);
+/// What the training runs' frames give: descriptors of joint frames (for the joint
+/// keypoints), of the balanced manhole set (for the vocabulary), those frames themselves,
+/// and every labelled ring box.
+struct Samples {
+    joint_rows: Vec<f32>,
+    all_rows: Vec<f32>,
+    samples: Vec<(crate::perception::features::Features, Mat, bool)>,
+    dim: usize,
+    joint_frames: usize,
+    ring_boxes: Vec<(YoloBox, u32, u32)>,
+}
+
+/// Read every run's frames and labels into [`Samples`].
+fn collect_samples(
+    profile: &Profile,
+    runs: &[PathBuf],
+    rng: &mut ChaCha8Rng,
+    messages: &mut Vec<String>,
+) -> Result<Samples> {
     let d = &profile.detection;
     let mut ext = FeatureExtractor::new(d.features.extractor, d.features.max_features)?;
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     let mut joint_rows: Vec<f32> = Vec::new();
     let mut all_rows: Vec<f32> = Vec::new();
     let mut samples: Vec<(crate::perception::features::Features, Mat, bool)> = Vec::new();
     let mut dim = 0;
     let mut joint_frames = 0;
-    let mut messages = Vec::new();
     let mut grey = Mat::default();
     let mut scratch = Mat::default();
     let mut ring_boxes: Vec<(YoloBox, u32, u32)> = Vec::new();
@@ -249,7 +258,7 @@ pub fn train(profile: &Profile, runs: &[PathBuf], seed: u64) -> Result<TrainRepo
             ring_boxes.extend(boxes.iter().map(|b| (*b, w, h)));
             let is_joint = labels.joint.get(i).copied().unwrap_or(boxed_joint);
             let is_mh = labels.manhole.get(i).copied().unwrap_or(false);
-            let take_mh = is_mh || rand::Rng::gen_bool(&mut rng, neg_rate);
+            let take_mh = is_mh || rand::Rng::gen_bool(rng, neg_rate);
             // Joint frames are many and alike: every other one is plenty.
             let take_joint = is_joint && !is_mh && i.is_multiple_of(2);
             if !take_mh && !take_joint {
@@ -281,88 +290,148 @@ pub fn train(profile: &Profile, runs: &[PathBuf], seed: u64) -> Result<TrainRepo
             names.len()
         ));
     }
-    if dim == 0 || joint_rows.is_empty() {
-        bail!("no features found in joint-labelled frames of the training runs");
-    }
-    let joint_keypoints = kmeans(&joint_rows, dim, d.keypoints.clusters as usize, seed)?;
-    messages.push(format!(
-        "joint keypoints: {} clusters from {} features in {joint_frames} frames",
-        joint_keypoints.k,
-        joint_rows.len() / dim
-    ));
+    Ok(Samples {
+        joint_rows,
+        all_rows,
+        samples,
+        dim,
+        joint_frames,
+        ring_boxes,
+    })
+}
 
+/// The manhole classifier (bag of visual words + linear SVM, cross-validated), or None when
+/// the runs label too few manholes or too few other frames.
+fn train_manhole(
+    samples: &[(crate::perception::features::Features, Mat, bool)],
+    all_rows: &[f32],
+    dim: usize,
+    d: &Detection,
+    seed: u64,
+    rng: &mut ChaCha8Rng,
+    messages: &mut Vec<String>,
+) -> Result<Option<ManholeModel>> {
     let n_pos = samples.iter().filter(|s| s.2).count();
-    let manhole = if n_pos < 5 || samples.len() - n_pos < 5 {
+    if n_pos < 5 || samples.len() - n_pos < 5 {
         messages.push("no (or too few) manhole-labelled frames: skipped the manhole classifier; surveys will run on joints and odometry alone".into());
-        None
-    } else {
-        let k = d.manhole.vocabulary as usize;
-        let vocab = kmeans(&all_rows, dim, k, seed + 1)?;
-        let maxf = d.features.max_features as usize;
-        let search =
-            crate::perception::features::SearchCentres::new(vocab.k, vocab.dim, &vocab.data);
-        let x: Vec<Vec<f32>> = samples
+        return Ok(None);
+    }
+    let k = d.manhole.vocabulary as usize;
+    let vocab = kmeans(all_rows, dim, k, seed + 1)?;
+    let maxf = d.features.max_features as usize;
+    let search = crate::perception::features::SearchCentres::new(vocab.k, vocab.dim, &vocab.data);
+    let x: Vec<Vec<f32>> = samples
+        .iter()
+        .map(|(f, g, _)| frame_vector(f, g, &search, maxf))
+        .collect::<opencv::Result<_>>()?;
+    let y: Vec<i32> = samples.iter().map(|s| if s.2 { 1 } else { -1 }).collect();
+    let cv = cross_validate(&x, &y, &vocab, maxf, d.manhole.svm_c, rng)?;
+    let (mean, inv) = standardise(&x);
+    let (w, b) = train_svm(&apply_std(&x, &mean, &inv), &y, d.manhole.svm_c)?;
+    messages.push(format!(
+        "manhole SVM: {} samples ({n_pos} manhole), 10-fold CV accuracy {:.1} %, precision {:.3}, recall {:.3}, F1 {:.3}",
+        cv.samples,
+        cv.accuracy * 100.0,
+        cv.precision,
+        cv.recall,
+        cv.f1
+    ));
+    Ok(Some(ManholeModel {
+        vocabulary: vocab,
+        max_features: maxf,
+        mean,
+        inv_std: inv,
+        w,
+        b,
+        cross_validation: cv,
+    }))
+}
+
+/// 10-fold cross-validation of the manhole SVM, folds drawn with the seeded generator.
+fn cross_validate(
+    x: &[Vec<f32>],
+    y: &[i32],
+    vocab: &Centres,
+    maxf: usize,
+    svm_c: f64,
+    rng: &mut ChaCha8Rng,
+) -> Result<ClassifierMetrics> {
+    let mut order: Vec<usize> = (0..x.len()).collect();
+    order.shuffle(rng);
+    let folds = 10;
+    let (mut tp, mut fp, mut tn, mut fn_) = (0, 0, 0, 0);
+    for fold in 0..folds {
+        let test: Vec<usize> = order.iter().copied().skip(fold).step_by(folds).collect();
+        let trainset: Vec<usize> = order
             .iter()
-            .map(|(f, g, _)| frame_vector(f, g, &search, maxf))
-            .collect::<opencv::Result<_>>()?;
-        let y: Vec<i32> = samples.iter().map(|s| if s.2 { 1 } else { -1 }).collect();
-        // 10-fold cross-validation, folds drawn with the seeded generator.
-        let mut order: Vec<usize> = (0..x.len()).collect();
-        order.shuffle(&mut rng);
-        let folds = 10;
-        let (mut tp, mut fp, mut tn, mut fn_) = (0, 0, 0, 0);
-        for fold in 0..folds {
-            let test: Vec<usize> = order.iter().copied().skip(fold).step_by(folds).collect();
-            let trainset: Vec<usize> = order
-                .iter()
-                .copied()
-                .filter(|i| !test.contains(i))
-                .collect();
-            let xt: Vec<Vec<f32>> = trainset.iter().map(|&i| x[i].clone()).collect();
-            let yt: Vec<i32> = trainset.iter().map(|&i| y[i]).collect();
-            let (mean, inv) = standardise(&xt);
-            let (w, b) = train_svm(&apply_std(&xt, &mean, &inv), &yt, d.manhole.svm_c)?;
-            let m = ManholeModel {
-                vocabulary: vocab.clone(),
-                max_features: maxf,
-                mean,
-                inv_std: inv,
-                w,
-                b,
-                cross_validation: Default::default(),
-            };
-            for &i in &test {
-                let pred = m.decide(&x[i]) > 0.0;
-                match (pred, y[i] > 0) {
-                    (true, true) => tp += 1,
-                    (true, false) => fp += 1,
-                    (false, false) => tn += 1,
-                    (false, true) => fn_ += 1,
-                }
-            }
-        }
-        let cv = metrics(tp, fp, tn, fn_, folds);
-        let (mean, inv) = standardise(&x);
-        let (w, b) = train_svm(&apply_std(&x, &mean, &inv), &y, d.manhole.svm_c)?;
-        messages.push(format!(
-            "manhole SVM: {} samples ({n_pos} manhole), 10-fold CV accuracy {:.1} %, precision {:.3}, recall {:.3}, F1 {:.3}",
-            cv.samples,
-            cv.accuracy * 100.0,
-            cv.precision,
-            cv.recall,
-            cv.f1
-        ));
-        Some(ManholeModel {
-            vocabulary: vocab,
+            .copied()
+            .filter(|i| !test.contains(i))
+            .collect();
+        let xt: Vec<Vec<f32>> = trainset.iter().map(|&i| x[i].clone()).collect();
+        let yt: Vec<i32> = trainset.iter().map(|&i| y[i]).collect();
+        let (mean, inv) = standardise(&xt);
+        let (w, b) = train_svm(&apply_std(&xt, &mean, &inv), &yt, svm_c)?;
+        let m = ManholeModel {
+            vocabulary: vocab.clone(),
             max_features: maxf,
             mean,
             inv_std: inv,
             w,
             b,
-            cross_validation: cv,
-        })
+            cross_validation: Default::default(),
+        };
+        for &i in &test {
+            let pred = m.decide(&x[i]) > 0.0;
+            match (pred, y[i] > 0) {
+                (true, true) => tp += 1,
+                (true, false) => fp += 1,
+                (false, false) => tn += 1,
+                (false, true) => fn_ += 1,
+            }
+        }
+    }
+    Ok(metrics(tp, fp, tn, fn_, folds))
+}
+
+pub fn train(profile: &Profile, runs: &[PathBuf], seed: u64) -> Result<TrainReport> {
+    // A profile without a camera size takes the training frames'.
+    let adopted = match runs.first() {
+        Some(r) => RunDirSource::open(r)?
+            .frame_size()
+            .and_then(|s| profile.adopting_frame_size(s)),
+        None => None,
     };
-    let ring_prior = crate::perception::ring_prior::learn(&ring_boxes);
+    let profile = adopted.as_ref().unwrap_or(profile);
+    let d = &profile.detection;
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut messages = Vec::new();
+    let found = collect_samples(profile, runs, &mut rng, &mut messages)?;
+    if found.dim == 0 || found.joint_rows.is_empty() {
+        bail!("no features found in joint-labelled frames of the training runs");
+    }
+    let joint_keypoints = kmeans(
+        &found.joint_rows,
+        found.dim,
+        d.keypoints.clusters as usize,
+        seed,
+    )?;
+    messages.push(format!(
+        "joint keypoints: {} clusters from {} features in {} frames",
+        joint_keypoints.k,
+        found.joint_rows.len() / found.dim,
+        found.joint_frames
+    ));
+
+    let manhole = train_manhole(
+        &found.samples,
+        &found.all_rows,
+        found.dim,
+        d,
+        seed,
+        &mut rng,
+        &mut messages,
+    )?;
+    let ring_prior = crate::perception::ring_prior::learn(&found.ring_boxes);
     match &ring_prior {
         Some(p) => messages.push(format!(
             "ring prior from {} labelled rings: radii {:.2}–{:.2} of the half-height, centres {:+.2}, {:+.2} (sd {:.2}) from the image centre",
@@ -383,7 +452,7 @@ pub fn train(profile: &Profile, runs: &[PathBuf], seed: u64) -> Result<TrainRepo
         joint_keypoints,
         manhole,
         trained_on: runs.iter().map(|r| r.display().to_string()).collect(),
-        joint_frames,
+        joint_frames: found.joint_frames,
         notes: Vec::new(),
         ring_prior,
     };
