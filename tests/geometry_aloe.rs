@@ -103,6 +103,9 @@ fn aloe_depth_ratios(model: MotionModel, min_regions: usize, tolerance: f64) {
         max_rotation_deg: 5.0,
         min_parallax_deg: 0.3,
         max_off_axis_deg: 90.0,
+        // A rectified pair has no rotation: the `Translation` row is R = I (with the sway
+        // fit, which lets a rotation in, it measured 3.0 % against 1.0 %, 2026-12-22).
+        sway: false,
         // The epipolar search follows rays out of the epipole of a camera moving forwards;
         // a sideways stereo pair has its epipole at infinity: the box's ORB matches.
         matching: BoxMatching::Orb,

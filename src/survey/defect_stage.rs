@@ -297,6 +297,7 @@ impl DefectStage {
             travelled_m,
             &TwoViewParams {
                 matching: SURVEY_MATCHING,
+                sway: SURVEY_SWAY,
                 ..TwoViewParams::default()
             },
         )
@@ -427,6 +428,12 @@ fn pair_params() -> PairParams {
 /// of D off in intrusion (the camera's wobble between views breaks the pure translation the
 /// search relies on more than it does ORB's matches).
 const SURVEY_MATCHING: BoxMatching = BoxMatching::Orb;
+
+/// The survey's motion model stays the pure translation (R = I): with the sway fit on the
+/// ORB chain the seed-21 survey's attached deposit read 10.9 % of D of intrusion (truth 0,
+/// the test's tolerance 10 %) against 7.5 % without (2026-12-22); the fit's gain on the
+/// synthetic pairs (docs/defects-geometry.md) is not yet measured end to end.
+const SURVEY_SWAY: bool = false;
 
 /// Pairs measured per track at most: each costs two ORB passes over the whole frame.
 pub const MAX_PAIRS: usize = 8;

@@ -9,7 +9,7 @@
 //! whose gradient runs along the ray (nothing to lock onto), weak or ambiguous peaks are
 //! dropped, never guessed.
 
-use nalgebra::Vector3;
+use nalgebra::{Matrix3, Vector3};
 use opencv::core::{self, Mat, Point2f};
 use opencv::imgproc;
 use opencv::prelude::*;
@@ -112,11 +112,15 @@ fn ncc_at(img: &Image<'_>, tpl: &[f64], w: &Warp) -> Option<f64> {
     Some(v.iter().zip(tpl).map(|(a, b)| a * b).sum())
 }
 
-/// Where to search: the epipole (pixels, undistorted), and the range of s.
+/// Where to search: the epipole (pixels, undistorted), the range of s, and the infinite
+/// homography K·R·K⁻¹ of the camera's rotation between the views (identity for a pure
+/// translation): a first-view point x₁ is searched on the ray from the epipole through
+/// H·x₁, where it would show had the camera only turned.
 pub struct Epipolar {
     pub epipole: (f64, f64),
     pub s_min: f64,
     pub s_max: f64,
+    pub h: Matrix3<f64>,
 }
 
 impl Epipolar {
@@ -140,7 +144,22 @@ impl Epipolar {
             epipole: e,
             s_min: s_of(far_m.max(near * 1.01)),
             s_max: s_of(near),
+            h: Matrix3::identity(),
         })
+    }
+
+    /// The same search for a camera that also turned by `r` (x₂ = R x₁ + t): `d` is then
+    /// the travel seen from the second view's orientation, R·(first-frame direction).
+    pub fn rotated(mut self, cam: &CameraModel, r: &Matrix3<f64>) -> Epipolar {
+        let k = Matrix3::new(cam.fx, 0.0, cam.cx, 0.0, cam.fy, cam.cy, 0.0, 0.0, 1.0);
+        self.h = k * r * cam.k_inverse();
+        self
+    }
+
+    /// Where the ray of first-view point `p` starts from: H·p.
+    fn origin(&self, p: (f64, f64)) -> (f64, f64) {
+        let q = self.h * Vector3::new(p.0, p.1, 1.0);
+        (q.x / q.z, q.y / q.z)
     }
 }
 
@@ -153,7 +172,8 @@ fn search_point(
     params: &TwoViewParams,
 ) -> Option<Point2f> {
     let (ex, ey) = ep.epipole;
-    let (rx, ry) = (p.0 - ex, p.1 - ey);
+    let o = ep.origin(p);
+    let (rx, ry) = (o.0 - ex, o.1 - ey);
     let r = rx.hypot(ry);
     if r < 3.0 * HALF as f64 {
         return None;
@@ -250,7 +270,8 @@ fn candidates(
                 *gx.at_2d::<f32>(y, x)? as f64,
                 *gy.at_2d::<f32>(y, x)? as f64,
             );
-            let (rx, ry) = (x as f64 - ep.epipole.0, y as f64 - ep.epipole.1);
+            let o = ep.origin((x as f64, y as f64));
+            let (rx, ry) = (o.0 - ep.epipole.0, o.1 - ep.epipole.1);
             let (g, r) = (dx.hypot(dy), rx.hypot(ry));
             if g <= 0.0 || r <= 0.0 {
                 continue;
@@ -331,6 +352,7 @@ mod tests {
             epipole: e,
             s_min: 1.01,
             s_max: 1.6,
+            h: Matrix3::identity(),
         };
         let params = TwoViewParams::default();
         let (a, b) = (Image::of(&m1).unwrap(), Image::of(&m2).unwrap());

@@ -8,6 +8,7 @@
 pub mod bore;
 pub mod calibration;
 pub mod epipolar;
+pub mod motion;
 pub mod pair;
 pub mod two_view;
 
@@ -67,6 +68,16 @@ impl PixelBox {
     }
 }
 
+/// The demo camera at the 320×240 working size, no distortion: the unit tests' camera.
+#[cfg(test)]
+pub(crate) const TEST_CAM: CameraModel = CameraModel {
+    fx: 230.0,
+    fy: 230.0,
+    cx: 160.0,
+    cy: 120.0,
+    dist: [0.0; 5],
+};
+
 /// The pinhole (and its distortion) of the camera that took a frame, in that frame's pixels.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CameraModel {
@@ -97,7 +108,7 @@ impl CameraModel {
         }
     }
 
-    fn k_mat(&self) -> opencv::Result<Mat> {
+    pub(crate) fn k_mat(&self) -> opencv::Result<Mat> {
         Mat::from_slice_2d(&[
             [self.fx, 0.0, self.cx],
             [0.0, self.fy, self.cy],
@@ -105,7 +116,7 @@ impl CameraModel {
         ])
     }
 
-    fn k_inverse(&self) -> nalgebra::Matrix3<f64> {
+    pub(crate) fn k_inverse(&self) -> nalgebra::Matrix3<f64> {
         nalgebra::Matrix3::new(
             1.0 / self.fx,
             0.0,

@@ -80,6 +80,21 @@ pub struct TwoViewParams {
     /// Depths searched along the ray, metres from the first camera.
     pub epipolar_near_m: f64,
     pub epipolar_far_m: f64,
+    /// [`BoxMatching::Epipolar`]: the motion is fitted to Lucas–Kanade tracks of the whole
+    /// frame's corners ([`super::motion::frame_flow`], at most `flow_corners` of them)
+    /// rather than to ORB matches of the frame and the box.
+    pub frame_flow: bool,
+    pub flow_corners: i32,
+    /// [`MotionModel::Translation`]: fit a small rotation of the camera (its sway) with the
+    /// direction of travel ([`super::motion::fit_sway`]), each axis regularised towards none
+    /// with this prior, degrees; refused above [`Self::max_rotation_deg`]. Off: R = I.
+    pub sway: bool,
+    pub sway_prior_deg: f64,
+    /// Refuse a measurement whose direction of travel is too uncertain: its standard
+    /// deviation (from the sway fit) moves the epipole by f·σ pixels, which moves a point
+    /// r pixels from it by f·σ / r of its range; above this fraction (the box's median r)
+    /// the data cannot give the range.
+    pub max_range_sd_frac: f64,
 }
 
 /// How the box's points are put in correspondence.
@@ -157,6 +172,11 @@ impl Default for TwoViewParams {
             epipolar_min_cos: 0.5,
             epipolar_near_m: 0.15,
             epipolar_far_m: 8.0,
+            frame_flow: true,
+            flow_corners: 400,
+            sway: true,
+            sway_prior_deg: 0.5,
+            max_range_sd_frac: 0.05,
         }
     }
 }
@@ -228,6 +248,9 @@ pub struct DefectPosition {
     pub rotation_deg: f64,
     /// Median angle between a point's two rays once the rotation is removed, degrees.
     pub parallax_deg: f64,
+    /// The range's relative standard deviation from the direction of travel's uncertainty
+    /// alone (see [`TwoViewParams::max_range_sd_frac`]); NaN when the fit gives none.
+    pub range_sd_frac: f64,
 }
 
 /// Measure the defect boxed in `first` from it and `second`, taken `travelled_m` apart.
@@ -343,9 +366,11 @@ fn measure_epipolar(
     } else {
         (first.grey.try_clone()?, second.grey.try_clone()?, *cam)
     };
-    // The motion as the ORB chain fits it: the whole frame's matches and the box's (which
-    // are refined by correlation; on the pipe's repetitive wall few of the frame's alone
-    // meet the 1 px threshold, measured).
+    // The motion's support: the whole frame's ORB matches and the box's (refined by
+    // correlation; on the pipe's repetitive wall few of the frame's alone meet the 1 px
+    // threshold, measured), and with `frame_flow` the frame's Lucas–Kanade tracks, which
+    // pin the direction down where they follow the wall (short baselines; at longer ones
+    // the wall's texture grows past what they follow and the ORB matches carry it).
     let (mut s1, mut s2) = frame_matches(&g1, &g2, &cam, params)?;
     let views = |g, b| View { grey: g, bbox: b };
     if let Ok((b1, b2)) = box_orb_matches(
@@ -357,7 +382,13 @@ fn measure_epipolar(
         s1.extend(b1);
         s2.extend(b2);
     }
-    let (fitted, pose) = translation_pose(&s1, &s2, &cam, params)?;
+    if params.frame_flow {
+        let (f1, f2) = super::motion::frame_flow(&g1, &g2, params.flow_corners)?;
+        s1.extend(f1);
+        s2.extend(f2);
+    }
+    let (fitted, pose) = translation_motion(&s1, &s2, &cam, params)?;
+    // x₂ = R x₁ + t: the epipole of the second view is the image of −t.
     let d = -pose.t;
     let ep = super::epipolar::Epipolar::of(
         &cam,
@@ -371,7 +402,8 @@ fn measure_epipolar(
             "the direction of travel ({:.2}, {:.2}, {:.2}) does not point into the view",
             d.x, d.y, d.z
         ))
-    })?;
+    })?
+    .rotated(&cam, &pose.r);
     let rect = box1.rect(g1.cols(), g1.rows());
     let canny = if params.canny_relative {
         relative_thresholds(&g1, rect, params)?
@@ -407,7 +439,7 @@ pub fn from_matches(
     s2.extend_from_slice(p2);
     let k = cam.k_mat()?;
     let (support, pose) = match params.model {
-        MotionModel::Translation => translation_pose(&s1, &s2, cam, params)?,
+        MotionModel::Translation => translation_motion(&s1, &s2, cam, params)?,
         MotionModel::Fundamental | MotionModel::Essential => {
             let support = fundamental_inliers(&s1, &s2, cam, params)?;
             let pose = relative_pose(&support, cam, &k)?;
@@ -447,6 +479,16 @@ fn locate(
             pose.parallax_deg, params.min_parallax_deg
         )));
     }
+    let range_sd_frac = range_sd_from_travel(&inl, &pose, cam);
+    if range_sd_frac > params.max_range_sd_frac {
+        return Err(TwoViewFailure::DegenerateMotion(format!(
+            "the direction of travel is known to {:.2}°, which leaves the range uncertain by \
+             {:.1} % (at most {:.1} %)",
+            pose.travel_sd_rad.to_degrees(),
+            range_sd_frac * 100.0,
+            params.max_range_sd_frac * 100.0
+        )));
+    }
     let points = triangulate(&inl, &k, &pose, travelled_m)?;
     if points.len() < params.min_inliers {
         return Err(TwoViewFailure::BehindCamera {
@@ -473,7 +515,32 @@ fn locate(
         motion_dir: -(pose.r.transpose() * pose.t),
         rotation_deg,
         parallax_deg: pose.parallax_deg,
+        range_sd_frac,
     })
+}
+
+/// The range's relative standard deviation from the direction of travel's: the epipole is
+/// known to f·σ pixels, and a point r pixels from it (where it would show had the camera
+/// only turned) is ranged to f·σ / r; r is the box inliers' median. NaN when the motion
+/// carries no σ (a comparison with NaN refuses nothing).
+fn range_sd_from_travel(inl: &Inliers, pose: &Pose, cam: &CameraModel) -> f64 {
+    let ahead = -pose.t;
+    if !(pose.travel_sd_rad.is_finite() && ahead.z > 1e-6) {
+        return f64::NAN;
+    }
+    let km = Matrix3::new(cam.fx, 0.0, cam.cx, 0.0, cam.fy, cam.cy, 0.0, 0.0, 1.0);
+    let h = km * pose.r * cam.k_inverse();
+    let e = km * ahead / ahead.z;
+    let radii: Vec<f64> = inl
+        .p1
+        .iter()
+        .map(|p| {
+            let q = h * Vector3::new(p.x as f64, p.y as f64, 1.0);
+            (q.x / q.z - e.x).hypot(q.y / q.z - e.y)
+        })
+        .collect();
+    let f_px = 0.5 * (cam.fx + cam.fy);
+    f_px * pose.travel_sd_rad / median_of(radii).max(1.0)
 }
 
 fn check_baseline(travelled_m: f64) -> Result<(), TwoViewFailure> {
@@ -911,6 +978,8 @@ struct Pose {
     r: Matrix3<f64>,
     t: Vector3<f64>,
     parallax_deg: f64,
+    /// Standard deviation of the direction of travel, radians (NaN: not estimated).
+    travel_sd_rad: f64,
 }
 
 /// E = KᵀFK, decomposed by `recoverPose` (the one of four (R, t) that puts the points in
@@ -947,7 +1016,12 @@ fn relative_pose(inl: &Inliers, cam: &CameraModel, k: &Mat) -> Result<Pose, TwoV
     }
     let t = t.normalize();
     let parallax_deg = median_parallax_deg(inl, cam, &r);
-    Ok(Pose { r, t, parallax_deg })
+    Ok(Pose {
+        r,
+        t,
+        parallax_deg,
+        travel_sd_rad: f64::NAN,
+    })
 }
 
 /// The pure-translation motion (R = I) fitted to the matches: the direction t with
@@ -1036,6 +1110,39 @@ fn translation_pose(
             r,
             t: -d,
             parallax_deg,
+            travel_sd_rad: f64::NAN,
+        },
+    ))
+}
+
+/// [`MotionModel::Translation`]'s fit: the pure translation, then, with
+/// [`TwoViewParams::sway`], the camera's small rotation fitted with the direction.
+fn translation_motion(
+    p1: &[Point2f],
+    p2: &[Point2f],
+    cam: &CameraModel,
+    params: &TwoViewParams,
+) -> Result<(Inliers, Pose), TwoViewFailure> {
+    let (inl, pose) = translation_pose(p1, p2, cam, params)?;
+    if !params.sway {
+        return Ok((inl, pose));
+    }
+    let fit = super::motion::fit_sway(p1, p2, cam, pose.t, params);
+    enough_inliers(&fit.keep, params)?;
+    let ki = cam.k_inverse();
+    let inl = Inliers {
+        f: ki.transpose() * skew(&fit.t) * fit.r * ki,
+        p1: kept(p1, &fit.keep),
+        p2: kept(p2, &fit.keep),
+    };
+    let parallax_deg = median_parallax_deg(&inl, cam, &fit.r);
+    Ok((
+        inl,
+        Pose {
+            r: fit.r,
+            t: fit.t,
+            parallax_deg,
+            travel_sd_rad: fit.travel_sd_rad,
         },
     ))
 }
@@ -1200,13 +1307,7 @@ mod tests {
     use rand::{Rng, SeedableRng};
     use rand_distr::{Distribution, Normal};
 
-    const CAM: CameraModel = CameraModel {
-        fx: 230.0,
-        fy: 230.0,
-        cx: 160.0,
-        cy: 120.0,
-        dist: [0.0; 5],
-    };
+    const CAM: CameraModel = super::super::TEST_CAM;
 
     fn project(p: &Vector3<f64>, noise: &mut impl FnMut() -> f64) -> Point2f {
         Point2f::new(

@@ -1,0 +1,349 @@
+//! The camera's motion between two views from the whole frame: Lucas–Kanade tracks of the
+//! wall's corners all round the picture ([`frame_flow`]), and the direction of travel fitted
+//! to them together with a small rotation of the camera ([`fit_sway`]).
+//!
+//! Why the whole frame's tracks: the direction of travel is the epipole, the point every
+//! track of a forward-moving camera points away from. ORB keypoints sit on their pyramid's
+//! grid (a pixel or more coarse) and on the pipe's repetitive wall few frame matches meet
+//! the 1 px threshold, so the fit fell back on the box's own matches, a small patch on one
+//! side of the picture that leaves the epipole free along the flow: 1–9° off on the
+//! synthetic pairs, the largest error of the range (docs/defects-geometry.md). Tracks all
+//! round the vanishing point, at every depth, pin it down.
+//!
+//! Why a rotation: a real robot's camera sways as it drives (the synthetic rig's yaw and
+//! pitch random-walk by 0.1–0.3° between frames a decimetre apart), and 0.25° is a pixel at
+//! fx 230, a tenth of a defect's parallax. The tunnel view separates the two: a rotation
+//! moves every point by nearly the same few pixels, the travel moves each by its inverse
+//! depth along its ray from the epipole. The rotation is regularised towards none (a prior
+//! of [`TwoViewParams::sway_prior_deg`] per axis), so pairs that cannot tell them apart
+//! keep the pure translation, and one above [`TwoViewParams::max_rotation_deg`] is refused
+//! by the caller.
+
+use nalgebra::{Matrix3, SMatrix, SVector, Vector3};
+use opencv::core::{self, Mat, Point2f, Size, TermCriteria, Vector};
+
+use super::two_view::{TwoViewFailure, TwoViewParams};
+use super::CameraModel;
+
+/// Forward–backward disagreement above which a track is dropped, pixels.
+const FB_MAX_PX: f32 = 0.3;
+
+/// The wall's texture with the lamp's fall-off taken out (a difference of Gaussians): the
+/// lamp travels with the camera, so its bright centre stands still in the picture and
+/// tracks on the raw grey frame stick to it.
+fn texture(grey: &Mat) -> opencv::Result<Mat> {
+    let (mut fine, mut coarse, mut out) = (Mat::default(), Mat::default(), Mat::default());
+    opencv::imgproc::gaussian_blur_def(grey, &mut fine, Size::new(0, 0), 0.8)?;
+    opencv::imgproc::gaussian_blur_def(&fine, &mut coarse, Size::new(0, 0), 5.0)?;
+    core::add_weighted(&fine, 4.0, &coarse, -4.0, 128.0, &mut out, -1)?;
+    Ok(out)
+}
+
+fn lucas_kanade(
+    from: &Mat,
+    to: &Mat,
+    pts: &Vector<Point2f>,
+) -> opencv::Result<(Vector<Point2f>, Vector<u8>)> {
+    let mut next = Vector::<Point2f>::new();
+    let mut status = Vector::<u8>::new();
+    let mut err = Vector::<f32>::new();
+    let criteria = TermCriteria::new(core::TermCriteria_COUNT + core::TermCriteria_EPS, 30, 0.01)?;
+    // Near the picture's edge a wall point a few decimetres away moves tens of pixels
+    // between views: three pyramid levels.
+    opencv::video::calc_optical_flow_pyr_lk(
+        from,
+        to,
+        pts,
+        &mut next,
+        &mut status,
+        &mut err,
+        Size::new(15, 15),
+        3,
+        criteria,
+        0,
+        1e-4,
+    )?;
+    Ok((next, status))
+}
+
+/// Corners of the first view's wall texture tracked into the second, kept when tracking
+/// back lands within [`FB_MAX_PX`] of where it started (pixels as in the frames).
+pub fn frame_flow(
+    first: &Mat,
+    second: &Mat,
+    max_corners: i32,
+) -> Result<(Vec<Point2f>, Vec<Point2f>), TwoViewFailure> {
+    let (t1, t2) = (texture(first)?, texture(second)?);
+    let mut corners = Vector::<Point2f>::new();
+    opencv::imgproc::good_features_to_track(
+        &t1,
+        &mut corners,
+        max_corners,
+        0.01,
+        5.0,
+        &core::no_array(),
+        5,
+        false,
+        0.04,
+    )?;
+    if corners.is_empty() {
+        return Ok((Vec::new(), Vec::new()));
+    }
+    let (ahead, ok) = lucas_kanade(&t1, &t2, &corners)?;
+    let (back, ok_back) = lucas_kanade(&t2, &t1, &ahead)?;
+    let (mut p1, mut p2) = (Vec::new(), Vec::new());
+    for i in 0..corners.len() {
+        let (a, b, c) = (corners.get(i)?, ahead.get(i)?, back.get(i)?);
+        if ok.get(i)? == 1 && ok_back.get(i)? == 1 && (a.x - c.x).hypot(a.y - c.y) <= FB_MAX_PX {
+            p1.push(a);
+            p2.push(b);
+        }
+    }
+    Ok((p1, p2))
+}
+
+/// A rotation vector (axis × angle, radians) as a matrix (Rodrigues).
+pub fn rotation(w: &Vector3<f64>) -> Matrix3<f64> {
+    nalgebra::Rotation3::new(*w).into_inner()
+}
+
+/// The fitted motion x₂ = R x₁ + t (|t| = 1), and which matches agree with it.
+pub struct SwayFit {
+    pub r: Matrix3<f64>,
+    pub t: Vector3<f64>,
+    pub keep: Vec<bool>,
+    /// Standard deviation of the direction of travel, radians (its larger axis).
+    pub travel_sd_rad: f64,
+}
+
+/// Pixel distance of each second-view point from its epipolar line under (R, t).
+fn distances(
+    rays: &[(Vector3<f64>, Vector3<f64>)],
+    r: &Matrix3<f64>,
+    t: &Vector3<f64>,
+    f_px: f64,
+) -> Vec<f64> {
+    rays.iter()
+        .map(|(a, b)| {
+            let l = t.cross(&(r * a));
+            let n = l.x.hypot(l.y);
+            if n > 0.0 {
+                (b.dot(&l) / b.z / n) * f_px
+            } else {
+                f64::INFINITY
+            }
+        })
+        .collect()
+}
+
+/// The motion at parameters `x` about (R₀, t₀): rotation vector x[0..3] applied after R₀,
+/// t₀ tilted by x[3], x[4] along two directions perpendicular to it.
+fn motion_at(
+    x: &SVector<f64, 5>,
+    r0: &Matrix3<f64>,
+    t0: &Vector3<f64>,
+    basis: &(Vector3<f64>, Vector3<f64>),
+) -> (Matrix3<f64>, Vector3<f64>) {
+    let r = rotation(&Vector3::new(x[0], x[1], x[2])) * r0;
+    let t = (t0 + basis.0 * x[3] + basis.1 * x[4]).normalize();
+    (r, t)
+}
+
+fn perpendicular_basis(t: &Vector3<f64>) -> (Vector3<f64>, Vector3<f64>) {
+    let helper = if t.x.abs() < 0.9 {
+        Vector3::x()
+    } else {
+        Vector3::y()
+    };
+    let u = t.cross(&helper).normalize();
+    (u, t.cross(&u).normalize())
+}
+
+/// Gauss–Newton on the kept matches' epipolar distances (Huber-weighted at `huber_px`) and
+/// the rotation prior, from (R₀, t₀). Returns the refined motion and the standard deviation
+/// of its direction of travel (radians, the larger axis), from the last step's normal
+/// equations scaled by the residuals' spread.
+fn refine(
+    rays: &[(Vector3<f64>, Vector3<f64>)],
+    keep: &[bool],
+    (r0, t0): (Matrix3<f64>, Vector3<f64>),
+    f_px: f64,
+    (huber_px, prior_rad): (f64, f64),
+) -> (Matrix3<f64>, Vector3<f64>, f64) {
+    let used: Vec<(Vector3<f64>, Vector3<f64>)> = rays
+        .iter()
+        .zip(keep)
+        .filter(|(_, k)| **k)
+        .map(|(r, _)| *r)
+        .collect();
+    let (mut r, mut t) = (r0, t0);
+    let mut sd_rad = f64::INFINITY;
+    for _ in 0..8 {
+        let basis = perpendicular_basis(&t);
+        let at = |x: &SVector<f64, 5>| motion_at(x, &r, &t, &basis);
+        let zero = SVector::<f64, 5>::zeros();
+        let base = distances(&used, &r, &t, f_px);
+        let weights: Vec<f64> = base
+            .iter()
+            .map(|d| {
+                if d.abs() <= huber_px {
+                    1.0
+                } else {
+                    huber_px / d.abs()
+                }
+            })
+            .collect();
+        let mut jtj = SMatrix::<f64, 5, 5>::zeros();
+        let mut jtr = SVector::<f64, 5>::zeros();
+        let (mut sum_sq, mut n) = (0.0, 0usize);
+        let h = 1e-6;
+        let mut cols: Vec<Vec<f64>> = Vec::with_capacity(5);
+        for k in 0..5 {
+            let mut x = zero;
+            x[k] = h;
+            let (rk, tk) = at(&x);
+            let moved = distances(&used, &rk, &tk, f_px);
+            cols.push(moved.iter().zip(&base).map(|(m, b)| (m - b) / h).collect());
+        }
+        for (i, (d, w)) in base.iter().zip(&weights).enumerate() {
+            if !d.is_finite() {
+                continue;
+            }
+            let j = SVector::<f64, 5>::from_fn(|k, _| cols[k][i]);
+            jtj += j * j.transpose() * *w;
+            jtr += j * *d * *w;
+            sum_sq += w * d * d;
+            n += 1;
+        }
+        // The prior, on the whole rotation away from none: each axis costs (angle / prior)²,
+        // in the units of a pixel of epipolar distance squared.
+        let w_now = nalgebra::Rotation3::from_matrix_unchecked(r).scaled_axis();
+        let prior = 1.0 / (prior_rad * prior_rad);
+        for (k, w) in w_now.iter().enumerate() {
+            jtj[(k, k)] += prior;
+            jtr[k] += w * prior;
+        }
+        let Some(inv) = jtj.try_inverse() else {
+            break;
+        };
+        if n > 5 {
+            let var_px2 = sum_sq / (n - 5) as f64;
+            let tilt = inv.fixed_view::<2, 2>(3, 3) * var_px2;
+            let sym =
+                nalgebra::Matrix2::new(tilt[(0, 0)], tilt[(0, 1)], tilt[(0, 1)], tilt[(1, 1)]);
+            sd_rad = sym.symmetric_eigenvalues().max().max(0.0).sqrt();
+        }
+        let step = -(inv * jtr);
+        let (rn, tn) = at(&step);
+        (r, t) = (rn, tn);
+        if step.norm() < 1e-9 {
+            break;
+        }
+    }
+    (r, t, sd_rad)
+}
+
+/// The direction of travel and a small rotation fitted to the matches (undistorted pixels),
+/// starting from the pure translation `t0` (x₂ = x₁ + t₀): two rounds of refitting on the
+/// matches within [`TwoViewParams::ransac_px`] of the current motion.
+pub fn fit_sway(
+    p1: &[Point2f],
+    p2: &[Point2f],
+    cam: &CameraModel,
+    t0: Vector3<f64>,
+    params: &TwoViewParams,
+) -> SwayFit {
+    let ki = cam.k_inverse();
+    let ray = |p: &Point2f| ki * Vector3::new(p.x as f64, p.y as f64, 1.0);
+    let rays: Vec<(Vector3<f64>, Vector3<f64>)> =
+        p1.iter().zip(p2).map(|(a, b)| (ray(a), ray(b))).collect();
+    let f_px = 0.5 * (cam.fx + cam.fy);
+    let prior_rad = params.sway_prior_deg.to_radians();
+    let (mut r, mut t) = (Matrix3::identity(), t0);
+    // A rotation of a few tenths of a degree moves points by a pixel or two: start from
+    // the matches a looser threshold keeps, tighten once the rotation is in the model.
+    let mut threshold = 3.0 * params.ransac_px;
+    let mut keep = vec![false; rays.len()];
+    let mut travel_sd_rad = f64::INFINITY;
+    for _ in 0..3 {
+        keep = distances(&rays, &r, &t, f_px)
+            .iter()
+            .map(|d| d.abs() <= threshold)
+            .collect();
+        (r, t, travel_sd_rad) = refine(&rays, &keep, (r, t), f_px, (params.ransac_px, prior_rad));
+        threshold = params.ransac_px;
+    }
+    keep = distances(&rays, &r, &t, f_px)
+        .iter()
+        .map(|d| d.abs() <= params.ransac_px)
+        .collect();
+    SwayFit {
+        r,
+        t,
+        keep,
+        travel_sd_rad,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const CAM: CameraModel = super::super::TEST_CAM;
+
+    /// Wall points all round a pipe of radius 0.225 m, 0.3–3 m ahead, seen before and after
+    /// the camera moved 0.1 m forwards and turned by `turn` (rotation vector, radians).
+    fn tunnel(turn: Vector3<f64>) -> (Vec<Point2f>, Vec<Point2f>) {
+        let r = rotation(&turn);
+        let (mut a, mut b) = (Vec::new(), Vec::new());
+        let proj = |p: &Vector3<f64>| {
+            Point2f::new(
+                (CAM.cx + CAM.fx * p.x / p.z) as f32,
+                (CAM.cy + CAM.fy * p.y / p.z) as f32,
+            )
+        };
+        for i in 0..240 {
+            let ang = i as f64 * 0.37;
+            let z = 0.3 + (i % 17) as f64 * 0.16;
+            let x1 = Vector3::new(0.225 * ang.cos(), 0.225 * ang.sin() + 0.02, z);
+            let x2 = r * (x1 - Vector3::new(0.0, 0.0, 0.1));
+            let (u1, u2) = (proj(&x1), proj(&x2));
+            let inside = |p: &Point2f| p.x >= 0.0 && p.y >= 0.0 && p.x < 320.0 && p.y < 240.0;
+            if x2.z > 0.05 && inside(&u1) && inside(&u2) {
+                a.push(u1);
+                b.push(u2);
+            }
+        }
+        (a, b)
+    }
+
+    #[test]
+    fn a_quarter_degree_of_sway_is_recovered_and_none_stays_none() {
+        let params = TwoViewParams::default();
+        for turn_deg in [[0.0, 0.0, 0.0], [0.25, -0.15, 0.1], [-0.3, 0.2, 0.0]] {
+            let w = Vector3::from(turn_deg).map(f64::to_radians);
+            let (a, b) = tunnel(w);
+            assert!(a.len() > 100, "{} points", a.len());
+            // Start from the pure translation a little off, as RANSAC would give it.
+            let fit = fit_sway(
+                &a,
+                &b,
+                &CAM,
+                Vector3::new(0.02, -0.01, -1.0).normalize(),
+                &params,
+            );
+            let got = nalgebra::Rotation3::from_matrix_unchecked(fit.r).scaled_axis();
+            assert!(
+                (got - w).norm().to_degrees() < 0.05,
+                "turn {turn_deg:?}: got {:?}°",
+                got.map(f64::to_degrees)
+            );
+            let travel = -(fit.r.transpose() * fit.t);
+            assert!(
+                travel.angle(&Vector3::z()).to_degrees() < 0.1,
+                "turn {turn_deg:?}: travel {travel:?}"
+            );
+            assert!(fit.keep.iter().filter(|k| **k).count() * 10 >= a.len() * 9);
+        }
+    }
+}
