@@ -86,20 +86,26 @@ fn odometry_with_many_wheel_slips() {
 #[test]
 fn vision_only_through_a_chamber() {
     // With visual odometry (the wall's image motion, src/perception/flow.rs) as the motion.
-    // Eighth session (sectors gated by their match's signal-to-noise, combined as a learned
-    // inlier/outlier mixture): 0.42 L, 93.3 % within L, F1 0.78, the chamber recognised, no
-    // manhole spurious. The seventh session's biased step had 0.58 L / 99 % / 0.95 here: the
-    // gated step is missing on faint frames, where the random walk drives through stops
-    // (docs/accuracy.md). Guards a little below what is measured, MAE tightened.
+    // Ninth session (stop/go rates learned from the frames with a visual step, the last
+    // manhole logged at the survey's end when more likely reached than not): 0.48 L,
+    // 85.0 % within L, F1 0.89, 60 % of errors within 1σ, the chamber recognised, none
+    // spurious. The eighth session had 0.42 L / 93.3 % / 0.78 here: on this seed the
+    // learned rates trade within-L for F1 and σ calibration, while over 13 dev seeds the
+    // median MAE fell from 0.31 to 0.25 L (docs/accuracy.md). Guards a little below what
+    // is measured.
     let v = survey_scored(
         &profile(),
         "vision",
         13,
         &[SHORT[0], SHORT[1], "--odometry", "none"],
     );
-    assert!(figure(&v, "mae_over_l") <= 0.5, "MAE/L: {v}");
-    assert!(figure(&v, "within_l_pct") >= 90.0, "within L: {v}");
-    assert!(figure(&v, "f1") >= 0.75, "joint F1: {v}");
+    assert!(figure(&v, "mae_over_l") <= 0.55, "MAE/L: {v}");
+    assert!(figure(&v, "within_l_pct") >= 80.0, "within L: {v}");
+    assert!(figure(&v, "f1") >= 0.85, "joint F1: {v}");
+    assert!(
+        figure(&v, "within_1sigma_pct") >= 45.0,
+        "σ calibration: {v}"
+    );
     assert_eq!(
         v["manholes_missed"].as_array().map(Vec::len),
         Some(0),

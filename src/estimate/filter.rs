@@ -9,6 +9,7 @@
 //! next rings agree with them.
 
 use super::map::{JointHypothesis, PipeMap, SPACING_PRIOR_M};
+use super::motion::StopGo;
 use crate::profile::EstimatorParams;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -99,6 +100,8 @@ pub struct ParticleFilter {
     /// The last prediction's seconds, odometry increment, motion noise and visual step
     /// (when it moved the hypotheses).
     last_step: (f64, Option<f64>, f64, Option<f64>),
+    /// The run's stop and restart rates, learned from the frames with a visual step.
+    stop_go: StopGo,
 }
 
 fn normal_pdf(r: f64, sd: f64) -> f64 {
@@ -126,6 +129,7 @@ impl ParticleFilter {
             logw: Vec::new(),
             rng: ChaCha8Rng::seed_from_u64(p.seed),
             last_step: (0.0, None, 0.0, None),
+            stop_go: StopGo::new(p.stop_rate, p.restart_rate),
         }
     }
 
@@ -166,6 +170,9 @@ impl ParticleFilter {
     /// With no odometry the visual step is the motion (a proposal, as odometry is); with
     /// odometry it weighs each hypothesis's move (a slipping wheel turns, the wall stands).
     pub fn predict(&mut self, dt: f64, odometry_step_m: Option<f64>, visual: Option<(f64, f64)>) {
+        if odometry_step_m.is_none() {
+            self.stop_go.observe(dt, visual.map(|v| v.0));
+        }
         for i in 0..self.particles.len() {
             let mut q = self.particles[i];
             let step = match (odometry_step_m, visual) {
@@ -307,8 +314,8 @@ impl ParticleFilter {
     fn drive_without_odometry(&mut self, q: &mut Particle, dt: f64) -> f64 {
         let p = &self.p;
         let (stop, restart, jump) = (
-            p.stop_rate * dt,
-            p.restart_rate * dt,
+            self.stop_go.stop_rate() * dt,
+            self.stop_go.restart_rate() * dt,
             p.speed_jump_rate * dt,
         );
         let vmax = p.max_speed_m_s;

@@ -12,6 +12,7 @@
 
 pub mod filter;
 pub mod map;
+pub mod motion;
 pub mod smooth;
 pub mod window;
 
@@ -88,6 +89,11 @@ const COUNT_JOINT_PROBABILITY: f64 = 0.5;
 const RECOGNISE_PROBABILITY: f64 = 0.5;
 /// A manhole is logged as passed when this share of the weight is inside its chamber or beyond.
 const PASSED_PROBABILITY: f64 = 0.95;
+/// ... and, when the survey ends, when more of it is there than not: no evidence is to
+/// come that could take the claim back, so the likelier answer is the one to log (a survey
+/// ends in its last chamber, where the live estimate, its cloud straddling the chamber's
+/// mouth, seldom reaches the 95 % above).
+const PASSED_AT_END_PROBABILITY: f64 = 0.5;
 
 pub struct Estimator {
     filter: ParticleFilter,
@@ -156,6 +162,16 @@ impl Estimator {
         self.band_far_m
     }
 
+    /// The survey ended after frame `frame` at `t_s`: the manholes the camera more likely
+    /// reached than not, and not logged yet, as `passed` records.
+    pub fn finish(&mut self, frame: u64, t_s: f64) -> Vec<Record> {
+        let mut records = Vec::new();
+        if self.started {
+            self.passed_manholes(frame, t_s, PASSED_AT_END_PROBABILITY, &mut records);
+        }
+        records
+    }
+
     pub fn update(&mut self, ob: &Observation) -> (Estimate, Vec<Record>) {
         let mut records = Vec::new();
         let mut evidence = self.move_filter(ob, &mut records);
@@ -181,7 +197,7 @@ impl Estimator {
         if ob.manhole_edge && self.recognise_manhole(ob, before, &mut records) {
             evidence = Evidence::Manhole;
         }
-        self.passed_manholes(ob, &mut records);
+        self.passed_manholes(ob.frame, ob.t_s, PASSED_PROBABILITY, &mut records);
         self.learned_spacing(ob, &mut records);
         if records.iter().any(|r| matches!(r, Record::Joint { .. })) {
             evidence = Evidence::Joint;
@@ -367,18 +383,24 @@ impl Estimator {
 
     /// Manholes the camera has plainly passed without the classifier saying so (no model,
     /// or a chamber it missed): logged as passed, where the estimate put them.
-    fn passed_manholes(&mut self, ob: &Observation, records: &mut Vec<Record>) {
+    fn passed_manholes(
+        &mut self,
+        frame: u64,
+        t_s: f64,
+        probability: f64,
+        records: &mut Vec<Record>,
+    ) {
         for i in 0..self.done.len() {
             if self.done[i] {
                 continue;
             }
             // Inside the chamber (past its near mouth) counts: a survey ends in the last one.
             let near = self.filter.map.manhole_m[i] - self.filter.map.chamber_half_m + 0.1;
-            if self.filter.probability(|q| q.x > near) >= PASSED_PROBABILITY {
+            if self.filter.probability(|q| q.x > near) >= probability {
                 self.done[i] = true;
                 records.push(Record::Manhole {
-                    frame: ob.frame,
-                    t_s: ob.t_s,
+                    frame,
+                    t_s,
                     id: self.filter.map.manhole_ids[i].clone(),
                     chainage_m: round3(self.filter.map.manhole_m[i]),
                     correction_m: None,

@@ -357,3 +357,32 @@ fn smoothing_uses_what_was_seen_after() {
         "smoothed {mae_smooth:.3} vs live {mae_live:.3}"
     );
 }
+
+#[test]
+fn a_survey_ending_in_the_last_chamber_logs_its_manhole_and_one_ending_midway_does_not() {
+    // Vision only, no manhole classifier: the last manhole can only be "passed". The run
+    // ends just past the last chamber's near mouth (39.4 m), where the cloud straddles it.
+    let p = Profile::demo();
+    let w = world([1.1, 1.7], 2.0);
+    for (end, expect) in [(39.8, 1), (30.0, 0)] {
+        let mut sim = Sim::new(&p, 7);
+        let mut records = Vec::new();
+        for x in steady(end, 0.2) {
+            records.extend(sim.step(&w, x, None).1);
+        }
+        let last = sim.est.filter.map.manhole_ids.last().cloned();
+        let logged_live = records
+            .iter()
+            .any(|r| matches!(r, Record::Manhole { id, .. } if Some(id) == last.as_ref()));
+        let at_end = sim.est.finish(sim.frame, 0.0);
+        let logged_at_end = at_end
+            .iter()
+            .filter(|r| matches!(r, Record::Manhole { id, .. } if Some(id) == last.as_ref()))
+            .count();
+        assert_eq!(
+            usize::from(logged_live) + logged_at_end,
+            expect,
+            "run ending at {end} m: live {logged_live}, at the end {at_end:?}"
+        );
+    }
+}

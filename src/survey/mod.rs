@@ -90,6 +90,8 @@ pub struct Pipeline {
     pub manholes_recognised: u64,
     pub last_chainage_m: f64,
     last_t_s: f64,
+    /// The last frame processed.
+    last_frame: u64,
     estimator_time: std::time::Duration,
     defects: Option<defect_stage::DefectStage>,
     /// The estimator weighs the visual step with odometry too (else it is not computed where
@@ -114,6 +116,7 @@ impl Pipeline {
             manholes_recognised: 0,
             last_chainage_m: profile.start_chainage_m(),
             last_t_s: 0.0,
+            last_frame: 0,
             estimator_time: std::time::Duration::ZERO,
             defects: None,
             visual_with_odometry: profile.estimator.visual_with_odometry,
@@ -129,6 +132,17 @@ impl Pipeline {
     /// The defect stage's figures: lines logged, detector runs, time spent.
     pub fn defect_stage(&self) -> Option<&defect_stage::DefectStage> {
         self.defects.as_ref()
+    }
+
+    /// The source is exhausted: the manholes the estimate more likely reached than not
+    /// (see [`Estimator::finish`]), none when no frame was processed.
+    pub fn finish_estimate(&mut self) -> Vec<Record> {
+        if self.frames == 0 {
+            return Vec::new();
+        }
+        let recs = self.estimator.finish(self.last_frame, self.last_t_s);
+        self.manholes_recognised += recs.len() as u64;
+        recs
     }
 
     /// The source is exhausted: the `defect` lines of the tracks still open.
@@ -233,6 +247,7 @@ impl Pipeline {
         self.frames += 1;
         self.last_chainage_m = estimate.chainage_m;
         self.last_t_s = t_s;
+        self.last_frame = frame;
         self.estimator_time += started.elapsed();
         FrameOutput {
             frame,

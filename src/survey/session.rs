@@ -320,6 +320,7 @@ impl Session<'_> {
                 fault: format!("survey stopped: {}", crate::error_line(e)),
             });
         }
+        tail.extend(pipeline.finish_estimate());
         tail.extend(pipeline.finish_defects());
         tail.push(pipeline.summary());
         for r in &tail {
