@@ -9,7 +9,7 @@ use pipescout::perception::defects::decode::BoxPx;
 use pipescout::perception::defects::DefectDetector;
 use pipescout::profile::{Profile, SynthDefect};
 use pipescout::source::decode_image;
-use pipescout::synth::dataset::render_defect_image;
+use pipescout::synth::dataset::{render_defect_image, render_defect_view, View};
 use std::process::Command;
 
 /// Run the binary with `args`; its stdout, after asserting it succeeded.
@@ -27,11 +27,29 @@ fn pipescout(args: &[&std::ffi::OsStr]) -> String {
     String::from_utf8(res.stdout).unwrap()
 }
 
-/// Training used seed 1, validation seed 2 (docs/defects.md): this one is neither.
-const HELD_OUT_SEED: u64 = 9001;
+/// Training used seed 1, validation seed 2 (docs/defects.md): this one is neither. It was
+/// looked at while the detector and its training set were developed.
+const DEV_SEED: u64 = 9001;
+/// Chosen before the s9 training set and model were made, and run once to measure them
+/// (docs/defects.md): `cargo test --release --test defects -- --ignored`.
+const HELD_OUT_SEED: u64 = 9101;
 
 #[test]
 fn the_detector_finds_held_out_synthetic_defects_with_precision_and_recall() {
+    precision_and_recall(DEV_SEED);
+}
+
+#[test]
+#[ignore = "the held-out seed, run once per model (docs/defects.md)"]
+fn the_detector_finds_defects_of_the_held_out_seed_with_precision_and_recall() {
+    precision_and_recall(HELD_OUT_SEED);
+}
+
+/// 120 images of `seed` through the Rust path at the survey's threshold: a found box is
+/// true when it overlaps a truth box of its class by IoU 0.5. Images with no defect (joint
+/// close-ups) and views into chambers are among them, so precision counts what the
+/// detector takes for a defect there.
+fn precision_and_recall(seed: u64) {
     let profile = Profile::load(std::path::Path::new(concat!(
         env!("CARGO_MANIFEST_DIR"),
         "/profiles/pipe1-600mm-90m.toml"
@@ -39,8 +57,9 @@ fn the_detector_finds_held_out_synthetic_defects_with_precision_and_recall() {
     .expect("profile");
     let mut det = DefectDetector::shipped().expect("shipped model");
     let (mut tp, mut fp, mut truth) = (0usize, 0usize, 0usize);
+    let mut fp_without_defect = 0usize;
     for i in 0..120 {
-        let img = render_defect_image(&profile, HELD_OUT_SEED, i, None).expect("render");
+        let img = render_defect_image(&profile, seed, i, None).expect("render");
         let mat = decode_image(&img.jpeg).expect("decode");
         let found = det.detect(&mat).expect("detect");
         truth += img.boxes.len();
@@ -60,17 +79,21 @@ fn the_detector_finds_held_out_synthetic_defects_with_precision_and_recall() {
                     used[j] = true;
                     tp += 1;
                 }
-                None => fp += 1,
+                None => {
+                    fp += 1;
+                    fp_without_defect += img.boxes.is_empty() as usize;
+                }
             }
         }
     }
     let precision = tp as f64 / (tp + fp).max(1) as f64;
     let recall = tp as f64 / truth.max(1) as f64;
     eprintln!(
-        "held-out: {truth} true boxes, {tp} found, {fp} false: P {precision:.3} R {recall:.3}"
+        "seed {seed}: {truth} true boxes, {tp} found, {fp} false ({fp_without_defect} in images \
+         without a defect): P {precision:.3} R {recall:.3}"
     );
     assert!(
-        truth > 80,
+        truth > 60,
         "the held-out images hold too few defects: {truth}"
     );
     // Measured P and R are in docs/defects.md; these bounds sit below them so a worse
@@ -79,8 +102,10 @@ fn the_detector_finds_held_out_synthetic_defects_with_precision_and_recall() {
     assert!(recall >= MIN_RECALL, "recall {recall:.3}");
 }
 
-const MIN_PRECISION: f64 = 0.78;
-const MIN_RECALL: f64 = 0.45;
+// Measured on DEV_SEED with the s6 model on the s9 set (chamber and joint views in it):
+// P 0.710, R 0.500 (docs/defects.md).
+const MIN_PRECISION: f64 = 0.60;
+const MIN_RECALL: f64 = 0.42;
 
 /// Defects of the seed-21 survey that must carry a range (within tolerance of the truth).
 const MIN_RANGED: usize = 2;
@@ -219,13 +244,15 @@ fn inspect_prints_each_images_defects_in_its_own_pixels() {
         "/profiles/pipe1-600mm-90m.toml"
     )))
     .unwrap();
-    // Held-out images with a large defect, and one with none.
+    // Held-out images of plain pipe with a large defect (five: on the s9 set the s6 model
+    // misses some very close ones; this test is of inspect's output, the model's recall is
+    // the test above), and one with none.
     let mut paths = Vec::new();
     let mut want = Vec::new();
     for i in 0..60 {
-        let img = render_defect_image(&profile, HELD_OUT_SEED, i, None).unwrap();
-        let big = img.boxes.iter().any(|b| b.pixels > 1500);
-        if (big && want.iter().filter(|w| **w).count() < 3)
+        let (img, view) = render_defect_view(&profile, DEV_SEED, i, None).unwrap();
+        let big = view == View::Pipe && img.boxes.iter().any(|b| b.pixels > 1500);
+        if (big && want.iter().filter(|w| **w).count() < 5)
             || (img.boxes.is_empty() && !want.contains(&false))
         {
             let p = dir.path().join(format!("{i}.jpg"));

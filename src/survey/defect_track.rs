@@ -36,6 +36,13 @@ pub struct TrackParams {
     /// A track with fewer views than this is dropped as a false alarm: a real defect is in
     /// view for a metre or more of travel, so in many detection frames.
     pub min_views: usize,
+    /// …or seen over less camera travel than this, m (first view to last): a defect on the
+    /// wall stays a defect from 2.5 m ahead to 0.4 m, while a joint or a chamber's mouth
+    /// that the detector misreads looks like one only from about one distance.
+    pub min_travel_m: f64,
+    /// …or whose views of the voted class sum to less confidence than this: several
+    /// confident views, not one lucky frame and a few doubtful ones.
+    pub min_evidence: f32,
     /// Nearest ahead a single view may place a defect, m, and farthest a detection is
     /// taken from, m: near the image centre a few pixels are metres of pipe, and the
     /// detector was trained on defects 0.4 to 2.6 m ahead.
@@ -50,10 +57,21 @@ impl Default for TrackParams {
             match_clock_h: 1.5,
             end_after_m: 1.0,
             min_views: 3,
+            min_travel_m: MIN_TRAVEL_M,
+            min_evidence: MIN_EVIDENCE,
             ahead_m: (0.2, 3.5),
         }
     }
 }
+
+/// The default [`TrackParams::min_travel_m`], m. Chosen on the development runs (demo seeds
+/// 4 and 6, the seed-21 six-defect set-up; docs/defects.md): the 12 true defects there were
+/// seen over 0.79 m of travel or more, the 3 false ones on joints over 0.21–0.39 m.
+pub const MIN_TRAVEL_M: f64 = 0.5;
+/// The default [`TrackParams::min_evidence`] (summed confidence of the voted class): a floor
+/// of about five views at the detector's usual 0.4–0.5 on a doubtful one. On the development
+/// runs the true defects summed 3.4 or more; no false one was below it.
+pub const MIN_EVIDENCE: f32 = 2.0;
 
 /// One view of a defect: the frame, the camera's chainage then, the box.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -273,17 +291,21 @@ impl DefectTracker {
     }
 
     fn event_of(&self, t: Track) -> Option<DefectEvent> {
-        if t.views.len() < self.params.min_views {
+        let p = &self.params;
+        if t.views.len() < p.min_views || travel_m(&t.views) < p.min_travel_m {
             return None;
         }
         let mut votes = std::collections::BTreeMap::<usize, f32>::new();
         for v in &t.views {
             *votes.entry(v.class_id).or_default() += v.confidence;
         }
-        let class_id = votes
+        let (class_id, evidence) = votes
             .iter()
             .max_by(|a, b| a.1.total_cmp(b.1))
-            .map(|(c, _)| *c)?;
+            .map(|(c, e)| (*c, *e))?;
+        if evidence < p.min_evidence {
+            return None;
+        }
         let best = *t
             .views
             .iter()
@@ -304,6 +326,14 @@ impl DefectTracker {
             clock_h: self.clock(&best.bbox),
             views: t.views,
         })
+    }
+}
+
+/// How far the camera moved between a track's first view and its last, m.
+fn travel_m(views: &[View]) -> f64 {
+    match (views.first(), views.last()) {
+        (Some(a), Some(b)) => (b.camera_chainage_m - a.camera_chainage_m).abs(),
+        _ => 0.0,
     }
 }
 
@@ -387,6 +417,60 @@ mod tests {
             .map(|e| (e.class_id, (e.chainage_m * 10.0).round() as i64))
             .collect();
         assert_eq!(got, vec![(1, 40), (3, 65)]);
+    }
+
+    /// 40 detection frames 5 cm apart from 5 m on, with the detections `dets(k, camera)`
+    /// gives: the events of the default tracker.
+    fn drive(mut dets: impl FnMut(u64, f64) -> Vec<Detection>) -> Vec<DefectEvent> {
+        let mut t = DefectTracker::new(geometry(), TrackParams::default());
+        let mut events = Vec::new();
+        for k in 0..40 {
+            let cam = 5.0 + 0.05 * k as f64;
+            events.extend(t.update(k, 0.0, cam, &dets(k, cam)).finished);
+        }
+        events.extend(t.finish());
+        events
+    }
+
+    /// A detection of class 2 at `at_m` with `confidence`.
+    fn seen_at(at_m: f64, cam_m: f64, confidence: f32) -> Vec<Detection> {
+        let mut d = seen(at_m, cam_m, 2);
+        d.confidence = confidence;
+        vec![d]
+    }
+
+    #[test]
+    fn a_confident_look_from_one_distance_is_no_defect() {
+        // A joint misread as a deposit in a few consecutive detection frames, only while it
+        // is about 2 m ahead: confident, but over 15 cm of travel.
+        let events = drive(|k, cam| {
+            if (10..14).contains(&k) {
+                seen_at(cam + 2.0, cam, 0.9)
+            } else {
+                Vec::new()
+            }
+        });
+        assert!(events.is_empty(), "{events:?}");
+    }
+
+    #[test]
+    fn doubtful_views_over_a_long_travel_are_no_defect_either() {
+        // Seen over a metre, but each view barely above the detector's threshold and only
+        // now and then: less evidence than the default asks for.
+        let mut sum = 0.0;
+        let events = drive(|k, cam| {
+            if k % 6 == 0 && k <= 18 {
+                sum += 0.41;
+                seen_at(7.5, cam, 0.41)
+            } else {
+                Vec::new()
+            }
+        });
+        assert!(
+            sum < TrackParams::default().min_evidence,
+            "the case must sit below the evidence asked: {sum}"
+        );
+        assert!(events.is_empty(), "{events:?}");
     }
 
     #[test]
