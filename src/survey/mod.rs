@@ -141,8 +141,20 @@ impl Pipeline {
             return Vec::new();
         }
         let recs = self.estimator.finish(self.last_frame, self.last_t_s);
-        self.manholes_recognised += recs.len() as u64;
+        self.count_events(&recs);
         recs
+    }
+
+    /// Joints and manholes (recognised or passed) for the summary, counted the same way
+    /// during the survey and at its end.
+    fn count_events(&mut self, recs: &[Record]) {
+        for r in recs {
+            match r {
+                Record::Joint { .. } => self.joints_counted += 1,
+                Record::Manhole { .. } => self.manholes_recognised += 1,
+                _ => {}
+            }
+        }
     }
 
     /// The source is exhausted: the `defect` lines of the tracks still open.
@@ -220,13 +232,7 @@ impl Pipeline {
             visual_sd_m: perception.visual_step.map(|v| round4(v.sd_m)),
         };
         let (estimate, recs) = self.estimator.update(&ob);
-        for r in &recs {
-            match r {
-                Record::Joint { .. } => self.joints_counted += 1,
-                Record::Manhole { .. } => self.manholes_recognised += 1,
-                _ => {}
-            }
-        }
+        self.count_events(&recs);
         records.extend(recs);
         records.push(Record::Pose {
             frame,

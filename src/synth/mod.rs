@@ -6,6 +6,7 @@
 pub mod camera;
 pub mod dataset;
 pub mod look;
+mod motion;
 pub mod render;
 pub mod world;
 
@@ -94,32 +95,7 @@ pub fn synthesize(profile: &Profile, out: &Path, opts: &SynthOptions) -> Result<
     let variation = Variation::parse(&variation_name)
         .with_context(|| format!("unknown variation {variation_name:?}: use plain or world"))?;
     let world = world::build(profile, &params, variation, family, &mut rng, &mut wrng);
-    let scene = &world.scene;
-    let look = scene.look.clone();
-    let radius = scene.radius_m;
-    let joint_z = world.joint_chainages();
-    let is_world = variation == Variation::World;
-    let wp = &params.world;
-
-    std::fs::create_dir_all(out.join("boxes"))
-        .with_context(|| format!("{}: cannot create", out.join("boxes").display()))?;
-    std::fs::create_dir_all(out.join("frames"))
-        .with_context(|| format!("{}: cannot create", out.display()))?;
-    if out.join("run.csv").exists() {
-        anyhow::bail!(
-            "{}: already holds a run; choose an empty directory",
-            out.display()
-        );
-    }
-    let mut run_csv = std::io::BufWriter::new(std::fs::File::create(out.join("run.csv"))?);
-    let mut labels = std::io::BufWriter::new(std::fs::File::create(out.join("labels.csv"))?);
-    let mut truth = std::io::BufWriter::new(std::fs::File::create(out.join("truth.csv"))?);
-    writeln!(run_csv, "frame,t_s,odometry_m")?;
-    writeln!(labels, "frame,joint,manhole")?;
-    writeln!(
-        truth,
-        "frame,chainage_m,speed_m_s,in_chamber,cam_x_m,cam_y_m,yaw_deg,pitch_deg,odometry_slip"
-    )?;
+    let mut files = RunFiles::create(out)?;
     write_truth_extras(&params, &world, out)?;
 
     let cam = &profile.camera;
@@ -137,52 +113,42 @@ pub fn synthesize(profile: &Profile, out: &Path, opts: &SynthOptions) -> Result<
         .unwrap_or(start + profile.pipe.length_m);
     let end = opts.max_length_m.map_or(end, |m| end.min(start + m));
     let scale_err = 1.0 + rng.gen_range(-params.odometry_scale_error..=params.odometry_scale_error);
-    let ring = &profile.detection.ring;
-    let half_h = cam.height as f64 / 2.0;
-    // A joint is "in the band" when its ring's image radius f·R/Δ lies in the ring band.
-    let band_near = cam.fy * radius / (ring.band_frac[1] * half_h);
-    let band_far = cam.fy * radius / (ring.band_frac[0] * half_h);
-    let (band_lo_px, band_hi_px) = (ring.band_frac[0] * half_h, ring.band_frac[1] * half_h);
+    let in_band = JointBand::new(profile, &world);
 
     let mut z = start;
     let mut t = 0.0;
-    let mut odo = 0.0;
-    let mut speed = 0.0;
-    let mut target = params.speed_m_s;
-    let mut stop_left = 0.0;
-    let m = world.mount;
-    let (mut ox, mut oy, mut yaw, mut pitch) = (m.x_m, m.y_m, m.yaw_rad, m.pitch_rad);
+    let mut drive = motion::Drive::new(params.speed_m_s, start, variation == Variation::World);
+    let mut odometer = motion::Odometer::new(&odo_mode, scale_err);
+    let mut sway = motion::CameraSway::at(world.mount);
     let mut buf = Vec::new();
     let mut frame = 0u64;
     let mut bytes = 0u64;
     let mut gain = 1.0;
-    let mut slip = 0.0;
-    // World motion: metres still to back up, seconds still stuck with the wheels spinning.
-    let mut reverse_left = 0.0f64;
-    let mut stuck_left = 0.0f64;
     while z <= end {
-        let in_chamber = world.in_chamber(z);
-        let near_chamber = world.near_chamber(z);
         // Auto-gain creeps up in the big dark chamber.
-        let want_gain = if in_chamber { 2.5 } else { 1.0 };
+        let want_gain = if world.in_chamber(z) { 2.5 } else { 1.0 };
         gain += (want_gain - gain) * 0.2;
         let pose = CameraPose {
             z_m: z,
-            x_m: ox,
-            y_m: oy,
-            yaw_rad: yaw,
-            pitch_rad: pitch,
+            x_m: sway.x_m,
+            y_m: sway.y_m,
+            yaw_rad: sway.yaw_rad,
+            pitch_rad: sway.pitch_rad,
             gain,
         };
-        scene.render(&pose, &k, &mut buf);
-        let jpg = finish_image(&buf, &k, &look, params.jpeg_quality as i32, &mut rng)?;
+        world.scene.render(&pose, &k, &mut buf);
+        let jpg = finish_image(
+            &buf,
+            &k,
+            &world.scene.look,
+            params.jpeg_quality as i32,
+            &mut rng,
+        )?;
         bytes += jpg.len() as u64;
         std::fs::write(out.join("frames").join(format!("{frame:06}.jpg")), &jpg)?;
-        let odo_txt = match odo_mode.as_str() {
-            "none" => String::new(),
-            _ => format!("{odo:.4}"),
-        };
-        writeln!(run_csv, "{frame},{t:.4},{odo_txt}")?;
+        let odometry_m = (odo_mode != "none").then_some(odometer.odometry_m);
+        files.frame(frame, t, odometry_m)?;
+        let half_h = cam.height as f64 / 2.0;
         write_joint_boxes(
             &world,
             &pose,
@@ -191,119 +157,23 @@ pub fn synthesize(profile: &Profile, out: &Path, opts: &SynthOptions) -> Result<
             out,
             frame,
         )?;
-        let joint_in_band = if is_world {
-            // The ring as this tilted, off-axis camera sees it: its mean image radius.
-            world.joints.iter().any(|j| {
-                j.visible_deg >= MIN_VISIBLE_DEG
-                    && render::ring_in_image(&pose, &k, radius, j.chainage_m)
-                        .is_some_and(|ring| ring.r >= band_lo_px && ring.r <= band_hi_px)
-            })
-        } else {
-            joint_z.iter().any(|j| {
-                let d = j - z;
-                d >= band_near && d <= band_far
-            })
-        };
-        writeln!(
-            labels,
-            "{frame},{},{}",
-            joint_in_band as u8, near_chamber as u8
+        files.labels(
+            frame,
+            in_band.any(&world, &pose, &k, z),
+            world.near_chamber(z),
         )?;
-        writeln!(
-            truth,
-            "{frame},{z:.4},{speed:.4},{},{ox:.4},{oy:.4},{:.3},{:.3},{}",
-            in_chamber as u8,
-            yaw.to_degrees(),
-            pitch.to_degrees(),
-            (stuck_left > 0.0) as u8
-        )?;
+        files.truth(frame, z, &drive, world.in_chamber(z), &sway)?;
 
-        // Motion for the next frame: accelerate toward a target, stop now and then.
+        // Motion for the next frame.
         let dt = (1.0 / fps) * rng.gen_range(0.97..1.03);
-        let was_stopped = stop_left > 0.0;
-        if stop_left > 0.0 {
-            stop_left -= dt;
-            target = 0.0;
-        } else if rng.gen_bool((0.02 / fps * 10.0).min(1.0)) {
-            stop_left = rng.gen_range(1.0..4.0);
-        } else if rng.gen_bool(0.02) {
-            target = params.speed_m_s * rng.gen_range(0.5..1.4);
-        } else if target == 0.0 {
-            target = params.speed_m_s;
-        }
-        if is_world {
-            // A stop ends, now and then, with the robot backing up a little.
-            if was_stopped && stop_left <= 0.0 && wrng.gen_bool(wp.reversal_rate) {
-                reverse_left = world::draw(&mut wrng, wp.reversal_m);
-            }
-            if reverse_left > 0.0 {
-                target = -0.4 * params.speed_m_s;
-            }
-        }
-        speed += (target - speed).clamp(-0.5 * dt, 0.3 * dt);
-        let mut dz = if is_world {
-            speed * dt
-        } else {
-            speed.max(0.0) * dt
-        };
-        if is_world {
-            if reverse_left > 0.0 && dz < 0.0 {
-                reverse_left += dz;
-                if reverse_left <= 0.0 {
-                    target = params.speed_m_s;
-                }
-            }
-            // Never back out of the start chamber.
-            dz = dz.max(start - z);
-            if stuck_left <= 0.0
-                && dz > 0.0
-                && wrng.gen_bool((wp.slips_per_10m * dz / 10.0).min(1.0))
-            {
-                stuck_left = wrng.gen_range(0.5..2.0);
-            }
-        }
-        // Stuck: the wheels turn, the robot does not.
-        let wheel_dz = dz;
-        if stuck_left > 0.0 {
-            stuck_left -= dt;
-            dz = 0.0;
-        }
-        z += dz;
+        let travel = drive.step(z, dt, fps, &params.world, &mut rng, &mut wrng);
+        z += travel.dz_m;
         t += dt;
-        // Odometry: a scale error, noise, and occasional wheel slip that over-counts.
-        if slip <= 0.0 && odo_mode == "drift" && rng.gen_bool(0.004) {
-            slip = rng.gen_range(0.05..0.3);
-        }
-        let extra = if slip > 0.0 {
-            let s = (0.2 * dt).min(slip);
-            slip -= s;
-            s
-        } else {
-            0.0
-        };
-        odo += match odo_mode.as_str() {
-            "exact" => dz,
-            _ => {
-                wheel_dz * scale_err
-                    + extra
-                    + if wheel_dz != 0.0 {
-                        rng.gen_range(-0.002..0.002) * wheel_dz.abs()
-                    } else {
-                        0.0
-                    }
-            }
-        };
-        let lim = radius * 0.15;
-        let (bx, by, byaw, bpitch) = (m.x_m, m.y_m - radius * 0.1, m.yaw_rad, m.pitch_rad);
-        ox = (ox + rng.gen_range(-0.004..0.004) * radius).clamp(bx - lim, bx + lim);
-        oy = (oy + rng.gen_range(-0.004..0.004) * radius).clamp(by - lim * 0.5, by + lim * 1.5);
-        yaw = (yaw + rng.gen_range(-0.003..0.003)).clamp(byaw - 0.04, byaw + 0.04);
-        pitch = (pitch + rng.gen_range(-0.003..0.003)).clamp(bpitch - 0.04, bpitch + 0.04);
+        odometer.count(travel, dt, &mut rng);
+        sway.step(world.mount, world.scene.radius_m, &mut rng);
         frame += 1;
     }
-    run_csv.flush()?;
-    labels.flush()?;
-    truth.flush()?;
+    files.flush()?;
     Ok(SynthSummary {
         frames: frame,
         joints: world.joints.len(),
@@ -311,6 +181,136 @@ pub fn synthesize(profile: &Profile, out: &Path, opts: &SynthOptions) -> Result<
         seconds: started.elapsed().as_secs_f64(),
         look: format!("{family:?}").to_lowercase(),
     })
+}
+
+/// A run's CSV files (CONTRACT section 1's run.csv, labels.csv, truth.csv), one row a frame.
+struct RunFiles {
+    run: std::io::BufWriter<std::fs::File>,
+    labels: std::io::BufWriter<std::fs::File>,
+    truth: std::io::BufWriter<std::fs::File>,
+}
+
+impl RunFiles {
+    /// Create `out`'s directories and files, refusing a directory that already holds a run.
+    fn create(out: &Path) -> Result<RunFiles> {
+        std::fs::create_dir_all(out.join("boxes"))
+            .with_context(|| format!("{}: cannot create", out.join("boxes").display()))?;
+        std::fs::create_dir_all(out.join("frames"))
+            .with_context(|| format!("{}: cannot create", out.display()))?;
+        if out.join("run.csv").exists() {
+            anyhow::bail!(
+                "{}: already holds a run; choose an empty directory",
+                out.display()
+            );
+        }
+        let create = |name: &str| -> Result<std::io::BufWriter<std::fs::File>> {
+            let path = out.join(name);
+            let f = std::fs::File::create(&path)
+                .with_context(|| format!("{}: cannot create", path.display()))?;
+            Ok(std::io::BufWriter::new(f))
+        };
+        let mut files = RunFiles {
+            run: create("run.csv")?,
+            labels: create("labels.csv")?,
+            truth: create("truth.csv")?,
+        };
+        writeln!(files.run, "frame,t_s,odometry_m")?;
+        writeln!(files.labels, "frame,joint,manhole")?;
+        writeln!(
+            files.truth,
+            "frame,chainage_m,speed_m_s,in_chamber,cam_x_m,cam_y_m,yaw_deg,pitch_deg,odometry_slip"
+        )?;
+        Ok(files)
+    }
+
+    fn frame(&mut self, frame: u64, t_s: f64, odometry_m: Option<f64>) -> Result<()> {
+        let odo = odometry_m.map(|o| format!("{o:.4}")).unwrap_or_default();
+        writeln!(self.run, "{frame},{t_s:.4},{odo}")?;
+        Ok(())
+    }
+
+    fn labels(&mut self, frame: u64, joint_in_band: bool, near_chamber: bool) -> Result<()> {
+        writeln!(
+            self.labels,
+            "{frame},{},{}",
+            joint_in_band as u8, near_chamber as u8
+        )?;
+        Ok(())
+    }
+
+    fn truth(
+        &mut self,
+        frame: u64,
+        z: f64,
+        drive: &motion::Drive,
+        in_chamber: bool,
+        sway: &motion::CameraSway,
+    ) -> Result<()> {
+        writeln!(
+            self.truth,
+            "{frame},{z:.4},{:.4},{},{:.4},{:.4},{:.3},{:.3},{}",
+            drive.speed_m_s,
+            in_chamber as u8,
+            sway.x_m,
+            sway.y_m,
+            sway.yaw_rad.to_degrees(),
+            sway.pitch_rad.to_degrees(),
+            drive.stuck() as u8
+        )?;
+        Ok(())
+    }
+
+    fn flush(&mut self) -> Result<()> {
+        self.run.flush()?;
+        self.labels.flush()?;
+        self.truth.flush()?;
+        Ok(())
+    }
+}
+
+/// labels.csv's `joint` column: a joint is "in the band" when its ring's image radius lies
+/// in the ring detector's band (profile `detection.ring.band_frac` of the half-height).
+struct JointBand {
+    is_world: bool,
+    joint_z: Vec<f64>,
+    /// Plain variation: the band as distances ahead of an on-axis camera, f·R/r.
+    near_m: f64,
+    far_m: f64,
+    lo_px: f64,
+    hi_px: f64,
+}
+
+impl JointBand {
+    fn new(profile: &Profile, world: &World) -> JointBand {
+        let cam = &profile.camera;
+        let ring = &profile.detection.ring;
+        let half_h = cam.height as f64 / 2.0;
+        let radius = world.scene.radius_m;
+        JointBand {
+            is_world: world.variation == Variation::World,
+            joint_z: world.joint_chainages(),
+            near_m: cam.fy * radius / (ring.band_frac[1] * half_h),
+            far_m: cam.fy * radius / (ring.band_frac[0] * half_h),
+            lo_px: ring.band_frac[0] * half_h,
+            hi_px: ring.band_frac[1] * half_h,
+        }
+    }
+
+    fn any(&self, world: &World, pose: &CameraPose, k: &Intrinsics, z: f64) -> bool {
+        if self.is_world {
+            // The ring as this tilted, off-axis camera sees it: its mean image radius.
+            world.joints.iter().any(|j| {
+                j.visible_deg >= MIN_VISIBLE_DEG
+                    && render::ring_in_image(pose, k, world.scene.radius_m, j.chainage_m)
+                        .is_some_and(|ring| ring.r >= self.lo_px && ring.r <= self.hi_px)
+            })
+        } else {
+            self.joint_z.iter().any(|j| {
+                let d = j - z;
+                d >= self.near_m && d <= self.far_m
+            })
+        }
+    }
 }
 
 /// Sensor noise, optional blur, JPEG.
