@@ -244,66 +244,9 @@ pub fn build(
     let world = variation == Variation::World;
     let wr = world_rng;
 
-    // Chambers, each its own length in the world; a ring at each mouth or not.
-    let half_w = (4.0 * radius).max(0.6);
-    let n_mh = profile.manholes.len();
-    let chambers: Vec<Chamber> = profile
-        .manholes
-        .iter()
-        .enumerate()
-        .map(|(i, m)| {
-            let half = if world {
-                draw(wr, wp.chamber_half_m)
-            } else {
-                CHAMBER_HALF_M
-            };
-            let (in_ring, out_ring) = if world {
-                (
-                    i > 0 && wr.gen_bool(wp.mouth_ring_rate),
-                    i + 1 < n_mh && wr.gen_bool(wp.mouth_ring_rate),
-                )
-            } else {
-                (false, false)
-            };
-            Chamber {
-                manhole: m.id.clone(),
-                z0_m: m.chainage_m - half,
-                z1_m: m.chainage_m + half,
-                in_ring,
-                out_ring,
-            }
-        })
-        .collect();
-
-    // Joints.
-    let joint_z = if world && wp.joint_phase {
-        let mut out = Vec::new();
-        for (i, w) in profile.manholes.windows(2).enumerate() {
-            let (a, b) = (w[0].chainage_m, w[1].chainage_m);
-            let Some(l) = profile.joint_spacing_at((a + b) / 2.0) else {
-                continue;
-            };
-            let seg = segment_entry(profile, &w[0].id, &w[1].id);
-            let mouths = (chambers[i].z1_m, chambers[i + 1].z0_m);
-            world_segment_joints(seg, a, mouths, l, wp, wr, &mut out);
-        }
-        out
-    } else {
-        joint_chainages(profile, 0.02, rng)
-    };
-    let mut joint_looks: Vec<JointLook> = joint_z.iter().map(|_| look.joint(rng)).collect();
-    let mut partial = vec![false; joint_z.len()];
-    if world {
-        for (jl, p) in joint_looks.iter_mut().zip(&mut partial) {
-            // Water and debris hide rings where they lie; a ring is otherwise whole, or
-            // (worn, silted) shows only its upper part.
-            jl.coverage = 1.0;
-            if wr.gen_bool(wp.partial_ring_rate) {
-                jl.hide_bottom(draw(wr, wp.partial_ring_deg) as f32);
-                *p = true;
-            }
-        }
-    }
+    let chambers = build_chambers(profile, wp, world, wr);
+    let (joint_z, joint_looks, partial) =
+        build_joints(profile, &chambers, &look, wp, world, rng, wr);
 
     // Rings drawn on the wall: the joints, and the rims of the mouths that show one.
     let mut rings: Vec<(f64, JointLook)> = joint_z
@@ -320,69 +263,18 @@ pub fn build(
             jl.band_m = jl.band_m.max(0.02);
             rings.push((c.z0_m - jl.gap_m as f64 / 2.0 - jl.band_m as f64, jl));
         }
-        let level = draw(wr, wp.water_frac) as f32;
-        let water = Water {
-            level_frac: level,
-            wobble: wr.gen_range(0.0..0.3),
-            phase: wr.gen_range(0.0..std::f32::consts::TAU),
-            albedo: [0.05, 0.06, 0.05],
-            gloss: wr.gen_range(0.3..0.8),
-            reflect: wr.gen_range(0.3..0.7),
-            ripple: wr.gen_range(0.02..0.12),
-        };
+        let water = world_water(wp, wr);
         for w in chambers.windows(2) {
-            let (m0, m1) = (w[0].z1_m, w[1].z0_m);
-            let len = m1 - m0;
-            let seg_joints: Vec<f64> = joint_z
-                .iter()
-                .copied()
-                .filter(|z| *z > m0 && *z < m1)
-                .collect();
-            for _ in 0..count(wr, len / 10.0 * wp.laterals_per_10m) {
-                if len < 1.2 {
-                    break;
-                }
-                let mut z = wr.gen_range(m0 + 0.5..m1 - 0.5);
-                // Not on a joint: a connection is cored through a pipe's barrel.
-                if let Some(j) = seg_joints.iter().find(|j| (**j - z).abs() < 0.2) {
-                    z = if z < *j { j - 0.2 } else { j + 0.2 };
-                }
-                let hours = match wr.gen_range(0..5) {
-                    0 | 1 => wr.gen_range(1.5..4.5),
-                    2 | 3 => wr.gen_range(7.5..10.5),
-                    _ => wr.gen_range(11.0..13.0f64) % 12.0,
-                };
-                let hole = radius * draw(wr, wp.lateral_bore_frac);
-                lateral_list.push(SceneLateral {
-                    z_m: z,
-                    clock_rad: hours / 12.0 * std::f64::consts::TAU,
-                    hole_radius_m: hole,
-                    collar: wr.gen_bool(0.4),
-                });
-            }
-            for k in 0..count(wr, len / 10.0 * wp.debris_per_10m) {
-                // Half the debris collects at a joint (the gap catches it).
-                let centre = match seg_joints.len() {
-                    n if n > 0 && k % 2 == 0 => {
-                        seg_joints[wr.gen_range(0..n)] + wr.gen_range(-0.1..0.1)
-                    }
-                    _ => wr.gen_range(m0..m1),
-                };
-                let half_len = wr.gen_range(0.05..0.25);
-                // Poking out of the water.
-                let h = (level as f64 * 1.3 * radius + radius * wr.gen_range(0.05..0.2))
-                    .max(radius * wr.gen_range(0.08..0.25))
-                    .min(0.6 * radius);
-                let chord = (radius * radius - (radius - h) * (radius - h)).sqrt();
-                let g = wr.gen_range(0.7..1.3f32);
-                debris.push(SceneDebris {
-                    z0_m: centre - half_len,
-                    z1_m: centre + half_len,
-                    height_m: h,
-                    half_width_m: chord * wr.gen_range(0.4..0.9),
-                    albedo: [0.20 * g, 0.32 * g, 0.45 * g],
-                });
-            }
+            let segment = PipeStretch {
+                mouths_m: (w[0].z1_m, w[1].z0_m),
+                joints_m: joint_z
+                    .iter()
+                    .copied()
+                    .filter(|z| *z > w[0].z1_m && *z < w[1].z0_m)
+                    .collect(),
+            };
+            segment.laterals(radius, wp, wr, &mut lateral_list);
+            segment.debris(radius, water.level_frac, wp, wr, &mut debris);
         }
         (water, draw(wr, wp.dark_invert) as f32)
     } else {
@@ -391,6 +283,7 @@ pub fn build(
     rings.sort_by(|a, b| a.0.total_cmp(&b.0));
     lateral_list.sort_by(|a, b| a.z_m.total_cmp(&b.z_m));
 
+    let half_w = (4.0 * radius).max(0.6);
     let scene_chambers = chambers
         .iter()
         .map(|c| SceneChamber {
@@ -401,15 +294,7 @@ pub fn build(
         })
         .collect();
     let mount = if world {
-        let sign = |rng: &mut dyn rand::RngCore| if rng.gen_bool(0.5) { 1.0 } else { -1.0 };
-        let f = wp.offset_frac;
-        let off = |rng: &mut dyn rand::RngCore| if f > 0.0 { rng.gen_range(-f..=f) } else { 0.0 };
-        Mount {
-            x_m: off(wr) * radius,
-            y_m: (0.1 + off(wr)) * radius,
-            yaw_rad: sign(wr) * draw(wr, wp.tilt_deg).to_radians(),
-            pitch_rad: sign(wr) * draw(wr, wp.tilt_deg).to_radians(),
-        }
+        world_mount(radius, wp, wr)
     } else {
         Mount {
             x_m: 0.0,
@@ -445,5 +330,186 @@ pub fn build(
         joints,
         chambers,
         mount,
+    }
+}
+
+/// The chambers, each its own length in the world variation; a ring at each mouth or not.
+fn build_chambers(
+    profile: &Profile,
+    wp: &WorldParams,
+    world: bool,
+    wr: &mut impl Rng,
+) -> Vec<Chamber> {
+    let n_mh = profile.manholes.len();
+    profile
+        .manholes
+        .iter()
+        .enumerate()
+        .map(|(i, m)| {
+            let half = if world {
+                draw(wr, wp.chamber_half_m)
+            } else {
+                CHAMBER_HALF_M
+            };
+            let (in_ring, out_ring) = if world {
+                (
+                    i > 0 && wr.gen_bool(wp.mouth_ring_rate),
+                    i + 1 < n_mh && wr.gen_bool(wp.mouth_ring_rate),
+                )
+            } else {
+                (false, false)
+            };
+            Chamber {
+                manhole: m.id.clone(),
+                z0_m: m.chainage_m - half,
+                z1_m: m.chainage_m + half,
+                in_ring,
+                out_ring,
+            }
+        })
+        .collect()
+}
+
+/// The joints' chainages, looks, and which show only part of their ring.
+fn build_joints(
+    profile: &Profile,
+    chambers: &[Chamber],
+    look: &Look,
+    wp: &WorldParams,
+    world: bool,
+    rng: &mut impl Rng,
+    wr: &mut impl Rng,
+) -> (Vec<f64>, Vec<JointLook>, Vec<bool>) {
+    let joint_z = if world && wp.joint_phase {
+        let mut out = Vec::new();
+        for (i, w) in profile.manholes.windows(2).enumerate() {
+            let (a, b) = (w[0].chainage_m, w[1].chainage_m);
+            let Some(l) = profile.joint_spacing_at((a + b) / 2.0) else {
+                continue;
+            };
+            let seg = segment_entry(profile, &w[0].id, &w[1].id);
+            let mouths = (chambers[i].z1_m, chambers[i + 1].z0_m);
+            world_segment_joints(seg, a, mouths, l, wp, wr, &mut out);
+        }
+        out
+    } else {
+        joint_chainages(profile, 0.02, rng)
+    };
+    let mut joint_looks: Vec<JointLook> = joint_z.iter().map(|_| look.joint(rng)).collect();
+    let mut partial = vec![false; joint_z.len()];
+    if world {
+        for (jl, p) in joint_looks.iter_mut().zip(&mut partial) {
+            // Water and debris hide rings where they lie; a ring is otherwise whole, or
+            // (worn, silted) shows only its upper part.
+            jl.coverage = 1.0;
+            if wr.gen_bool(wp.partial_ring_rate) {
+                jl.hide_bottom(draw(wr, wp.partial_ring_deg) as f32);
+                *p = true;
+            }
+        }
+    }
+    (joint_z, joint_looks, partial)
+}
+
+/// The world variation's water: its level, surface and mirror.
+fn world_water(wp: &WorldParams, wr: &mut impl Rng) -> Water {
+    Water {
+        level_frac: draw(wr, wp.water_frac) as f32,
+        wobble: wr.gen_range(0.0..0.3),
+        phase: wr.gen_range(0.0..std::f32::consts::TAU),
+        albedo: [0.05, 0.06, 0.05],
+        gloss: wr.gen_range(0.3..0.8),
+        reflect: wr.gen_range(0.3..0.7),
+        ripple: wr.gen_range(0.02..0.12),
+    }
+}
+
+/// The camera's mount in the world variation: off the axis and tilted.
+fn world_mount(radius: f64, wp: &WorldParams, wr: &mut impl Rng) -> Mount {
+    let sign = |rng: &mut dyn rand::RngCore| if rng.gen_bool(0.5) { 1.0 } else { -1.0 };
+    let f = wp.offset_frac;
+    let off = |rng: &mut dyn rand::RngCore| if f > 0.0 { rng.gen_range(-f..=f) } else { 0.0 };
+    Mount {
+        x_m: off(wr) * radius,
+        y_m: (0.1 + off(wr)) * radius,
+        yaw_rad: sign(wr) * draw(wr, wp.tilt_deg).to_radians(),
+        pitch_rad: sign(wr) * draw(wr, wp.tilt_deg).to_radians(),
+    }
+}
+
+/// The pipe between two chambers' mouths, where laterals and debris go.
+struct PipeStretch {
+    mouths_m: (f64, f64),
+    joints_m: Vec<f64>,
+}
+
+impl PipeStretch {
+    /// Side connections, cored through the pipes' barrels, mostly at the sides.
+    fn laterals(
+        &self,
+        radius: f64,
+        wp: &WorldParams,
+        wr: &mut impl Rng,
+        out: &mut Vec<SceneLateral>,
+    ) {
+        let (m0, m1) = self.mouths_m;
+        let len = m1 - m0;
+        for _ in 0..count(wr, len / 10.0 * wp.laterals_per_10m) {
+            if len < 1.2 {
+                break;
+            }
+            let mut z = wr.gen_range(m0 + 0.5..m1 - 0.5);
+            // Not on a joint: a connection is cored through a pipe's barrel.
+            if let Some(j) = self.joints_m.iter().find(|j| (**j - z).abs() < 0.2) {
+                z = if z < *j { j - 0.2 } else { j + 0.2 };
+            }
+            let hours = match wr.gen_range(0..5) {
+                0 | 1 => wr.gen_range(1.5..4.5),
+                2 | 3 => wr.gen_range(7.5..10.5),
+                _ => wr.gen_range(11.0..13.0f64) % 12.0,
+            };
+            let hole = radius * draw(wr, wp.lateral_bore_frac);
+            out.push(SceneLateral {
+                z_m: z,
+                clock_rad: hours / 12.0 * std::f64::consts::TAU,
+                hole_radius_m: hole,
+                collar: wr.gen_bool(0.4),
+            });
+        }
+    }
+
+    /// Debris on the invert, poking out of water at `level_frac` of the radius.
+    fn debris(
+        &self,
+        radius: f64,
+        level_frac: f32,
+        wp: &WorldParams,
+        wr: &mut impl Rng,
+        out: &mut Vec<SceneDebris>,
+    ) {
+        let (m0, m1) = self.mouths_m;
+        let len = m1 - m0;
+        let joints = &self.joints_m;
+        for k in 0..count(wr, len / 10.0 * wp.debris_per_10m) {
+            // Half the debris collects at a joint (the gap catches it).
+            let centre = match joints.len() {
+                n if n > 0 && k % 2 == 0 => joints[wr.gen_range(0..n)] + wr.gen_range(-0.1..0.1),
+                _ => wr.gen_range(m0..m1),
+            };
+            let half_len = wr.gen_range(0.05..0.25);
+            // Poking out of the water.
+            let h = (level_frac as f64 * 1.3 * radius + radius * wr.gen_range(0.05..0.2))
+                .max(radius * wr.gen_range(0.08..0.25))
+                .min(0.6 * radius);
+            let chord = (radius * radius - (radius - h) * (radius - h)).sqrt();
+            let g = wr.gen_range(0.7..1.3f32);
+            out.push(SceneDebris {
+                z0_m: centre - half_len,
+                z1_m: centre + half_len,
+                height_m: h,
+                half_width_m: chord * wr.gen_range(0.4..0.9),
+                albedo: [0.20 * g, 0.32 * g, 0.45 * g],
+            });
+        }
     }
 }
