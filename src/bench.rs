@@ -57,13 +57,29 @@ pub fn run(profile: &Profile, models: &[Model], frames_per_size: usize) -> Resul
     );
     for (w, h) in [(profile.camera.width, profile.camera.height), (720, 576)] {
         let p = scaled(profile, w, h);
+        let sample = Sample::render(&p, frames_per_size)?;
+        let size = format!("{w}×{h}");
+        stage_rows(&mut report, &size, &p, &sample)?;
+        whole_rows(&mut report, &size, &p, models, &sample)?;
+    }
+    Ok(report)
+}
+
+/// Frames of a synthetic 30 m run at one size, as files and decoded.
+struct Sample {
+    jpegs: Vec<Vec<u8>>,
+    decoded: Vec<Mat>,
+}
+
+impl Sample {
+    fn render(p: &Profile, frames_per_size: usize) -> Result<Sample> {
         let dir = tempfile_dir()?;
         let opts = SynthOptions {
             seed: 5,
             max_length_m: Some(30.0),
             ..SynthOptions::default()
         };
-        synthesize(&p, &dir, &opts)?;
+        synthesize(p, &dir, &opts)?;
         let mut jpegs = Vec::new();
         let mut names: Vec<_> = std::fs::read_dir(dir.join("frames"))?
             .filter_map(|e| e.ok())
@@ -81,95 +97,111 @@ pub fn run(profile: &Profile, models: &[Model], frames_per_size: usize) -> Resul
             .iter()
             .map(|b| decode_image(b).map_err(anyhow::Error::msg))
             .collect::<Result<_>>()?;
-        let size = format!("{w}×{h}");
-        let g = crate::perception::Geometry::for_profile(&p);
-        let (gw, gh) = (g.width, g.height);
+        Ok(Sample { jpegs, decoded })
+    }
+}
+
+/// One row per stage: decoding, grey + resize, ring and Hough detectors, each extractor.
+fn stage_rows(report: &mut String, size: &str, p: &Profile, sample: &Sample) -> Result<()> {
+    let (jpegs, decoded) = (&sample.jpegs, &sample.decoded);
+    let g = crate::perception::Geometry::for_profile(p);
+    let (gw, gh) = (g.width, g.height);
+    row(
+        report,
+        size,
+        "JPEG decode",
+        per_frame_ms(jpegs, |b| {
+            decode_image(b).map(|_| ()).map_err(anyhow::Error::msg)
+        })?,
+    );
+    let (mut scratch, mut grey) = (Mat::default(), Mat::default());
+    row(
+        report,
+        size,
+        "grey + resize",
+        per_frame_ms(decoded, |m| {
+            Ok(to_working_grey(m, gw, gh, &mut scratch, &mut grey)?)
+        })?,
+    );
+    let greys: Vec<Mat> = decoded
+        .iter()
+        .map(|m| {
+            let (mut s, mut g) = (Mat::default(), Mat::default());
+            to_working_grey(m, gw, gh, &mut s, &mut g).map(|_| g)
+        })
+        .collect::<opencv::Result<_>>()?;
+    let half_h = gh as f64 / 2.0;
+    let band = p.detection.ring.band_frac;
+    let mut ring = RingDetector::new(&p.detection.ring);
+    row(
+        report,
+        size,
+        "ring detector (ours)",
+        per_frame_ms(&greys, |g| {
+            Ok(ring
+                .detect_pair(
+                    g,
+                    band[0] * half_h * 0.5,
+                    band[0] * half_h,
+                    band[1] * half_h,
+                )
+                .map(|_| ())?)
+        })?,
+    );
+    let mut hough = crate::perception::hough::HoughDetector::new(&p.detection.hough);
+    row(
+        report,
+        size,
+        "Hough circles (baseline)",
+        per_frame_ms(&greys, |g| {
+            Ok(hough
+                .detect(g, band[0] * half_h, band[1] * half_h)
+                .map(|_| ())?)
+        })?,
+    );
+    for ext in [
+        Extractor::Orb,
+        Extractor::Akaze,
+        Extractor::Sift,
+        Extractor::Kaze,
+    ] {
+        let mut fe = FeatureExtractor::new(ext, p.detection.features.max_features)?;
         row(
-            &mut report,
-            &size,
-            "JPEG decode",
-            per_frame_ms(&jpegs, |b| {
-                decode_image(b).map(|_| ()).map_err(anyhow::Error::msg)
-            })?,
+            report,
+            size,
+            &format!("features: {}", ext.name()),
+            per_frame_ms(&greys, |g| Ok(fe.extract(g, 0.12).map(|_| ())?))?,
         );
-        let (mut scratch, mut grey) = (Mat::default(), Mat::default());
-        row(
-            &mut report,
-            &size,
-            "grey + resize",
-            per_frame_ms(&decoded, |m| {
-                Ok(to_working_grey(m, gw, gh, &mut scratch, &mut grey)?)
-            })?,
-        );
-        let greys: Vec<Mat> = decoded
-            .iter()
-            .map(|m| {
-                let (mut s, mut g) = (Mat::default(), Mat::default());
-                to_working_grey(m, gw, gh, &mut s, &mut g).map(|_| g)
-            })
-            .collect::<opencv::Result<_>>()?;
-        let half_h = gh as f64 / 2.0;
-        let band = p.detection.ring.band_frac;
-        let mut ring = RingDetector::new(&p.detection.ring);
-        row(
-            &mut report,
-            &size,
-            "ring detector (ours)",
-            per_frame_ms(&greys, |g| {
-                Ok(ring
-                    .detect_pair(
-                        g,
-                        band[0] * half_h * 0.5,
-                        band[0] * half_h,
-                        band[1] * half_h,
-                    )
-                    .map(|_| ())?)
-            })?,
-        );
-        let mut hough = crate::perception::hough::HoughDetector::new(&p.detection.hough);
-        row(
-            &mut report,
-            &size,
-            "Hough circles (baseline)",
-            per_frame_ms(&greys, |g| {
-                Ok(hough
-                    .detect(g, band[0] * half_h, band[1] * half_h)
-                    .map(|_| ())?)
-            })?,
-        );
-        for ext in [
-            Extractor::Orb,
-            Extractor::Akaze,
-            Extractor::Sift,
-            Extractor::Kaze,
-        ] {
-            let mut fe = FeatureExtractor::new(ext, p.detection.features.max_features)?;
-            row(
-                &mut report,
-                &size,
-                &format!("features: {}", ext.name()),
-                per_frame_ms(&greys, |g| Ok(fe.extract(g, 0.12).map(|_| ())?))?,
-            );
-        }
-        let frames: Vec<Frame> = decoded
-            .iter()
-            .zip(&jpegs)
-            .enumerate()
-            .map(|(i, (m, b))| Frame {
-                index: i as u64,
-                t_s: i as f64 * 0.1,
-                odometry_m: Some(i as f64 * 0.03),
-                image: Some(m.clone()),
-                encoded: Some((b.clone(), "jpg")),
-                problem: None,
-            })
-            .collect();
-        let whole = |report: &mut String,
-                     name: &str,
-                     det: DetectorKind,
-                     model: Option<&Model>|
-         -> Result<()> {
-            let mut pipe = Pipeline::new(&p, model, det)?;
+    }
+    Ok(())
+}
+
+/// The whole pipeline, decode to log records: without a model, with each manhole model,
+/// and the Hough baseline.
+fn whole_rows(
+    report: &mut String,
+    size: &str,
+    p: &Profile,
+    models: &[Model],
+    sample: &Sample,
+) -> Result<()> {
+    let (jpegs, decoded) = (&sample.jpegs, &sample.decoded);
+    let frames: Vec<Frame> = decoded
+        .iter()
+        .zip(jpegs)
+        .enumerate()
+        .map(|(i, (m, b))| Frame {
+            index: i as u64,
+            t_s: i as f64 * 0.1,
+            odometry_m: Some(i as f64 * 0.03),
+            image: Some(m.clone()),
+            encoded: Some((b.clone(), "jpg")),
+            problem: None,
+        })
+        .collect();
+    let whole =
+        |report: &mut String, name: &str, det: DetectorKind, model: Option<&Model>| -> Result<()> {
+            let mut pipe = Pipeline::new(p, model, det)?;
             let ms = per_frame_ms(&jpegs.iter().zip(&frames).collect::<Vec<_>>(), |(b, f)| {
                 let img = decode_image(b).map_err(anyhow::Error::msg)?;
                 let f = Frame {
@@ -183,45 +215,61 @@ pub fn run(profile: &Profile, models: &[Model], frames_per_size: usize) -> Resul
                 pipe.process(&f)?;
                 Ok(())
             })?;
-            let _ = writeln!(report, "| {size} | **whole pipeline: {name}** (decode → log records) | {ms:.3} | **{:.0}** |", 1000.0 / ms);
+            let _ = writeln!(
+            report,
+            "| {size} | **whole pipeline: {name}** (decode → log records) | {ms:.3} | **{:.0}** |",
+            1000.0 / ms
+        );
             Ok(())
         };
-        whole(&mut report, "ring, no model", DetectorKind::Ring, None)?;
-        for m in models {
-            let mut pm = p.clone();
-            pm.detection.features.extractor = m.extractor;
-            let mut pipe = Pipeline::new(&pm, Some(m), DetectorKind::Ring)?;
-            let ms = per_frame_ms(&jpegs, |b| {
-                let img = decode_image(b).map_err(anyhow::Error::msg)?;
-                pipe.process(&Frame {
-                    index: 0,
-                    t_s: 0.0,
-                    odometry_m: None,
-                    image: Some(img),
-                    encoded: None,
-                    problem: None,
-                })?;
-                Ok(())
-            })?;
-            let default = if m.extractor == crate::profile::Extractor::Orb {
-                " (default)"
-            } else {
-                ""
-            };
-            let _ = writeln!(report, "| {size} | **whole pipeline: ring + {} BoW/SVM manholes{default}** | {ms:.3} | **{:.0}** |", m.extractor.name(), 1000.0 / ms);
-            if m.manhole.is_some() {
-                let mut perceiver = Perceiver::new(&pm, Some(m), DetectorKind::Ring)?;
-                row(
-                    &mut report,
-                    &size,
-                    &format!("perception incl. {} features + BoW/SVM", m.extractor.name()),
-                    per_frame_ms(&decoded, |d| Ok(perceiver.perceive(d).map(|_| ())?))?,
-                );
-            }
-        }
-        whole(&mut report, "Hough baseline", DetectorKind::Hough, None)?;
+    whole(report, "ring, no model", DetectorKind::Ring, None)?;
+    for m in models {
+        model_rows(report, size, p, m, sample)?;
     }
-    Ok(report)
+    whole(report, "Hough baseline", DetectorKind::Hough, None)
+}
+
+/// The whole pipeline with one manhole model, and its perception alone.
+fn model_rows(
+    report: &mut String,
+    size: &str,
+    p: &Profile,
+    m: &Model,
+    sample: &Sample,
+) -> Result<()> {
+    let mut pm = p.clone();
+    pm.detection.features.extractor = m.extractor;
+    let mut pipe = Pipeline::new(&pm, Some(m), DetectorKind::Ring)?;
+    let ms = per_frame_ms(&sample.jpegs, |b| {
+        let img = decode_image(b).map_err(anyhow::Error::msg)?;
+        pipe.process(&Frame {
+            index: 0,
+            t_s: 0.0,
+            odometry_m: None,
+            image: Some(img),
+            encoded: None,
+            problem: None,
+        })?;
+        Ok(())
+    })?;
+    let default = if m.extractor == crate::profile::Extractor::Orb {
+        " (default)"
+    } else {
+        ""
+    };
+    let _ = writeln!(report, "| {size} | **whole pipeline: ring + {} BoW/SVM manholes{default}** | {ms:.3} | **{:.0}** |", m.extractor.name(), 1000.0 / ms);
+    if m.manhole.is_some() {
+        let mut perceiver = Perceiver::new(&pm, Some(m), DetectorKind::Ring)?;
+        row(
+            report,
+            size,
+            &format!("perception incl. {} features + BoW/SVM", m.extractor.name()),
+            per_frame_ms(&sample.decoded, |d| {
+                Ok(perceiver.perceive(d).map(|_| ())?)
+            })?,
+        );
+    }
+    Ok(())
 }
 
 fn row(report: &mut String, size: &str, stage: &str, ms: f64) {
@@ -276,11 +324,28 @@ pub fn run_recorded(b: &RecordedBench) -> Result<String> {
     if let Some((m, _)) = b.model {
         profile.detection.features.extractor = m.extractor;
     }
-    let run_name = b.run.display().to_string();
-    let (w, h) = first_frame_size(b.run)?;
-    let geometry = crate::perception::Geometry::for_profile(&profile);
     let tmp = TempDir::new()?;
-    let mut report = String::new();
+    let mut report = recorded_header(b, &profile, detector)?;
+
+    // The real command first (it also brings the run into the page cache for the bench).
+    let survey = match &b.survey_exe {
+        Some(exe) => Some(survey_subprocess(b, exe, detector, tmp.path())?),
+        None => None,
+    };
+
+    opencv::core::set_num_threads(1)?;
+    let timed = time_in_process(b, &profile, detector, tmp.path());
+    opencv::core::set_num_threads(default_threads)?;
+    let timed = timed?;
+    command_rows(&mut report, &timed, survey.as_ref(), default_threads);
+    recorded_stage_rows(&mut report, b, &profile, detector, &timed);
+    Ok(report)
+}
+
+/// The report's first line: the run, its frame size and working size, detector and model.
+fn recorded_header(b: &RecordedBench, profile: &Profile, detector: DetectorKind) -> Result<String> {
+    let (w, h) = first_frame_size(b.run)?;
+    let geometry = crate::perception::Geometry::for_profile(profile);
     let model_name = b.model.map(|(m, p)| {
         format!(
             "{} ({} features{})",
@@ -293,33 +358,45 @@ pub fn run_recorded(b: &RecordedBench) -> Result<String> {
             }
         )
     });
-    let _ = writeln!(
-        report,
-        "recorded run {run_name}: frames {w}×{h}, worked at {}×{}; detector {}; model {}\n",
+    Ok(format!(
+        "recorded run {}: frames {w}×{h}, worked at {}×{}; detector {}; model {}\n\n",
+        b.run.display(),
         geometry.width,
         geometry.height,
         format!("{detector:?}").to_lowercase(),
         model_name
             .as_deref()
             .unwrap_or("none (no manhole recognition)")
-    );
+    ))
+}
 
-    // The real command first (it also brings the run into the page cache for the bench).
-    let survey = match &b.survey_exe {
-        Some(exe) => Some(survey_subprocess(b, exe, detector, tmp.path())?),
-        None => None,
-    };
+/// What `run_headless` in this process took, with its stage timers.
+struct InProcess {
+    summary: crate::survey::SurveySummary,
+    wall_s: f64,
+    cpu_s: f64,
+    writer: Duration,
+    lines: u64,
+    io: crate::source::ReadDecodeTimes,
+}
 
-    opencv::core::set_num_threads(1)?;
+/// The survey's own path on the recorded run: its source, session, pipeline and a log
+/// written and fsynced to a temporary file.
+fn time_in_process(
+    b: &RecordedBench,
+    profile: &Profile,
+    detector: DetectorKind,
+    tmp: &Path,
+) -> Result<InProcess> {
     let mut source = RunDirSource::open(b.run)?;
-    let log_path = tmp.path().join("bench.jsonl");
+    let log_path = tmp.join("bench.jsonl");
     let log =
         crate::surveylog::LogHandle::spawn(crate::surveylog::SurveyLogWriter::create(&log_path)?)?;
     let model_label = b.model.map(|(_, p)| p.display().to_string());
     let cpu0 = cpu_s(libc::RUSAGE_SELF);
     let wall = Instant::now();
     let summary = run_headless(
-        &profile,
+        profile,
         b.model.map(|(m, _)| m).zip(model_label.as_deref()),
         detector,
         &mut source,
@@ -327,25 +404,37 @@ pub fn run_recorded(b: &RecordedBench) -> Result<String> {
         HeadlessOptions::default(),
     )?;
     let wall_s = wall.elapsed().as_secs_f64();
-    let cpu = cpu_s(libc::RUSAGE_SELF) - cpu0;
-    let writer = log.writer_busy();
-    let lines = log.lines_written();
-    let io = source.times();
-    drop(log);
-    opencv::core::set_num_threads(default_threads)?;
+    let cpu_s = cpu_s(libc::RUSAGE_SELF) - cpu0;
+    Ok(InProcess {
+        summary,
+        wall_s,
+        cpu_s,
+        writer: log.writer_busy(),
+        lines: log.lines_written(),
+        io: source.times(),
+    })
+}
 
-    let n = summary.frames.max(1) as f64;
+/// The table of commands: this process's run, and the `survey --headless` subprocess's.
+fn command_rows(
+    report: &mut String,
+    timed: &InProcess,
+    survey: Option<&SurveyTimes>,
+    default_threads: i32,
+) {
+    let frames = timed.summary.frames;
     let _ = writeln!(
         report,
         "| command | threads | frames | wall s | frames/s | CPU s |\n|---|---|---|---|---|---|"
     );
     let _ = writeln!(
         report,
-        "| `bench --run` (run_headless in this process) | survey thread, OpenCV 1, log writer | {} | {wall_s:.2} | **{:.0}** | {cpu:.2} |",
-        summary.frames,
-        n / wall_s.max(1e-9)
+        "| `bench --run` (run_headless in this process) | survey thread, OpenCV 1, log writer | {frames} | {:.2} | **{:.0}** | {:.2} |",
+        timed.wall_s,
+        frames.max(1) as f64 / timed.wall_s.max(1e-9),
+        timed.cpu_s
     );
-    if let Some(s) = &survey {
+    if let Some(s) = survey {
         let _ = writeln!(
             report,
             "| `survey --headless` (subprocess: process wall, start-up included) | survey thread, OpenCV {default_threads} (its default), log writer | {} | {:.2} | **{:.0}** | {:.2} |",
@@ -363,16 +452,29 @@ pub fn run_recorded(b: &RecordedBench) -> Result<String> {
             );
         }
     }
+}
+
+/// The table of stages of the in-process run, from the timers the real path keeps.
+fn recorded_stage_rows(
+    report: &mut String,
+    b: &RecordedBench,
+    profile: &Profile,
+    detector: DetectorKind,
+    timed: &InProcess,
+) {
+    let n = timed.summary.frames.max(1) as f64;
     let _ = writeln!(
         report,
-        "\nstages of `bench --run`, on the survey thread (the writer thread's time is beside it, not in the sum); {lines} log lines\n"
+        "\nstages of `bench --run`, on the survey thread (the writer thread's time is beside it, not in the sum); {} log lines\n",
+        timed.lines
     );
     let _ = writeln!(
         report,
         "| stage | ms/frame | share of wall |\n|---|---|---|"
     );
-    let st = &summary.stages;
+    let st = &timed.summary.stages;
     let p = &st.perception;
+    let io = &timed.io;
     let joint_name = match detector {
         DetectorKind::Ring => "ring detector",
         DetectorKind::Hough => "Hough circles",
@@ -408,13 +510,13 @@ pub fn run_recorded(b: &RecordedBench) -> Result<String> {
     .map(|(n, d, _)| (n, d))
     .collect();
     let mut counted = Duration::ZERO;
-    let total = Duration::from_secs_f64(wall_s);
+    let total = Duration::from_secs_f64(timed.wall_s);
     for (name, d) in rows {
         counted += d;
-        stage_row(&mut report, name, d, n, total);
+        stage_row(report, name, d, n, total);
     }
     stage_row(
-        &mut report,
+        report,
         "rest (csv row, session loop, header, summary, final fsync)",
         total.saturating_sub(counted),
         n,
@@ -423,16 +525,15 @@ pub fn run_recorded(b: &RecordedBench) -> Result<String> {
     let _ = writeln!(
         report,
         "| **whole survey** | **{:.3}** | 100 % |",
-        wall_s * 1000.0 / n
+        timed.wall_s * 1000.0 / n
     );
     stage_row(
-        &mut report,
+        report,
         "(log writer thread: serialise, write, fsync)",
-        writer,
+        timed.writer,
         n,
         total,
     );
-    Ok(report)
 }
 
 fn stage_row(report: &mut String, name: &str, d: Duration, frames: f64, total: Duration) {
