@@ -181,7 +181,7 @@ impl DefectTracker {
     ) -> TrackUpdate {
         let mut out = TrackUpdate::default();
         let mut taken = vec![false; self.tracks.len()];
-        for d in detections {
+        for d in self.one_box_per_defect(detections) {
             let view = View {
                 frame,
                 t_s,
@@ -242,6 +242,26 @@ impl DefectTracker {
         self.tracks = open;
         out.finished = done.into_iter().filter_map(|t| self.event_of(t)).collect();
         out
+    }
+
+    /// The frame's detections, most confident first, without a box that overlaps a more
+    /// confident one of the same class by the association's IoU: the detector's per-class
+    /// NMS (IoU 0.45) leaves two boxes on one long defect (a crack along the pipe, seen as
+    /// two overlapping parts), and a track takes one box a frame, so the second would
+    /// start a track of its own and the defect would be logged twice.
+    fn one_box_per_defect<'a>(&self, detections: &'a [Detection]) -> Vec<&'a Detection> {
+        let mut by_confidence: Vec<&Detection> = detections.iter().collect();
+        by_confidence.sort_by(|a, b| b.confidence.total_cmp(&a.confidence));
+        let mut kept: Vec<&Detection> = Vec::with_capacity(by_confidence.len());
+        for d in by_confidence {
+            let duplicate = kept
+                .iter()
+                .any(|k| k.class_id == d.class_id && k.bbox.iou(&d.bbox) >= self.params.match_iou);
+            if !duplicate {
+                kept.push(d);
+            }
+        }
+        kept
     }
 
     /// The open track a detection belongs to, if any: overlap first, then place.
@@ -417,6 +437,48 @@ mod tests {
             .map(|e| (e.class_id, (e.chainage_m * 10.0).round() as i64))
             .collect();
         assert_eq!(got, vec![(1, 40), (3, 65)]);
+    }
+
+    #[test]
+    fn a_long_defect_seen_as_two_overlapping_boxes_is_one_event() {
+        // A crack along the pipe: its near part boxed from the start, its far part boxed
+        // beside it (IoU about 0.3, below the detector's NMS) from frame 20, and only that
+        // one after frame 25.
+        let mut t = DefectTracker::new(geometry(), TrackParams::default());
+        let mut events = Vec::new();
+        for k in 0..40u64 {
+            let cam = 5.0 + 0.05 * k as f64;
+            let near = seen(7.5, cam, 1);
+            let half = near.bbox.width() / 2.0;
+            let (x, y) = near.bbox.centre();
+            let far = Detection {
+                class_id: 1,
+                confidence: 0.7,
+                bbox: BoxPx::from_centre(x + half, y, 2.6 * half, 2.6 * half),
+            };
+            assert!((0.2..0.45).contains(&near.bbox.iou(&far.bbox)));
+            let dets = match k {
+                0..=19 => vec![near],
+                20..=25 => vec![near, far],
+                _ => vec![far],
+            };
+            events.extend(t.update(k, 0.0, cam, &dets).finished);
+        }
+        events.extend(t.finish());
+        assert_eq!(events.len(), 1, "{events:?}");
+        // Two defects of one class side by side (no overlap) stay two.
+        let mut t = DefectTracker::new(geometry(), TrackParams::default());
+        let mut events = Vec::new();
+        for k in 0..40u64 {
+            let cam = 5.0 + 0.05 * k as f64;
+            let right = seen(7.5, cam, 1);
+            let mut left = right;
+            let (x, y) = right.bbox.centre();
+            left.bbox = BoxPx::from_centre(320.0 - x, y, right.bbox.width(), right.bbox.height());
+            events.extend(t.update(k, 0.0, cam, &[right, left]).finished);
+        }
+        events.extend(t.finish());
+        assert_eq!(events.len(), 2, "{events:?}");
     }
 
     /// 40 detection frames 5 cm apart from 5 m on, with the detections `dets(k, camera)`
