@@ -8,7 +8,9 @@
 //! chambers. A missed joint needs no rule: hypotheses that count it survive because the
 //! next rings agree with them.
 
-use super::map::{JointHypothesis, PipeMap, SPACING_PRIOR_M};
+use super::map::{
+    rocker_for, JointHypothesis, JointLayout, PipeMap, MIN_ROCKER_M, SPACING_PRIOR_M,
+};
 use super::motion::StopGo;
 use crate::profile::EstimatorParams;
 use rand::{Rng, SeedableRng};
@@ -28,6 +30,9 @@ pub struct Particle {
     pub slipping: bool,
     pub v: f64,
     pub scale: f64,
+    /// How wrong the visual step's scale is (vision only): the step is this times the
+    /// motion.
+    pub visual_scale: f64,
     pub seg: usize,
     pub h: JointHypothesis,
     /// The chamber mouths this hypothesis believes in: the segment's upstream and
@@ -40,8 +45,9 @@ pub struct Particle {
 /// What explains a ring seen at a chainage, under one hypothesis.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum RingCause {
-    /// Joint at this chainage (segment index, chainage).
-    Joint(usize, f64),
+    /// Joint at this chainage (segment index, chainage, distance to its nearer neighbour
+    /// joint).
+    Joint(usize, f64, f64),
     /// A chamber's pipe mouth at this chainage.
     Mouth(f64),
     /// Nothing expected there: clutter (a lateral, a stain, a partial ring).
@@ -53,9 +59,11 @@ pub enum RingCause {
 pub struct Snapshot {
     pub x: Vec<f32>,
     pub w: Vec<f32>,
-    /// Each hypothesis's speed and odometry scale, which carry it into the next frame.
+    /// Each hypothesis's speed, odometry scale and visual-step scale, which carry it into
+    /// the next frame.
     pub v: Vec<f32>,
     pub scale: Vec<f32>,
+    pub visual_scale: Vec<f32>,
     /// The step into this frame: seconds, the odometry increment (None: vision only),
     /// and the motion noise it had.
     pub dt_s: f64,
@@ -63,6 +71,12 @@ pub struct Snapshot {
     pub step_sd_m: f64,
     /// The visual step that moved every hypothesis (vision only), m.
     pub visual_step_m: Option<f64>,
+    /// The chance that a hypothesis's move into this frame was not the one its speed or
+    /// step predicts (it stopped, restarted, changed speed, slipped, or the step was an
+    /// outlier), and how far such a move may reach, m: the smoother's transition density
+    /// keeps that mixture component, so a switch is not ruled out.
+    pub switch_prob: f64,
+    pub reach_m: f64,
 }
 
 /// A chamber's classifier window rose (`Rise`) or fell (`Fall`).
@@ -87,6 +101,14 @@ pub struct Sight {
 /// Chance per resampling that a hypothesis's belief about a chamber mouth is redrawn.
 const MOUTH_REDRAW: f64 = 0.03;
 
+/// Random walk of the visual scale per step (profile `visual_scale_sd` > 0). Why a visual
+/// scale at all: the wall's image motion becomes metres through the pipe's radius and the
+/// camera's tilt and offset, each known to some percent; over the development runs the
+/// step summed to 0.95–1.15 of the true travel, a bias that adds up between rings where the
+/// per-frame noise averages out. Rings calibrate it: hypotheses with the wrong scale reach
+/// the next joint at the wrong time.
+const VISUAL_SCALE_WALK: f64 = 0.0005;
+
 /// Distances over which a clutter ring may be seen, m.
 const CLUTTER_SPAN_M: f64 = 5.0;
 
@@ -100,6 +122,9 @@ pub struct ParticleFilter {
     /// The last prediction's seconds, odometry increment, motion noise and visual step
     /// (when it moved the hypotheses).
     last_step: (f64, Option<f64>, f64, Option<f64>),
+    /// The last prediction's chance of a switched move and that move's reach (see
+    /// [`Snapshot::switch_prob`]).
+    last_switch: (f64, f64),
     /// The run's stop and restart rates, learned from the frames with a visual step.
     stop_go: StopGo,
 }
@@ -129,12 +154,34 @@ impl ParticleFilter {
             logw: Vec::new(),
             rng: ChaCha8Rng::seed_from_u64(p.seed),
             last_step: (0.0, None, 0.0, None),
+            last_switch: (0.0, 0.0),
             stop_go: StopGo::new(p.stop_rate, p.restart_rate),
         }
     }
 
     fn gauss(&mut self) -> f64 {
         self.rng.sample(StandardNormal)
+    }
+
+    /// Uniform draws for a segment's joint hypothesis (the third, the downstream rocker's,
+    /// only when it is modelled: the random stream stays as it was without it).
+    fn uniforms(&mut self) -> [f64; 3] {
+        let (u1, u2) = (self.rng.gen(), self.rng.gen());
+        let u3 = if self.p.downstream_rocker {
+            self.rng.gen()
+        } else {
+            0.0
+        };
+        [u1, u2, u3]
+    }
+
+    /// A visual-step scale from its prior (1 when the step is taken at its word).
+    fn draw_visual_scale(&mut self) -> f64 {
+        let sd = self.p.visual_scale_sd;
+        if sd <= 0.0 {
+            return 1.0;
+        }
+        (1.0 + sd * self.gauss()).clamp(1.0 - 3.0 * sd, 1.0 + 3.0 * sd)
     }
 
     /// Spread the particles about a known start.
@@ -144,8 +191,9 @@ impl ParticleFilter {
         for _ in 0..n {
             let x = x0 + sd_m * self.gauss();
             let seg = self.map.segment_index(x).unwrap_or(0);
-            let (u1, u2) = (self.rng.gen::<f64>(), self.rng.gen::<f64>());
+            let u = self.uniforms();
             let scale = 1.0 + self.p.odometry_scale_sd * self.gauss();
+            let visual_scale = self.draw_visual_scale();
             let v = self.rng.gen_range(0.0..=self.p.max_speed_m_s * 0.5);
             let mut q = Particle {
                 x,
@@ -155,8 +203,9 @@ impl ParticleFilter {
                 slipping: false,
                 v,
                 scale,
+                visual_scale,
                 seg,
-                h: self.map.draw_hypothesis(seg, u1, u2),
+                h: self.map.draw_hypothesis(seg, u),
                 mouths: [None; 3],
             };
             self.draw_mouths(&mut q, None);
@@ -198,6 +247,16 @@ impl ParticleFilter {
         };
         let visual_step = visual.filter(|_| odometry_step_m.is_none()).map(|v| v.0);
         self.last_step = (dt, odometry_step_m, noise, visual_step);
+        let switch = match (odometry_step_m, visual) {
+            (Some(d), _) => p.slips_per_m * d.abs(),
+            (None, Some(_)) => p.visual_outlier_prob,
+            (None, None) => {
+                let rates = self.stop_go.stop_rate() + self.stop_go.restart_rate();
+                (rates + p.speed_jump_rate) * dt
+            }
+        };
+        let reach = (p.max_speed_m_s * dt).max(odometry_step_m.map_or(0.0, f64::abs));
+        self.last_switch = (switch.clamp(0.0, 0.5), reach.max(0.01));
     }
 
     /// One odometry increment `d`: scaled by the hypothesis's scale error, or lost to a slip.
@@ -236,7 +295,11 @@ impl ParticleFilter {
         if self.rng.gen::<f64>() < self.p.visual_outlier_prob {
             return self.drive_without_odometry(q, dt);
         }
-        let moved = d + sd * self.gauss();
+        let moved = q.visual_scale * d + sd * self.gauss();
+        // The scale wanders a little as the look of the wall changes.
+        if self.p.visual_scale_sd > 0.0 {
+            q.visual_scale += VISUAL_SCALE_WALK * self.gauss();
+        }
         if dt > 0.0 {
             q.v = moved / dt;
             q.stopped = d.abs() < 0.2 * sd;
@@ -269,12 +332,13 @@ impl ParticleFilter {
         if seg == q.seg {
             return;
         }
-        let (u1, u2) = (self.rng.gen::<f64>(), self.rng.gen::<f64>());
-        let mut h = self.map.draw_hypothesis(seg, u1, u2);
+        let u = self.uniforms();
+        let mut h = self.map.draw_hypothesis(seg, u);
         if !self.map.segments[seg].spacing_known() {
             // One pipe product: a spacing learned upstream holds here too.
             h.spacing_m = q.h.spacing_m;
-            h.phase_m = h.spacing_m * (1.0 - u2);
+            h.phase_m = h.spacing_m * (1.0 - u[1]);
+            h.rocker_down_m = rocker_for(h.spacing_m, u[2]);
         }
         let carried = (seg == q.seg + 1).then_some(q.mouths[2]);
         q.seg = seg;
@@ -364,11 +428,11 @@ impl ParticleFilter {
                 *best = (l, cause);
             }
         };
-        if let Some((_, j)) = seg.nearest_joint(&q.h, z) {
+        if let Some((k, j)) = seg.nearest_joint(&q.h, z) {
             let lay_sd = (sd * sd + self.p.laying_sd_m.powi(2)).sqrt();
             consider(
                 normal_pdf(z - j, lay_sd),
-                RingCause::Joint(q.seg, j),
+                RingCause::Joint(q.seg, j, seg.neighbour_gap(&q.h, k)),
                 &mut best,
             );
         }
@@ -452,14 +516,16 @@ impl ParticleFilter {
         let w = self.weights();
         let mut e = RingExplanation::default();
         let mut joints = Vec::new();
+        let mut gaps = Vec::new();
         for (q, wi) in self.particles.iter().zip(&w) {
             match self
                 .likelihood_of_ring(q, q.x + d, sd, self.p.ring_clutter)
                 .1
             {
-                RingCause::Joint(_, z) => {
+                RingCause::Joint(_, z, gap) => {
                     e.joint += wi;
                     joints.push((z, *wi));
+                    gaps.push((gap, *wi));
                 }
                 RingCause::Mouth(_) => e.mouth += wi,
                 RingCause::Clutter => e.clutter += wi,
@@ -467,6 +533,7 @@ impl ParticleFilter {
         }
         if !joints.is_empty() {
             e.joint_m = Some(super::weighted_median(&mut joints));
+            e.joint_gap_m = Some(super::weighted_median(&mut gaps));
         }
         e
     }
@@ -581,10 +648,17 @@ impl ParticleFilter {
             w: self.weights().into_iter().map(|w| w as f32).collect(),
             v: self.particles.iter().map(|q| q.v as f32).collect(),
             scale: self.particles.iter().map(|q| q.scale as f32).collect(),
+            visual_scale: self
+                .particles
+                .iter()
+                .map(|q| q.visual_scale as f32)
+                .collect(),
             dt_s: self.last_step.0,
             odometry_step_m: self.last_step.1,
             step_sd_m: self.last_step.2,
             visual_step_m: self.last_step.3,
+            switch_prob: self.last_switch.0,
+            reach_m: self.last_switch.1,
         }
     }
 
@@ -618,8 +692,13 @@ impl ParticleFilter {
         };
         let phase_sd = 0.2 * spread(|q| q.h.phase_m) + 0.002;
         let spacing_sd = 0.2 * spread(|q| q.h.spacing_m) + 0.001;
+        let rocker_sd = 0.2 * spread(|q| q.h.rocker_down_m) + 0.002;
         for q in &mut out {
             if let Some(seg) = self.map.segments.get(q.seg) {
+                if seg.downstream_rocker && !matches!(seg.joints, JointLayout::Known(_)) {
+                    q.h.rocker_down_m += rocker_sd * self.rng.sample::<f64, _>(StandardNormal);
+                    q.h.rocker_down_m = q.h.rocker_down_m.clamp(MIN_ROCKER_M, q.h.spacing_m);
+                }
                 if !seg.phase_known() {
                     q.h.phase_m += phase_sd * self.rng.sample::<f64, _>(StandardNormal);
                 }
@@ -629,6 +708,9 @@ impl ParticleFilter {
                 }
             }
             q.scale += 0.001 * self.rng.sample::<f64, _>(StandardNormal);
+            if self.p.visual_scale_sd > 0.0 {
+                q.visual_scale += 0.001 * self.rng.sample::<f64, _>(StandardNormal);
+            }
         }
         // Mouths not yet seen would lose their prior's variety to copying: now and then one
         // is drawn afresh (rejuvenation), the rest jittered a little.
@@ -653,4 +735,6 @@ pub struct RingExplanation {
     pub mouth: f64,
     pub clutter: f64,
     pub joint_m: Option<f64>,
+    /// How far that joint lies from its nearer neighbour (weighted median), m.
+    pub joint_gap_m: Option<f64>,
 }

@@ -274,8 +274,11 @@ impl Estimator {
         };
         match e.joint_m {
             Some(z) if e.joint >= COUNT_JOINT_PROBABILITY => {
-                let l = self.spacing_near(z);
-                if self.counted.iter().any(|c| (c - z).abs() < 0.4 * l) {
+                // The same joint, not its neighbour: nearer than 0.4 of the way to the
+                // next joint (a rocker's joint may be a fraction of L from its neighbour).
+                let gap = e.joint_gap_m.unwrap_or(f64::INFINITY);
+                let same = 0.4 * self.spacing_near(z).min(gap);
+                if self.counted.iter().any(|c| (c - z).abs() < same) {
                     reject(Rejection::AlreadyCounted, records);
                     None
                 } else {
@@ -315,10 +318,20 @@ impl Estimator {
         let passed = |q: &filter::Particle| -> Option<f64> {
             let seg = self.filter.map.segments.get(q.seg)?;
             let l = q.h.spacing_m;
-            let after = last.map_or(x0, |c| c + 0.5 * l);
             let behind = q.x + near - 0.25 * l;
-            let (k, j) = seg.nearest_joint(&q.h, after)?;
-            let j = if j <= after {
+            let (k, j, same) = if seg.downstream_rocker {
+                // The hypothesis's next joint after the last counted one: the one after the
+                // joint it holds the count to be (a rocker's joint may be a fraction of L
+                // from its neighbour), or its first beyond where the count stands.
+                let after = last.unwrap_or(x0);
+                let (k, j) = seg.nearest_joint(&q.h, after)?;
+                let gap = seg.neighbour_gap(&q.h, k);
+                (k, j, last.is_some() && (j - after).abs() < 0.4 * l.min(gap))
+            } else {
+                let (k, j) = seg.nearest_joint(&q.h, last.map_or(x0, |c| c + 0.5 * l))?;
+                (k, j, j <= last.map_or(x0, |c| c + 0.5 * l))
+            };
+            let j = if same || j <= last.unwrap_or(x0) {
                 seg.joint(&q.h, k + 1)?
             } else {
                 j

@@ -431,6 +431,13 @@ pub struct EstimatorParams {
     /// slips). Off by default: on the brick and tiled looks the visual step is biased and
     /// the accuracy suite's slips case failed with it (docs/accuracy.md).
     pub visual_with_odometry: bool,
+    /// Model each segment's downstream rocker pipe: the last joint a rocker's length short
+    /// of the downstream mouth, off the grid of L (docs/architecture.md). Off by default
+    /// until the estimator's simulated tests pass with it (docs/accuracy.md, tenth session).
+    pub downstream_rocker: bool,
+    /// Standard deviation of the visual step's scale error, a per-hypothesis state
+    /// calibrated by the rings (0: the step is taken at its word).
+    pub visual_scale_sd: f64,
     /// Chance that a visual step is wrong altogether (tracks on something moving, a
     /// chamber's far wall): the rest of the time it is as precise as it says.
     pub visual_outlier_prob: f64,
@@ -463,6 +470,8 @@ impl Default for EstimatorParams {
             manhole_false_rate: 0.05,
             visual_odometry: true,
             visual_with_odometry: false,
+            downstream_rocker: false,
+            visual_scale_sd: 0.0,
             visual_outlier_prob: 0.05,
             seed: 1,
         }
@@ -1053,6 +1062,7 @@ fn validate_estimator(est: &EstimatorParams, e: &mut Vec<Invalid>) {
         ("odometry_noise_frac", est.odometry_noise_frac, 0.0, 1.0),
         ("odometry_scale_sd", est.odometry_scale_sd, 0.0, 0.5),
         ("slips_per_m", est.slips_per_m, 0.0, 10.0),
+        ("visual_scale_sd", est.visual_scale_sd, 0.0, 0.3),
         ("slip_length_m", est.slip_length_m, 0.01, 10.0),
         ("chamber_half_m", est.chamber_half_m, 0.0, 5.0),
         ("chamber_half_sd_m", est.chamber_half_sd_m, 0.01, 2.0),
