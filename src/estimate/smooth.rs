@@ -211,7 +211,7 @@ mod tests {
         // 1.0 m stopped. Without the switched component only the first is a path.
         let mut next = snap(&[1.0], &[1.0], 0.5);
         next.switch_prob = 0.1;
-        let h = vec![snap(&[1.0, 0.5], &[0.5, 0.5], 0.0), next];
+        let h = [snap(&[1.0, 0.5], &[0.5, 0.5], 0.0), next];
         let w = backward_step(&h[0], &h[1], &[1.0]);
         assert!(w[0] > 0.005 && w[0] < w[1], "{w:?}");
         let mut never = h[1].clone();
