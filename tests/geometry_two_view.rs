@@ -124,11 +124,12 @@ fn camera_of(profile: &Profile) -> CameraModel {
     }
 }
 
-/// The two-view measurement with the default parameters.
+/// The two-view measurement with the default parameters and the bore's radius (what a
+/// survey knows from its profile).
 fn measure_pair(
     first: (&Mat, Option<PixelBox>),
     second: (&Mat, Option<PixelBox>),
-    cam: &CameraModel,
+    (cam, bore_radius_m): (&CameraModel, f64),
     travelled_m: f64,
     matching: BoxMatching,
 ) -> Result<DefectPosition, TwoViewFailure> {
@@ -145,6 +146,7 @@ fn measure_pair(
         travelled_m,
         &TwoViewParams {
             matching,
+            bore_radius_m: Some(bore_radius_m),
             ..TwoViewParams::default()
         },
     )
@@ -197,7 +199,13 @@ fn roots_trial(
     let (g1, g2) = (grey_frame(&w, &k, &c1), grey_frame(&w, &k, &c2));
     let b1 = wall_box(&w, &k, &c1, &d, half_arc, 0.5 * d.size);
     let b2 = wall_box(&w, &k, &c2, &d, half_arc, 0.5 * d.size);
-    let got = measure_pair((&g1, Some(b1)), (&g2, Some(b2)), &cam, baseline_m, m);
+    let got = measure_pair(
+        (&g1, Some(b1)),
+        (&g2, Some(b2)),
+        (&cam, w.scene.radius_m),
+        baseline_m,
+        m,
+    );
     let centre_m = truth_in_camera(&w, &d, z1).norm();
     let got = got.map(|p| {
         let along = wall_along(&w, &p.position_m).norm();
@@ -409,15 +417,15 @@ fn roots_range_on_synthetic_pairs_by_distance_dev_seeds() {
 }
 
 /// The same pairs with the second view's camera turned by 0.1–0.3° (a robot's sway): the
-/// motion model must take it out to 1 m. Beyond 1 m it does not yet (seed 3: 2 of 12
-/// pairs measured, both about 50 % off, 2026-12-22), so that median is reported, not
-/// guarded.
+/// motion model must take it out. Measured 2026-12-22 with the frame's tracks unzoomed by
+/// the wall's prediction: seeds 3 / 11 measured 38 / 39 of 42, to 1 m 1.5 / 0.9 %, 1–2 m
+/// 3.1 / 3.0 % (before: 25 / 29, 2.7 / 2.6 %, 51.5 / 7.8 %).
 #[test]
 fn roots_range_with_the_camera_swaying_dev_seeds() {
     let g = Guard {
-        min_measured: 20,
-        near_max: 0.045,
-        far_max: f64::INFINITY,
+        min_measured: 32,
+        near_max: 0.025,
+        far_max: 0.07,
         intr_max: 5.0,
     };
     for seed in [3, 11] {
@@ -442,7 +450,7 @@ fn the_orb_chain_still_ranges_the_dev_seeds() {
     }
 }
 
-/// Seeds 51, 52 and 53 are held out: run once with the final code, reported as such in
+/// Seeds 81, 82 and 83 are held out: run once with the final code, reported as such in
 /// docs/defects-geometry.md; the guards were set before they were run.
 #[test]
 fn roots_range_on_synthetic_pairs_by_distance_held_out_seeds() {
@@ -452,35 +460,30 @@ fn roots_range_on_synthetic_pairs_by_distance_held_out_seeds() {
 }
 
 /// The development worlds: 3 and 11 tuned on since 2026-12-18; 12, 31 and 32 were held out
-/// on 2026-12-20 and, once seen, became development seeds.
-const DEV_SEEDS: [u64; 5] = [3, 11, 12, 31, 32];
-/// Chosen before this session's changes (commit f539913), not looked at while developing.
-const HELD_OUT_SEEDS: [u64; 3] = [51, 52, 53];
-// Measured 2026-12-22 (docs/defects-geometry.md): to 1 m the median |error| is 1.7–2.7 % on
-// the dev seeds and 28–33 of 42 pairs are measured. 1–2 m is not guarded: 0–4 of the 12
-// pairs there are measured, and their median swings from 5 % to 50 % (not met).
+/// on 2026-12-20, 51, 52 and 53 on 2026-12-22, and once seen they became development seeds.
+const DEV_SEEDS: [u64; 8] = [3, 11, 12, 31, 32, 51, 52, 53];
+/// Chosen before this session's changes (commit c44b159), not looked at while developing.
+const HELD_OUT_SEEDS: [u64; 3] = [81, 82, 83];
+// Measured 2026-12-22 with the frame's tracks unzoomed by the wall's prediction
+// (docs/defects-geometry.md) on seeds 3, 11, 12, 31, 32: 36–39 of 42 measured, to 1 m the
+// median |error| 0.7–1.3 %, 1–2 m 2.3–7.9 % (the target, 6 %, on three of five).
 const DEV: Guard = Guard {
-    min_measured: 25,
-    near_max: 0.035,
-    far_max: f64::INFINITY,
+    min_measured: 32,
+    near_max: 0.02,
+    far_max: 0.11,
     intr_max: 5.0,
 };
-// Set before the held-out seeds were run (2026-12-22) with 1–2 m at most 20 %; run once,
-// seed 53 measured 44 % there (2 pairs), so that guard failed and is dropped as on the dev
-// seeds; to 1 m they measured 2.8 / 2.3 / 1.8 % (guard 4 %, set before), 34 / 33 / 26 of 42.
+// Set before the held-out seeds 81, 82, 83 were run (2026-12-22).
 const HELD_OUT: Guard = Guard {
-    min_measured: 25,
-    near_max: 0.04,
-    far_max: f64::INFINITY,
+    min_measured: 30,
+    near_max: 0.025,
+    far_max: 0.12,
     intr_max: 5.0,
 };
 
-/// A box on bare wall (no defect, nothing drawn) gives no position: a typed failure. (With
-/// Canny's thresholds relative to the box's contrast the wall's own texture has edges, so
-/// the failure is later in the chain: too few matches or inliers, or a motion that is not
-/// the robot's.)
-#[test]
-fn a_textureless_box_gives_no_position() {
+/// Two frames of bare wall (no defect drawn) 0.6 m ahead at 10 o'clock, 0.1 m apart, and
+/// the box around half a metre of it (away from joints and the crack).
+fn bare_wall() -> (World, CameraModel, Mat, Mat, PixelBox, PixelBox) {
     let d = SynthDefect {
         class: "crack".into(),
         chainage_m: 40.0,
@@ -490,7 +493,6 @@ fn a_textureless_box_gives_no_position() {
     let (profile, w) = world_with(d.clone(), 3);
     let k = Intrinsics::of(&profile.camera);
     let cam = camera_of(&profile);
-    // Half a metre of wall at 10 o'clock, 0.6 m ahead, away from joints and the crack.
     let blank = SynthDefect {
         clock: 10.0,
         chainage_m: 10.9,
@@ -500,22 +502,75 @@ fn a_textureless_box_gives_no_position() {
     let (c1, c2) = (pose_at(&w, z1), pose_at(&w, z1 + 0.1));
     let (g1, g2) = (grey_frame(&w, &k, &c1), grey_frame(&w, &k, &c2));
     let b1 = wall_box(&w, &k, &c1, &blank, 0.3, 0.1);
-    let got = measure_pair(
-        (&g1, Some(b1)),
-        (&g2, None),
-        &cam,
+    let b2 = wall_box(&w, &k, &c2, &blank, 0.3, 0.1);
+    (w, cam, g1, g2, b1, b2)
+}
+
+/// The first view's box measured, searched for in the second (no box there).
+fn bare_measure(
+    w: &World,
+    cam: &CameraModel,
+    (g1, g2): (&Mat, &Mat),
+    b1: PixelBox,
+) -> Result<DefectPosition, TwoViewFailure> {
+    measure_pair(
+        (g1, Some(b1)),
+        (g2, None),
+        (cam, w.scene.radius_m),
         0.1,
         BoxMatching::Epipolar,
-    );
+    )
+}
+
+/// A box with nothing in it (the wall under it painted one flat grey in both views) gives
+/// no position: a typed failure.
+#[test]
+fn a_textureless_box_gives_no_position() {
+    let (w, cam, mut g1, mut g2, b1, b2) = bare_wall();
+    for (g, b) in [(&mut g1, b1), (&mut g2, b2.grown(0.3, 320, 240))] {
+        let rect = opencv::core::Rect::new(
+            b.x_px as i32,
+            b.y_px as i32,
+            b.w_px.ceil() as i32 + 1,
+            b.h_px.ceil() as i32 + 1,
+        );
+        imgproc::rectangle(
+            g,
+            rect,
+            opencv::core::Scalar::all(90.0),
+            -1,
+            imgproc::LINE_8,
+            0,
+        )
+        .unwrap();
+    }
+    let got = bare_measure(&w, &cam, (&g1, &g2), b1);
     assert!(
         matches!(
             got,
             Err(TwoViewFailure::TooFewEdges { .. }
                 | TwoViewFailure::TooFewMatches { .. }
-                | TwoViewFailure::TooFewInliers { .. }
-                | TwoViewFailure::DegenerateMotion(_))
+                | TwoViewFailure::TooFewInliers { .. })
         ),
         "{:?}",
         got.map(|p| (p.range_m, p.matches, p.inliers))
     );
+}
+
+/// Bare wall is not nothing: with Canny's thresholds relative to the box's contrast its
+/// own texture has edges, and since the frame's tracks follow the wall's predicted zoom
+/// the motion is good enough to range it (2026-12-22: 0.606 m, 191 points; before, a
+/// typed failure). It must then be the wall's range along the measured line of sight.
+#[test]
+fn bare_wall_is_ranged_to_the_wall_or_refused() {
+    let (w, cam, g1, g2, b1, _) = bare_wall();
+    let got = bare_measure(&w, &cam, (&g1, &g2), b1);
+    if let Ok(p) = got {
+        let along = wall_along(&w, &p.position_m).norm();
+        assert!(
+            (p.range_m / along - 1.0).abs() <= 0.1,
+            "ranged {:.3} m, the wall is {along:.3} m along that line",
+            p.range_m
+        );
+    }
 }

@@ -298,6 +298,7 @@ impl DefectStage {
             &TwoViewParams {
                 matching: SURVEY_MATCHING,
                 sway: SURVEY_SWAY,
+                bore_radius_m: Some(self.radius_m),
                 ..TwoViewParams::default()
             },
         )
@@ -426,7 +427,12 @@ fn pair_params() -> PairParams {
 /// default on single pairs. Measured on the seed-21 survey (docs/defects-geometry.md): ORB
 /// ranged 2 of 6 within the test's tolerance, the epipolar search 2 with one of them 12 %
 /// of D off in intrusion (the camera's wobble between views breaks the pure translation the
-/// search relies on more than it does ORB's matches).
+/// search relies on more than it does ORB's matches). 2026-12-22, with the frame's tracks
+/// unzoomed by the wall's prediction and the sway fit (`Epipolar` + `SURVEY_SWAY`): roots,
+/// crack and attached deposit within tolerance, the obstacle's range too but 11.4 % of D of
+/// intrusion and the settled deposit 15.6 % (both at 6 o'clock, their points at the depth
+/// of the run's water surface, which the test's truth of 0 % does not know): not switched
+/// until that truth is settled.
 const SURVEY_MATCHING: BoxMatching = BoxMatching::Orb;
 
 /// The survey's motion model stays the pure translation (R = I): with the sway fit on the

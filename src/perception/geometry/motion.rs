@@ -21,6 +21,7 @@
 
 use nalgebra::{Matrix3, SMatrix, SVector, Vector3};
 use opencv::core::{self, Mat, Point2f, Size, TermCriteria, Vector};
+use opencv::prelude::*;
 
 use super::two_view::{TwoViewFailure, TwoViewParams};
 use super::CameraModel;
@@ -66,14 +67,93 @@ fn lucas_kanade(
     Ok((next, status))
 }
 
+/// What the pipe's wall predicts of the flow between two views a known distance apart: a
+/// wall point r pixels from the vanishing point is f·R/r ahead (R the bore's radius), so
+/// after the camera drove b towards it it shows at s·r, s = 1 / (1 − b·r / (f·R)): the
+/// second view is the first zoomed about the vanishing point, more at the picture's rim.
+/// Lucas–Kanade follows a few pixels and a few % of scale; beyond 0.15 m of travel the
+/// wall's points near the rim move tens of pixels and grow by a third, and most tracks were
+/// lost (1.5 m ahead, 0.30 m apart: 16 of 400 corners kept, measured). Tracking into the
+/// second view unzoomed by this prediction leaves only what the prediction got wrong (the
+/// true vanishing point, the camera's offset and sway, the defect's relief), and every
+/// tracked point is mapped back through the same zoom, so the prediction sets where the
+/// search starts, never where a point ends up.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct WallZoom {
+    /// The vanishing point of the pipe's axis, pixels.
+    pub centre_px: (f64, f64),
+    /// b / (f·R): the zoom's growth per pixel from the centre.
+    pub per_px: f64,
+}
+
+/// Largest b·r / (f·R) the zoom is applied at (a scale of 3): nearer wall has passed the
+/// camera or grown past any match.
+const ZOOM_MAX_KR: f64 = 2.0 / 3.0;
+
+impl WallZoom {
+    /// The zoom for a camera near the axis of a bore of `radius_m`, `travelled_m` between the
+    /// views, its vanishing point at the principal point.
+    pub fn of(cam: &CameraModel, radius_m: f64, travelled_m: f64) -> Option<WallZoom> {
+        let f_px = 0.5 * (cam.fx + cam.fy);
+        let per_px = travelled_m / (f_px * radius_m);
+        (per_px.is_finite() && per_px > 0.0).then_some(WallZoom {
+            centre_px: (cam.cx, cam.cy),
+            per_px,
+        })
+    }
+
+    /// Where the second view shows the wall point the first shows at (x, y); None past
+    /// [`ZOOM_MAX_KR`].
+    pub fn forward(&self, x: f64, y: f64) -> Option<(f64, f64)> {
+        let (dx, dy) = (x - self.centre_px.0, y - self.centre_px.1);
+        let kr = self.per_px * dx.hypot(dy);
+        (kr <= ZOOM_MAX_KR).then(|| {
+            let s = 1.0 / (1.0 - kr);
+            (self.centre_px.0 + s * dx, self.centre_px.1 + s * dy)
+        })
+    }
+
+    /// The second view's texture resampled into the first view's geometry.
+    fn unzoom(&self, second: &Mat) -> opencv::Result<Mat> {
+        let size = second.size()?;
+        let mut mx = Mat::new_size_with_default(size, core::CV_32F, 0.into())?;
+        let mut my = Mat::new_size_with_default(size, core::CV_32F, 0.into())?;
+        for y in 0..size.height {
+            for x in 0..size.width {
+                // Past the zoom's reach: sampled outside the frame (mid-grey, no texture).
+                let (u, v) = self.forward(x as f64, y as f64).unwrap_or((-10.0, -10.0));
+                *mx.at_2d_mut::<f32>(y, x)? = u as f32;
+                *my.at_2d_mut::<f32>(y, x)? = v as f32;
+            }
+        }
+        let mut out = Mat::default();
+        opencv::imgproc::remap(
+            second,
+            &mut out,
+            &mx,
+            &my,
+            opencv::imgproc::INTER_LINEAR,
+            core::BORDER_CONSTANT,
+            core::Scalar::all(128.0),
+        )?;
+        Ok(out)
+    }
+}
+
 /// Corners of the first view's wall texture tracked into the second, kept when tracking
-/// back lands within [`FB_MAX_PX`] of where it started (pixels as in the frames).
+/// back lands within [`FB_MAX_PX`] of where it started (pixels as in the frames). With a
+/// `zoom`, tracked into the second view unzoomed by it (see [`WallZoom`]).
 pub fn frame_flow(
     first: &Mat,
     second: &Mat,
     max_corners: i32,
+    zoom: Option<&WallZoom>,
 ) -> Result<(Vec<Point2f>, Vec<Point2f>), TwoViewFailure> {
-    let (t1, t2) = (texture(first)?, texture(second)?);
+    let t1 = texture(first)?;
+    let t2 = match zoom {
+        Some(z) => z.unzoom(&texture(second)?)?,
+        None => texture(second)?,
+    };
     let mut corners = Vector::<Point2f>::new();
     opencv::imgproc::good_features_to_track(
         &t1,
@@ -91,12 +171,20 @@ pub fn frame_flow(
     }
     let (ahead, ok) = lucas_kanade(&t1, &t2, &corners)?;
     let (back, ok_back) = lucas_kanade(&t2, &t1, &ahead)?;
+    let (w2, h2) = (second.cols() as f64, second.rows() as f64);
     let (mut p1, mut p2) = (Vec::new(), Vec::new());
     for i in 0..corners.len() {
         let (a, b, c) = (corners.get(i)?, ahead.get(i)?, back.get(i)?);
-        if ok.get(i)? == 1 && ok_back.get(i)? == 1 && (a.x - c.x).hypot(a.y - c.y) <= FB_MAX_PX {
+        if !(ok.get(i)? == 1 && ok_back.get(i)? == 1 && (a.x - c.x).hypot(a.y - c.y) <= FB_MAX_PX) {
+            continue;
+        }
+        let at = match zoom {
+            Some(z) => z.forward(b.x as f64, b.y as f64),
+            None => Some((b.x as f64, b.y as f64)),
+        };
+        if let Some((x, y)) = at.filter(|(x, y)| *x >= 0.0 && *y >= 0.0 && *x < w2 && *y < h2) {
             p1.push(a);
-            p2.push(b);
+            p2.push(Point2f::new(x as f32, y as f32));
         }
     }
     Ok((p1, p2))
@@ -315,6 +403,29 @@ mod tests {
             }
         }
         (a, b)
+    }
+
+    #[test]
+    fn the_wall_zoom_predicts_where_a_wall_point_moves() {
+        // A camera on the axis of a bore of 0.225 m driving 0.3 m: wall points 0.5–3 m
+        // ahead all round land where the zoom puts them, to a thousandth of a pixel.
+        let zoom = WallZoom::of(&CAM, 0.225, 0.3).unwrap();
+        let f = 0.5 * (CAM.fx + CAM.fy);
+        let proj = |p: &Vector3<f64>| (CAM.cx + f * p.x / p.z, CAM.cy + f * p.y / p.z);
+        for i in 0..24 {
+            let ang = i as f64 * 0.9;
+            let z = 0.5 + 0.11 * i as f64;
+            let p = Vector3::new(0.225 * ang.cos(), 0.225 * ang.sin(), z);
+            let (a, b) = (proj(&p), proj(&(p - Vector3::new(0.0, 0.0, 0.3))));
+            match zoom.forward(a.0, a.1) {
+                Some(got) => assert!(
+                    (got.0 - b.0).hypot(got.1 - b.1) < 1e-3,
+                    "{z} m ahead: {got:?} against {b:?}"
+                ),
+                // Only wall that grows more than threefold is out of the zoom's reach.
+                None => assert!(z / (z - 0.3) > 3.0, "{z} m ahead refused"),
+            }
+        }
     }
 
     #[test]

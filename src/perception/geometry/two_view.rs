@@ -85,6 +85,10 @@ pub struct TwoViewParams {
     /// rather than to ORB matches of the frame and the box.
     pub frame_flow: bool,
     pub flow_corners: i32,
+    /// The bore's radius, metres, when known: the frame's tracks start where the pipe's
+    /// wall predicts each point moves ([`super::motion::WallZoom`]). None: they start in
+    /// place.
+    pub bore_radius_m: Option<f64>,
     /// [`MotionModel::Translation`]: fit a small rotation of the camera (its sway) with the
     /// direction of travel ([`super::motion::fit_sway`]), each axis regularised towards none
     /// with this prior, degrees; refused above [`Self::max_rotation_deg`]. Off: R = I.
@@ -174,6 +178,7 @@ impl Default for TwoViewParams {
             epipolar_far_m: 8.0,
             frame_flow: true,
             flow_corners: 400,
+            bore_radius_m: None,
             sway: true,
             sway_prior_deg: 0.5,
             max_range_sd_frac: 0.05,
@@ -383,7 +388,10 @@ fn measure_epipolar(
         s2.extend(b2);
     }
     if params.frame_flow {
-        let (f1, f2) = super::motion::frame_flow(&g1, &g2, params.flow_corners)?;
+        let zoom = params
+            .bore_radius_m
+            .and_then(|r| super::motion::WallZoom::of(&cam, r, travelled_m));
+        let (f1, f2) = super::motion::frame_flow(&g1, &g2, params.flow_corners, zoom.as_ref())?;
         s1.extend(f1);
         s2.extend(f2);
     }
