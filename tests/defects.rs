@@ -108,7 +108,7 @@ const MIN_PRECISION: f64 = 0.60;
 const MIN_RECALL: f64 = 0.42;
 
 /// Defects of the seed-21 survey that must carry a range (within tolerance of the truth).
-const MIN_RANGED: usize = 2;
+const MIN_RANGED: usize = 5;
 
 /// The demo pipe with six defects, one of each class, in its first 20 m.
 fn profile_with_six_defects() -> Profile {
@@ -300,10 +300,22 @@ fn inspect_prints_each_images_defects_in_its_own_pixels() {
     assert!(found_big >= 2, "{out}");
 }
 
+/// How far the synthetic defect reaches into the bore, % of the diameter, as
+/// `src/synth/render.rs` draws it: a settled deposit is a flat surface 0.35·size·R above the
+/// invert, an obstacle a block 0.5·size·R high; the other classes are painted on the wall.
+fn true_intrusion_pct(t: &SynthDefect) -> f64 {
+    let reach_of_radius = match t.class.as_str() {
+        "settled_deposit" => 0.35 * t.size.min(1.0),
+        "obstacle" => 0.5 * t.size.min(1.0),
+        _ => 0.0,
+    };
+    // R / D = ½.
+    50.0 * reach_of_radius
+}
+
 /// Measured range within 15 % of the true distance from the range frame's camera to some
 /// part of the defect (its patch spans `size` along the pipe, so "the" range spans that
-/// much), intrusion within 10 % of the diameter of the truth (0: the synthetic defects are
-/// painted on the wall): the stated tolerances of the survey's ranging. A defect not ranged
+/// much), intrusion within 10 % of the diameter of the truth ([`true_intrusion_pct`]): the stated tolerances of the survey's ranging. A defect not ranged
 /// must say why, typed.
 fn check_range(
     d: &serde_json::Value,
@@ -362,6 +374,10 @@ fn check_range(
         range_m >= near * 0.85 && range_m <= far * 1.15,
         "range {range_m} vs {near}–{far}: {d}"
     );
-    assert!(intr.abs() <= 10.0, "intrusion {intr}: {d}");
+    let true_intr = true_intrusion_pct(truth_defect);
+    assert!(
+        (intr - true_intr).abs() <= 10.0,
+        "intrusion {intr} against {true_intr:.1}: {d}"
+    );
     ranged.push((d["class"].to_string(), range_m, true_range, intr));
 }

@@ -423,23 +423,17 @@ fn pair_params() -> PairParams {
     }
 }
 
-/// How the survey matches a box's points: ORB, not the epipolar search that is the
-/// default on single pairs. Measured on the seed-21 survey (docs/defects-geometry.md): ORB
-/// ranged 2 of 6 within the test's tolerance, the epipolar search 2 with one of them 12 %
-/// of D off in intrusion (the camera's wobble between views breaks the pure translation the
-/// search relies on more than it does ORB's matches). 2026-12-22, with the frame's tracks
-/// unzoomed by the wall's prediction and the sway fit (`Epipolar` + `SURVEY_SWAY`): roots,
-/// crack and attached deposit within tolerance, the obstacle's range too but 11.4 % of D of
-/// intrusion and the settled deposit 15.6 % (both at 6 o'clock, their points at the depth
-/// of the run's water surface, which the test's truth of 0 % does not know): not switched
-/// until that truth is settled.
-const SURVEY_MATCHING: BoxMatching = BoxMatching::Orb;
+/// How the survey matches a box's points: the epipolar search, with the frame's tracks
+/// unzoomed by the wall's prediction (the profile's radius) and the sway fit below.
+/// Measured on the seed-21 survey (docs/defects-geometry.md, 2026-12-22): the ORB chain
+/// (R = I) ranged 2 of 6 within the test's tolerance and read the obstacle's and settled
+/// deposit's intrusion as 0 % (the renderer raises them 12.5 / 12.2 % of D off the invert);
+/// this chain ranges more of them and reads 11.4 / 15.6 %.
+const SURVEY_MATCHING: BoxMatching = BoxMatching::Epipolar;
 
-/// The survey's motion model stays the pure translation (R = I): with the sway fit on the
-/// ORB chain the seed-21 survey's attached deposit read 10.9 % of D of intrusion (truth 0,
-/// the test's tolerance 10 %) against 7.5 % without (2026-12-22); the fit's gain on the
-/// synthetic pairs (docs/defects-geometry.md) is not yet measured end to end.
-const SURVEY_SWAY: bool = false;
+/// The camera's sway (0.1–0.3° between views on the synthetic rig) is fitted with the
+/// direction of travel.
+const SURVEY_SWAY: bool = true;
 
 /// Pairs measured per track at most: each costs two ORB passes over the whole frame.
 pub const MAX_PAIRS: usize = 8;
