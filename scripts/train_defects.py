@@ -296,6 +296,106 @@ def evaluate(model, imgs, labels, nc, iou_thr=0.5):
     return {c: (average_precision(*per_class[c]), per_class[c][2]) for c in range(nc)}
 
 
+def modules_in_call_order(model, x):
+    """The Conv2d modules of `model` in the order a forward pass calls them."""
+    order = []
+    hooks = [m.register_forward_hook(lambda m, i, o: order.append(m)) for m in model.modules() if isinstance(m, nn.Conv2d)]
+    model.eval()
+    with torch.no_grad():
+        model.raw(x)
+    for h in hooks:
+        h.remove()
+    return order
+
+
+def init_from_onnx(model, path, calib):
+    """Start training from the weights of a model this script exported before.
+
+    The export folds each BatchNorm into the conv before it, so the ONNX file holds one
+    weight and bias per conv. Each conv gets its weight back; its BatchNorm is set so that
+    the network computes exactly what the file does in eval mode and, in training mode,
+    nearly the same: running mean and variance are the statistics of the conv's output on
+    `calib` images, gamma = sqrt(var + eps) and beta = mean + folded bias undo the
+    normalisation. Without that, training mode's batch statistics would rescale every
+    layer at the first step and the start would be lost.
+    """
+    import onnx
+    from onnx import numpy_helper
+
+    graph = onnx.load(path).graph
+    weights = {t.name: numpy_helper.to_array(t) for t in graph.initializer}
+    onnx_convs = [n for n in graph.node if n.op_type == "Conv"]
+    if any(n.op_type == "BatchNormalization" for n in graph.node):
+        sys.exit(f"{path}: has BatchNormalization nodes; --init expects this script's folded export")
+    x = letterbox_batch(calib[:1])
+    torch_convs = modules_in_call_order(model, x)
+    if len(onnx_convs) != len(torch_convs):
+        sys.exit(f"{path}: {len(onnx_convs)} Conv nodes, this network has {len(torch_convs)}")
+    bn_after = {}
+    for m in model.modules():
+        if isinstance(m, nn.Sequential) and len(m) >= 2 and isinstance(m[0], nn.Conv2d) and isinstance(m[1], nn.BatchNorm2d):
+            bn_after[m[0]] = m[1]
+    folded_bias = {}
+    with torch.no_grad():
+        for node, conv_m in zip(onnx_convs, torch_convs):
+            w = weights[node.input[1]]
+            if tuple(w.shape) != tuple(conv_m.weight.shape):
+                sys.exit(f"{path}: Conv {node.name} weight {w.shape}, network expects {tuple(conv_m.weight.shape)}")
+            b = weights[node.input[2]] if len(node.input) > 2 else np.zeros(w.shape[0], np.float32)
+            conv_m.weight.copy_(torch.from_numpy(w))
+            bn = bn_after.get(conv_m)
+            if bn is None:
+                conv_m.bias.copy_(torch.from_numpy(b))
+                continue
+            folded_bias[bn] = torch.from_numpy(b)
+            bn.weight.fill_(1.0)
+            bn.bias.copy_(folded_bias[bn])
+            bn.running_mean.zero_()
+            bn.running_var.fill_(1.0 - bn.eps)
+    # Statistics of each BatchNorm's input with the network as exported (eval mode).
+    sums = {bn: [0.0, 0.0, 0] for bn in folded_bias}
+
+    def record(bn, inputs, _out):
+        z = inputs[0].double()
+        s = sums[bn]
+        s[0] = s[0] + z.sum((0, 2, 3))
+        s[1] = s[1] + (z * z).sum((0, 2, 3))
+        s[2] += z.shape[0] * z.shape[2] * z.shape[3]
+
+    hooks = [bn.register_forward_hook(record) for bn in folded_bias]
+    model.eval()
+    with torch.no_grad():
+        before = model(letterbox_batch(calib[:4]))
+        for i in range(0, len(calib), 16):
+            model.raw(letterbox_batch(calib[i : i + 16]))
+    for h in hooks:
+        h.remove()
+    with torch.no_grad():
+        for bn, (s1, s2, n) in sums.items():
+            mean = s1 / n
+            var = (s2 / n - mean * mean).clamp(min=1e-6)
+            bn.running_mean.copy_(mean.float())
+            bn.running_var.copy_(var.float())
+            bn.weight.copy_(torch.sqrt(var + bn.eps).float())
+            bn.bias.copy_(mean.float() + folded_bias[bn])
+        after = model(letterbox_batch(calib[:4]))
+    drift = float((after - before).abs().max())
+    print(f"initialised from {path}: {len(onnx_convs)} convs, eval output moved {drift:.2e} by the BatchNorm set-up", flush=True)
+    if drift > 1e-2:
+        sys.exit(f"{path}: the BatchNorm set-up changed the network's output by {drift}")
+
+
+def report_map(model, imgs, labels, names):
+    """Print and return AP@0.5 per class and their mean on a validation set."""
+    ap50 = evaluate(model, imgs, labels, len(names))
+    valid = [v for v, n in ap50.values() if n > 0]
+    m = float(np.mean(valid)) if valid else float("nan")
+    for c, (v, n) in ap50.items():
+        print(f"  {names[c]:22s} AP@0.5 {v:.3f} ({n} boxes)")
+    print(f"mAP@0.5 {m:.3f}", flush=True)
+    return ap50, m
+
+
 def export(model, path, layout):
     model.layout = layout
     model.eval()
@@ -324,6 +424,8 @@ def main():
     ap.add_argument("--lr", type=float, default=2e-3)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--init", help="start from this ONNX file's weights (an earlier export of this script)")
+    ap.add_argument("--eval-only", action="store_true", help="with --init: print its validation mAP, train nothing")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     torch.manual_seed(args.seed)
@@ -340,6 +442,13 @@ def main():
     model = Detector(nc)
     n_params = sum(p.numel() for p in model.parameters())
     print(f"{n_params} parameters", flush=True)
+    if args.init:
+        init_from_onnx(model, args.init, tr_imgs[:256])
+    if args.eval_only:
+        if not args.init:
+            sys.exit("--eval-only needs --init MODEL.onnx")
+        report_map(model, va_imgs, va_labels, names)
+        return
     opt = torch.optim.AdamW(model.parameters(), lr=args.lr, weight_decay=5e-4)
     steps_per_epoch = math.ceil(len(tr_imgs) / args.batch)
     epochs = args.epochs
@@ -379,12 +488,7 @@ def main():
         if epoch >= epochs:
             break
 
-    ap50 = evaluate(model, va_imgs, va_labels, nc)
-    valid = [v for v, n in ap50.values() if n > 0]
-    m = float(np.mean(valid)) if valid else float("nan")
-    for c, (v, n) in ap50.items():
-        print(f"  {names[c]:22s} AP@0.5 {v:.3f} ({n} boxes)")
-    print(f"mAP@0.5 {m:.3f}", flush=True)
+    ap50, m = report_map(model, va_imgs, va_labels, names)
     os.makedirs(os.path.dirname(args.out) or ".", exist_ok=True)
     torch.save(model.state_dict(), args.out + ".pt")
     export(model, args.out + ".onnx", "v5")

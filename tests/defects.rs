@@ -30,9 +30,10 @@ fn pipescout(args: &[&std::ffi::OsStr]) -> String {
 /// Training used seed 1, validation seed 2 (docs/defects.md): this one is neither. It was
 /// looked at while the detector and its training set were developed.
 const DEV_SEED: u64 = 9001;
-/// Chosen before the s9 training set and model were made, and run once to measure them
-/// (docs/defects.md): `cargo test --release --test defects -- --ignored`.
-const HELD_OUT_SEED: u64 = 9101;
+/// Chosen before the s10 model was trained (the s9 held-out seed 9101 measured the s6 model
+/// and is now looked at), and run once to measure it (docs/defects.md):
+/// `cargo test --release --test defects -- --ignored`.
+const HELD_OUT_SEED: u64 = 9201;
 
 #[test]
 fn the_detector_finds_held_out_synthetic_defects_with_precision_and_recall() {
@@ -102,9 +103,10 @@ fn precision_and_recall(seed: u64) {
     assert!(recall >= MIN_RECALL, "recall {recall:.3}");
 }
 
-// Measured on DEV_SEED with the s6 model on the s9 set (chamber and joint views in it):
-// P 0.710, R 0.500 (docs/defects.md).
-const MIN_PRECISION: f64 = 0.60;
+// Measured on DEV_SEED with the s10 model (the s6 model fine-tuned on the s9 set, chamber
+// and joint views in it): P 0.915, R 0.489; the s6 model measured P 0.710, R 0.500
+// (docs/defects.md).
+const MIN_PRECISION: f64 = 0.80;
 const MIN_RECALL: f64 = 0.42;
 
 /// Defects of the seed-21 survey that must carry a range (within tolerance of the truth).
