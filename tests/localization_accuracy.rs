@@ -64,6 +64,34 @@ fn assert_targets(v: &Value, min_f1: f64) {
     assert_eq!(figure(v, "manholes_spurious"), 0.0, "{v}");
 }
 
+/// Bounds for a case that does not yet meet the targets: a little below what it
+/// measured; every manhole found and none spurious all the same.
+struct Guards {
+    max_mae_over_l: f64,
+    min_within_l_pct: f64,
+    min_f1: f64,
+    min_within_1sigma_pct: f64,
+}
+
+fn assert_guards(v: &Value, g: Guards) {
+    assert!(figure(v, "mae_over_l") <= g.max_mae_over_l, "MAE/L: {v}");
+    assert!(
+        figure(v, "within_l_pct") >= g.min_within_l_pct,
+        "within L: {v}"
+    );
+    assert!(figure(v, "f1") >= g.min_f1, "joint F1: {v}");
+    assert!(
+        figure(v, "within_1sigma_pct") >= g.min_within_1sigma_pct,
+        "σ calibration: {v}"
+    );
+    assert_eq!(
+        v["manholes_missed"].as_array().map(Vec::len),
+        Some(0),
+        "{v}"
+    );
+    assert_eq!(figure(v, "manholes_spurious"), 0.0, "{v}");
+}
+
 #[test]
 fn odometry_with_rocker_pipes_and_an_unknown_joint_phase() {
     let v = survey_scored(&profile(), "phase", 14, &SHORT);
@@ -99,17 +127,38 @@ fn vision_only_through_a_chamber() {
         13,
         &[SHORT[0], SHORT[1], "--odometry", "none"],
     );
-    assert!(figure(&v, "mae_over_l") <= 0.55, "MAE/L: {v}");
-    assert!(figure(&v, "within_l_pct") >= 80.0, "within L: {v}");
-    assert!(figure(&v, "f1") >= 0.85, "joint F1: {v}");
-    assert!(
-        figure(&v, "within_1sigma_pct") >= 45.0,
-        "σ calibration: {v}"
+    assert_guards(
+        &v,
+        Guards {
+            max_mae_over_l: 0.55,
+            min_within_l_pct: 80.0,
+            min_f1: 0.85,
+            min_within_1sigma_pct: 45.0,
+        },
     );
-    assert_eq!(
-        v["manholes_missed"].as_array().map(Vec::len),
-        Some(0),
-        "{v}"
+}
+
+#[test]
+fn vision_only_with_the_downstream_rocker_and_the_visual_scale_as_states() {
+    // The tenth session's estimator options (off by default: docs/accuracy.md), switched on
+    // by tests/profiles/accuracy-short-s10.toml, on the same render as the case above:
+    // 0.21 L, 98.7 % within L, F1 0.95, 69 % of errors within 1σ, the chamber recognised,
+    // none spurious (the default options: 0.48 L / 85.0 % / 0.89 / 60 %). MAE at the
+    // issue's target; the rest a little below what is measured.
+    let s10 = profile().with_file_name("accuracy-short-s10.toml");
+    let v = survey_scored(
+        &s10,
+        "vision-s10",
+        13,
+        &[SHORT[0], SHORT[1], "--odometry", "none"],
     );
-    assert_eq!(figure(&v, "manholes_spurious"), 0.0, "{v}");
+    assert_guards(
+        &v,
+        Guards {
+            max_mae_over_l: 0.3,
+            min_within_l_pct: 95.0,
+            min_f1: 0.9,
+            min_within_1sigma_pct: 55.0,
+        },
+    );
 }
