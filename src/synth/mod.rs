@@ -124,9 +124,11 @@ pub fn synthesize(profile: &Profile, out: &Path, opts: &SynthOptions) -> Result<
     let mut frame = 0u64;
     let mut bytes = 0u64;
     let mut gain = 1.0;
+    let min_boxed_radius_px = cam.height as f64 / 2.0 * MIN_BOXED_RADIUS_FRAC;
     while z <= end {
+        let in_chamber = world.in_chamber(z);
         // Auto-gain creeps up in the big dark chamber.
-        let want_gain = if world.in_chamber(z) { 2.5 } else { 1.0 };
+        let want_gain = if in_chamber { 2.5 } else { 1.0 };
         gain += (want_gain - gain) * 0.2;
         let pose = CameraPose {
             z_m: z,
@@ -148,21 +150,13 @@ pub fn synthesize(profile: &Profile, out: &Path, opts: &SynthOptions) -> Result<
         std::fs::write(out.join("frames").join(format!("{frame:06}.jpg")), &jpg)?;
         let odometry_m = (odo_mode != "none").then_some(odometer.odometry_m);
         files.frame(frame, t, odometry_m)?;
-        let half_h = cam.height as f64 / 2.0;
-        write_joint_boxes(
-            &world,
-            &pose,
-            &k,
-            half_h * MIN_BOXED_RADIUS_FRAC,
-            out,
-            frame,
-        )?;
+        write_joint_boxes(&world, &pose, &k, min_boxed_radius_px, out, frame)?;
         files.labels(
             frame,
             in_band.any(&world, &pose, &k, z),
             world.near_chamber(z),
         )?;
-        files.truth(frame, z, &drive, world.in_chamber(z), &sway)?;
+        files.truth(frame, z, &drive, in_chamber, &sway)?;
 
         // Motion for the next frame.
         let dt = (1.0 / fps) * rng.gen_range(0.97..1.03);
@@ -272,7 +266,6 @@ impl RunFiles {
 /// in the ring detector's band (profile `detection.ring.band_frac` of the half-height).
 struct JointBand {
     is_world: bool,
-    joint_z: Vec<f64>,
     /// Plain variation: the band as distances ahead of an on-axis camera, f·R/r.
     near_m: f64,
     far_m: f64,
@@ -288,7 +281,6 @@ impl JointBand {
         let radius = world.scene.radius_m;
         JointBand {
             is_world: world.variation == Variation::World,
-            joint_z: world.joint_chainages(),
             near_m: cam.fy * radius / (ring.band_frac[1] * half_h),
             far_m: cam.fy * radius / (ring.band_frac[0] * half_h),
             lo_px: ring.band_frac[0] * half_h,
@@ -305,8 +297,8 @@ impl JointBand {
                         .is_some_and(|ring| ring.r >= self.lo_px && ring.r <= self.hi_px)
             })
         } else {
-            self.joint_z.iter().any(|j| {
-                let d = j - z;
+            world.joints.iter().any(|j| {
+                let d = j.chainage_m - z;
                 d >= self.near_m && d <= self.far_m
             })
         }

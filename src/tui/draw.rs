@@ -168,22 +168,57 @@ pub fn big_text(s: &str) -> [String; 3] {
 }
 
 fn draw_strip(app: &App, f: &mut Frame, area: Rect, theme: Theme) {
-    let chainage = app.chainage_m;
-    let digits = chainage.map_or("--.--".to_string(), |c| format!("{c:.2}"));
-    let big = big_text(&digits);
+    let big = big_text(
+        &app.chainage_m
+            .map_or("--.--".to_string(), |c| format!("{c:.2}")),
+    );
     let big_w = big[0].chars().count() as u16 + 2;
     let [left, right] =
         Layout::horizontal([Constraint::Length(big_w), Constraint::Min(20)]).areas(area);
+    f.render_widget(Paragraph::new(chainage_readout(app, big, theme)), left);
+
+    // The strip: the current segment, upstream manhole to downstream manhole.
+    let at = app.chainage_m.unwrap_or(app.pipe.start_chainage_m);
+    let Some((seg_i, up, down)) = app.pipe.segment_at(at) else {
+        f.render_widget(Paragraph::new("no manholes in the profile"), right);
+        return;
+    };
+    let spacing = app.pipe.joint_spacing_m.get(seg_i).copied().flatten();
+    let strip = SegmentStrip {
+        up: (up.0.as_str(), up.1),
+        down: (down.0.as_str(), down.1),
+        width: right.width as usize,
+    };
+    let (above, pipe) = strip.cells(app, spacing, theme);
+    let to_line = |cells: StripRow| -> Line<'static> {
+        Line::from(
+            cells
+                .into_iter()
+                .map(|(c, s)| Span::styled(c.to_string(), s))
+                .collect::<Vec<_>>(),
+        )
+    };
+    f.render_widget(
+        Paragraph::new(vec![
+            to_line(above),
+            to_line(pipe),
+            strip.ends_line(app.chainage_m, theme),
+            strip_info_line(app, spacing, theme),
+        ]),
+        right,
+    );
+}
+
+/// The chainage in big digits with its unit, and under it its σ (or that there is no fix).
+fn chainage_readout(app: &App, big: [String; 3], theme: Theme) -> Vec<Line<'static>> {
+    let chainage = app.chainage_m;
     let style = theme.chainage(chainage.is_some());
     let mut lines: Vec<Line> = big
-        .iter()
+        .into_iter()
         .enumerate()
         .map(|(i, r)| {
             let unit = if i == 2 { "m" } else { " " };
-            Line::from(vec![
-                Span::styled(r.clone(), style),
-                Span::styled(unit, style),
-            ])
+            Line::from(vec![Span::styled(r, style), Span::styled(unit, style)])
         })
         .collect();
     lines.push(Line::from(Span::styled(
@@ -198,85 +233,96 @@ fn draw_strip(app: &App, f: &mut Frame, area: Rect, theme: Theme) {
             theme.warn()
         },
     )));
-    f.render_widget(Paragraph::new(lines), left);
+    lines
+}
 
-    // The strip: the current segment, upstream manhole to downstream manhole.
-    let at = chainage.unwrap_or(app.pipe.start_chainage_m);
-    let Some((seg_i, up, down)) = app.pipe.segment_at(at) else {
-        f.render_widget(Paragraph::new("no manholes in the profile"), right);
-        return;
-    };
-    let spacing = app.pipe.joint_spacing_m.get(seg_i).copied().flatten();
-    let w = right.width as usize;
-    let (a, b) = (up.1, down.1);
-    let len = (b - a).max(1e-6);
-    let col = |z: f64| -> usize {
-        (((z - a) / len) * (w.saturating_sub(1)) as f64)
+/// One row of the strip: a character and its style per column.
+type StripRow = Vec<(char, Style)>;
+
+/// The current segment drawn across `width` columns, upstream manhole at the left edge.
+struct SegmentStrip<'a> {
+    up: (&'a str, f64),
+    down: (&'a str, f64),
+    width: usize,
+}
+
+impl SegmentStrip<'_> {
+    /// The column of chainage `z_m`, clamped to the strip.
+    fn col(&self, z_m: f64) -> usize {
+        let (a, b) = (self.up.1, self.down.1);
+        let last = self.width.saturating_sub(1) as f64;
+        (((z_m - a) / (b - a).max(1e-6)) * last)
             .round()
-            .clamp(0.0, (w.saturating_sub(1)) as f64) as usize
-    };
-    // Row 1: the pipe with joint ticks and the robot.
-    let mut pipe: Vec<(char, Style)> = vec![('─', theme.dim()); w];
-    // Joints still to come, every L from the last one counted in the segment: where the
-    // first joint lies after a manhole is not known until one is seen.
-    let last_counted = app
-        .joint_chainages_m
-        .iter()
-        .copied()
-        .filter(|j| *j > a && *j < b)
-        .fold(None, |m: Option<f64>, j| Some(m.map_or(j, |m| m.max(j))));
-    if let (Some(l), Some(anchor)) = (spacing.filter(|l| *l > 0.0), last_counted) {
-        let mut z = anchor + l;
-        while z < b - 1e-6 {
-            pipe[col(z)] = ('┼', theme.base());
-            z += l;
+            .clamp(0.0, last) as usize
+    }
+
+    /// Row 0 (defects above the pipe) and row 1 (the pipe with joint ticks and the robot).
+    fn cells(&self, app: &App, spacing: Option<f64>, theme: Theme) -> (StripRow, StripRow) {
+        let (a, b, w) = (self.up.1, self.down.1, self.width);
+        let mut pipe: StripRow = vec![('─', theme.dim()); w];
+        // Joints still to come, every L from the last one counted in the segment: where the
+        // first joint lies after a manhole is not known until one is seen.
+        let last_counted = app
+            .joint_chainages_m
+            .iter()
+            .copied()
+            .filter(|j| *j > a && *j < b)
+            .fold(None, |m: Option<f64>, j| Some(m.map_or(j, |m| m.max(j))));
+        if let (Some(l), Some(anchor)) = (spacing.filter(|l| *l > 0.0), last_counted) {
+            let mut z = anchor + l;
+            while z < b - 1e-6 {
+                pipe[self.col(z)] = ('┼', theme.base());
+                z += l;
+            }
         }
-    }
-    for &j in &app.joint_chainages_m {
-        if j > a && j < b {
-            pipe[col(j)] = ('╋', theme.good());
+        for &j in &app.joint_chainages_m {
+            if j > a && j < b {
+                pipe[self.col(j)] = ('╋', theme.good());
+            }
         }
-    }
-    pipe[0] = ('┃', theme.manhole());
-    pipe[w - 1] = ('┃', theme.manhole());
-    // Row 0: defects above the pipe; robot marker.
-    let mut above: Vec<(char, Style)> = vec![(' ', theme.base()); w];
-    for d in &app.defects {
-        if d.chainage_m >= a && d.chainage_m <= b {
-            above[col(d.chainage_m)] = ('▼', theme.defect(d.status));
+        pipe[0] = ('┃', theme.manhole());
+        pipe[w - 1] = ('┃', theme.manhole());
+        let mut above: StripRow = vec![(' ', theme.base()); w];
+        for d in &app.defects {
+            if d.chainage_m >= a && d.chainage_m <= b {
+                above[self.col(d.chainage_m)] = ('▼', theme.defect(d.status));
+            }
         }
+        if let Some(c) = app.chainage_m {
+            pipe[self.col(c)] = ('◆', theme.robot());
+        }
+        (above, pipe)
     }
-    if let Some(c) = chainage {
-        pipe[col(c)] = ('◆', theme.robot());
+
+    /// Row 2: the ends, named, with their chainages, and the robot's distance between them.
+    fn ends_line(&self, chainage_m: Option<f64>, theme: Theme) -> Line<'static> {
+        let (up, down) = (self.up, self.down);
+        let left_lbl = format!("{} {:.1} m", up.0, up.1);
+        let right_lbl = format!("{:.1} m {}", down.1, down.0);
+        let mid = match chainage_m {
+            Some(c) => format!("robot {:.2} m from {}", c - up.1, up.0),
+            None => "robot: no position yet".to_string(),
+        };
+        let gap = self
+            .width
+            .saturating_sub(left_lbl.chars().count() + right_lbl.chars().count());
+        let mid: String = mid.chars().take(gap.saturating_sub(2)).collect();
+        let lpad = gap.saturating_sub(mid.chars().count()) / 2;
+        let rpad = gap.saturating_sub(mid.chars().count() + lpad);
+        Line::from(vec![
+            Span::styled(left_lbl, theme.manhole()),
+            Span::raw(" ".repeat(lpad)),
+            Span::styled(mid, theme.robot()),
+            Span::raw(" ".repeat(rpad)),
+            Span::styled(right_lbl, theme.manhole()),
+        ])
     }
-    let to_line = |cells: Vec<(char, Style)>| -> Line<'static> {
-        Line::from(
-            cells
-                .into_iter()
-                .map(|(c, s)| Span::styled(c.to_string(), s))
-                .collect::<Vec<_>>(),
-        )
-    };
-    // Row 2: the ends, named, with their chainages.
-    let left_lbl = format!("{} {:.1} m", up.0, a);
-    let right_lbl = format!("{:.1} m {}", b, down.0);
-    let mid = match chainage {
-        Some(c) => format!("robot {:.2} m from {}", c - a, up.0),
-        None => "robot: no position yet".to_string(),
-    };
-    let gap = w.saturating_sub(left_lbl.chars().count() + right_lbl.chars().count());
-    let mid: String = mid.chars().take(gap.saturating_sub(2)).collect();
-    let lpad = gap.saturating_sub(mid.chars().count()) / 2;
-    let rpad = gap.saturating_sub(mid.chars().count() + lpad);
-    let ends = Line::from(vec![
-        Span::styled(left_lbl, theme.manhole()),
-        Span::raw(" ".repeat(lpad)),
-        Span::styled(mid, theme.robot()),
-        Span::raw(" ".repeat(rpad)),
-        Span::styled(right_lbl, theme.manhole()),
-    ]);
-    // Row 3: segment facts, or the banner of the moment.
-    let info = if let Some((id, corr)) = app.recent_manhole() {
+}
+
+/// Row 3 of the strip: the banner of the moment (a manhole recognised, a joint counted), or
+/// the segment's facts.
+fn strip_info_line(app: &App, spacing: Option<f64>, theme: Theme) -> Line<'static> {
+    if let Some((id, corr)) = app.recent_manhole() {
         let text = match corr {
             Some(c) if c.abs() >= 0.005 => format!("MANHOLE {id} recognised: corrected {c:+.2} m"),
             _ => format!("MANHOLE {id} recognised"),
@@ -312,11 +358,7 @@ fn draw_strip(app: &App, f: &mut Frame, area: Rect, theme: Theme) {
             ),
             theme.dim(),
         ))
-    };
-    f.render_widget(
-        Paragraph::new(vec![to_line(above), to_line(pipe), ends, info]),
-        right,
-    );
+    }
 }
 
 fn block(title: &str, theme: Theme) -> Block<'static> {
