@@ -13,7 +13,7 @@ use rand_chacha::ChaCha8Rng;
 
 use pipescout::perception::geometry::bore::{intrusion, PipeAxis};
 use pipescout::perception::geometry::two_view::{
-    measure, BoxMatching, DefectPosition, TwoViewFailure, TwoViewParams, View,
+    measure_through, BoxMatching, DefectPosition, TwoViewFailure, TwoViewParams, View, Waypoint,
 };
 use pipescout::perception::geometry::{CameraModel, PixelBox};
 use pipescout::profile::{Profile, SynthDefect};
@@ -133,15 +133,45 @@ fn measure_pair(
     travelled_m: f64,
     matching: BoxMatching,
 ) -> Result<DefectPosition, TwoViewFailure> {
-    measure(
-        View {
-            grey: first.0,
-            bbox: first.1,
-        },
-        View {
-            grey: second.0,
-            bbox: second.1,
-        },
+    measure_via(
+        first,
+        &[],
+        second,
+        (cam, bore_radius_m),
+        travelled_m,
+        matching,
+    )
+}
+
+/// [`measure_pair`] through the frames taken on the way (`between`: grey frame and metres
+/// after the first view), as a survey keeps them.
+fn measure_via(
+    first: (&Mat, Option<PixelBox>),
+    between: &[(Mat, f64)],
+    second: (&Mat, Option<PixelBox>),
+    (cam, bore_radius_m): (&CameraModel, f64),
+    travelled_m: f64,
+    matching: BoxMatching,
+) -> Result<DefectPosition, TwoViewFailure> {
+    let ways: Vec<Waypoint> = between
+        .iter()
+        .map(|(g, m)| Waypoint {
+            grey: g,
+            from_first_m: *m,
+        })
+        .collect();
+    measure_through(
+        (
+            View {
+                grey: first.0,
+                bbox: first.1,
+            },
+            &ways,
+            View {
+                grey: second.0,
+                bbox: second.1,
+            },
+        ),
         cam,
         travelled_m,
         &TwoViewParams {
@@ -163,6 +193,29 @@ fn wall_along(w: &World, dir: &Vector3<f64>) -> Vector3<f64> {
     let c = ox * ox + oy * oy - w.scene.radius_m.powi(2);
     let t = (-b + (b * b - 4.0 * a * c).sqrt()) / (2.0 * a);
     d * t
+}
+
+/// Survey cadence: the detector runs, and its frames are kept, every 5 cm of travel.
+const FRAME_EVERY_M: f64 = 0.05;
+
+/// The frames a survey keeps between a camera at `z1` and one at `z2`, every
+/// [`FRAME_EVERY_M`], the camera's turn growing evenly to the second view's `sway_rad`:
+/// (grey frame, metres after the first view).
+fn frames_between(
+    w: &World,
+    k: &Intrinsics,
+    (z1, z2): (f64, f64),
+    sway_rad: (f64, f64),
+) -> Vec<(Mat, f64)> {
+    let mut out = Vec::new();
+    let mut at_m = FRAME_EVERY_M;
+    while at_m < z2 - z1 - 1e-6 {
+        let f = at_m / (z2 - z1);
+        let pose = swayed(w, z1 + at_m, (sway_rad.0 * f, sway_rad.1 * f));
+        out.push((grey_frame(w, k, &pose), at_m));
+        at_m += FRAME_EVERY_M;
+    }
+    out
 }
 
 /// One trial's truth and measurement.
@@ -199,8 +252,11 @@ fn roots_trial(
     let (g1, g2) = (grey_frame(&w, &k, &c1), grey_frame(&w, &k, &c2));
     let b1 = wall_box(&w, &k, &c1, &d, half_arc, 0.5 * d.size);
     let b2 = wall_box(&w, &k, &c2, &d, half_arc, 0.5 * d.size);
-    let got = measure_pair(
+    // The frames a survey keeps on the way: the motion is composed of short steps.
+    let between = frames_between(&w, &k, (z1, z2), sway_rad);
+    let got = measure_via(
         (&g1, Some(b1)),
+        &between,
         (&g2, Some(b2)),
         (&cam, w.scene.radius_m),
         baseline_m,
@@ -450,7 +506,7 @@ fn the_orb_chain_still_ranges_the_dev_seeds() {
     }
 }
 
-/// Seeds 81, 82 and 83 are held out: run once with the final code, reported as such in
+/// Seeds 91, 92 and 93 are held out: run once with the final code, reported as such in
 /// docs/defects-geometry.md; the guards were set before they were run.
 #[test]
 fn roots_range_on_synthetic_pairs_by_distance_held_out_seeds() {
@@ -460,24 +516,25 @@ fn roots_range_on_synthetic_pairs_by_distance_held_out_seeds() {
 }
 
 /// The development worlds: 3 and 11 tuned on since 2026-12-18; 12, 31 and 32 were held out
-/// on 2026-12-20, 51, 52 and 53 on 2026-12-22, and once seen they became development seeds.
-const DEV_SEEDS: [u64; 8] = [3, 11, 12, 31, 32, 51, 52, 53];
-/// Chosen before this session's changes (commit c44b159), not looked at while developing.
-const HELD_OUT_SEEDS: [u64; 3] = [81, 82, 83];
-// Measured 2026-12-22 with the frame's tracks unzoomed by the wall's prediction
-// (docs/defects-geometry.md) on seeds 3, 11, 12, 31, 32: 36–39 of 42 measured, to 1 m the
-// median |error| 0.7–1.3 %, 1–2 m 2.3–7.9 % (the target, 6 %, on three of five).
+/// on 2026-12-20, 51, 52 and 53 on 2026-12-22 (s9), 81, 82 and 83 on 2026-12-22 (s10), and
+/// once seen they became development seeds.
+const DEV_SEEDS: [u64; 11] = [3, 11, 12, 31, 32, 51, 52, 53, 81, 82, 83];
+/// Chosen by the lead before session s11's changes, not looked at while developing.
+const HELD_OUT_SEEDS: [u64; 3] = [91, 92, 93];
+// Measured 2026-12-23 (s11) with the motion composed of short steps through the frames
+// between the views (docs/defects-geometry.md).
 const DEV: Guard = Guard {
     min_measured: 32,
     near_max: 0.02,
-    far_max: 0.11,
+    far_max: 0.07,
     intr_max: 5.0,
 };
-// Set before the held-out seeds 81, 82, 83 were run (2026-12-22).
+// Set before the held-out seeds 91, 92, 93 were run (2026-12-23, s11): the 1–2 m
+// target (6 %) with a margin of one point.
 const HELD_OUT: Guard = Guard {
-    min_measured: 30,
+    min_measured: 34,
     near_max: 0.025,
-    far_max: 0.12,
+    far_max: 0.07,
     intr_max: 5.0,
 };
 

@@ -77,8 +77,9 @@ pub struct DefectStage {
     snapshots: Option<(PathBuf, String)>,
     /// The best view of each open track, as JPEG with its box drawn.
     best_jpeg: HashMap<u64, Vec<u8>>,
-    /// The grey frames of the last [`FRAMES_KEPT`] detector runs, oldest first.
-    frames: VecDeque<(u64, Mat)>,
+    /// The grey frames of the last [`FRAMES_KEPT`] detector runs with their camera
+    /// chainage, oldest first.
+    frames: VecDeque<(u64, f64, Mat)>,
     pub logged: u64,
     /// Defects logged with a measured range.
     pub ranged: u64,
@@ -167,7 +168,7 @@ impl DefectStage {
         let started = Instant::now();
         self.last_run = Some((frame, chainage_m));
         let dets = self.detector.detect(image)?;
-        self.keep_frame(image, frame)?;
+        self.keep_frame(image, frame, chainage_m)?;
         let update = self
             .tracker_for(image)
             .update(frame, t_s, chainage_m, &dets);
@@ -193,7 +194,7 @@ impl DefectStage {
     }
 
     /// A grey copy of a frame the detector ran on, the oldest dropped past [`FRAMES_KEPT`].
-    fn keep_frame(&mut self, image: &Mat, frame: u64) -> opencv::Result<()> {
+    fn keep_frame(&mut self, image: &Mat, frame: u64, chainage_m: f64) -> opencv::Result<()> {
         let grey = if image.channels() == 1 {
             image.try_clone()?
         } else {
@@ -204,15 +205,15 @@ impl DefectStage {
         if self.frames.len() >= FRAMES_KEPT {
             self.frames.pop_front();
         }
-        self.frames.push_back((frame, grey));
+        self.frames.push_back((frame, chainage_m, grey));
         Ok(())
     }
 
     fn frame(&self, frame: u64) -> Option<&Mat> {
         self.frames
             .iter()
-            .find(|(f, _)| *f == frame)
-            .map(|(_, m)| m)
+            .find(|(f, _, _)| *f == frame)
+            .map(|(_, _, m)| m)
     }
 
     /// The defect's range and intrusion from pairs of its views, or why not: every suitable
@@ -224,7 +225,7 @@ impl DefectStage {
             .iter()
             .filter(|v| self.frame(v.frame).is_some())
             .collect();
-        let Some((w, h)) = self.frames.back().map(|(_, m)| (m.cols(), m.rows())) else {
+        let Some((w, h)) = self.frames.back().map(|(_, _, m)| (m.cols(), m.rows())) else {
             return Err(failure(
                 RangeFailureKind::FramesGone,
                 "no frames kept".into(),
@@ -290,9 +291,19 @@ impl DefectStage {
             grey,
             bbox: Some(b.bbox),
         };
-        let p = two_view::measure(
-            view(ga, a),
-            view(gb, b),
+        // Every frame kept between the two: the camera's motion is composed of short steps
+        // through them (`geometry::chain`).
+        let between: Vec<two_view::Waypoint> = self
+            .frames
+            .iter()
+            .filter(|(f, _, _)| *f > a.frame && *f < b.frame)
+            .map(|(_, c, g)| two_view::Waypoint {
+                grey: g,
+                from_first_m: (c - a.chainage_m).abs(),
+            })
+            .collect();
+        let p = two_view::measure_through(
+            (view(ga, a), &between, view(gb, b)),
             cam,
             travelled_m,
             &TwoViewParams {
@@ -435,7 +446,8 @@ const SURVEY_MATCHING: BoxMatching = BoxMatching::Epipolar;
 /// direction of travel.
 const SURVEY_SWAY: bool = true;
 
-/// Pairs measured per track at most: each costs two ORB passes over the whole frame.
+/// Pairs measured per track at most: each costs two ORB passes over the whole frame, or
+/// with frames between its views a Lucas–Kanade pass per step of about 0.15 m.
 pub const MAX_PAIRS: usize = 8;
 
 /// A pair's range this far beyond the pipe ruler's (the wall along the same line of sight)

@@ -1,12 +1,13 @@
 //! Geometry of a defect from the camera alone: its 3-D position from two views of it taken a
 //! known distance apart ([`two_view`], as the SCR paper: edges → ORB → F → E → pose →
-//! triangulation), which two views of a track to use ([`pair`]), how far it reaches into the
+//! triangulation; over a long baseline the motion composed of short steps, [`chain`]), which two views of a track to use ([`pair`]), how far it reaches into the
 //! bore ([`bore`]), and the chessboard calibration that gives the intrinsics all this rests on
 //! ([`calibration`]). Inputs are grey frames, pixel boxes and the profile's `[camera]`; nothing
 //! here reads a log, a source or a bus, and a failure is a typed result, never a guessed place.
 
 pub mod bore;
 pub mod calibration;
+pub mod chain;
 pub mod epipolar;
 pub mod motion;
 pub mod pair;

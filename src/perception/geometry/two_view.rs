@@ -99,6 +99,10 @@ pub struct TwoViewParams {
     /// r pixels from it by f·σ / r of its range; above this fraction (the box's median r)
     /// the data cannot give the range.
     pub max_range_sd_frac: f64,
+    /// [`BoxMatching::Epipolar`] with frames between the views ([`measure_through`]): the
+    /// motion is composed of steps of at most this many metres through them
+    /// ([`super::chain`]); a pair no farther apart than this is one step.
+    pub chain_step_m: f64,
 }
 
 /// How the box's points are put in correspondence.
@@ -182,6 +186,7 @@ impl Default for TwoViewParams {
             sway: true,
             sway_prior_deg: 0.5,
             max_range_sd_frac: 0.05,
+            chain_step_m: 0.15,
         }
     }
 }
@@ -258,11 +263,31 @@ pub struct DefectPosition {
     pub range_sd_frac: f64,
 }
 
+/// A frame taken on the way from the first view to the second, `from_first_m` metres after
+/// the first (no box needed: only the camera's motion is fitted through it).
+#[derive(Clone, Copy)]
+pub struct Waypoint<'a> {
+    pub grey: &'a Mat,
+    pub from_first_m: f64,
+}
+
 /// Measure the defect boxed in `first` from it and `second`, taken `travelled_m` apart.
 /// `second.bbox` may be None: the first box, grown, is searched there.
 pub fn measure(
     first: View<'_>,
     second: View<'_>,
+    cam: &CameraModel,
+    travelled_m: f64,
+    params: &TwoViewParams,
+) -> Result<DefectPosition, TwoViewFailure> {
+    measure_through((first, &[], second), cam, travelled_m, params)
+}
+
+/// [`measure`], with the frames taken between the two views (`between`, any order): with
+/// [`BoxMatching::Epipolar`] the camera's motion is composed of steps through them
+/// ([`super::chain`], [`TwoViewParams::chain_step_m`]); the ORB chain ignores them.
+pub fn measure_through(
+    (first, between, second): (View<'_>, &[Waypoint<'_>], View<'_>),
     cam: &CameraModel,
     travelled_m: f64,
     params: &TwoViewParams,
@@ -276,7 +301,20 @@ pub fn measure(
     match params.matching {
         BoxMatching::Orb => measure_orb(first, second, box1, cam, travelled_m, params),
         BoxMatching::Epipolar => {
-            measure_epipolar((first, second), box1, cam, (travelled_m, params))
+            for w in between {
+                check_frame(w.grey, "in-between")?;
+                if w.grey.size()? != first.grey.size()? {
+                    return Err(TwoViewFailure::BadInput(format!(
+                        "a frame between the views ({} m after the first) is {}×{}, the first {}×{}",
+                        w.from_first_m,
+                        w.grey.cols(),
+                        w.grey.rows(),
+                        first.grey.cols(),
+                        first.grey.rows()
+                    )));
+                }
+            }
+            measure_epipolar((first, between, second), box1, cam, (travelled_m, params))
         }
     }
 }
@@ -352,50 +390,38 @@ fn measure_orb(
 /// with that motion. Frames with lens distortion are undistorted first, so that epipolar
 /// lines are straight.
 fn measure_epipolar(
-    (first, second): (View<'_>, View<'_>),
+    (first, between, second): (View<'_>, &[Waypoint<'_>], View<'_>),
     box1: PixelBox,
     cam: &CameraModel,
     (travelled_m, params): (f64, &TwoViewParams),
 ) -> Result<DefectPosition, TwoViewFailure> {
-    let (g1, g2, cam) = if cam.distorted() {
-        let k = cam.k_mat()?;
-        let d = Mat::from_slice(&cam.dist)?;
-        let (mut u1, mut u2) = (Mat::default(), Mat::default());
-        calib3d::undistort(first.grey, &mut u1, &k, &d, &k)?;
-        calib3d::undistort(second.grey, &mut u2, &k, &d, &k)?;
-        let pinhole = CameraModel {
-            dist: [0.0; 5],
-            ..*cam
-        };
-        (u1, u2, pinhole)
+    let lens = *cam;
+    let (g1, cam) = undistorted_frame(first.grey, &lens)?;
+    let (g2, _) = undistorted_frame(second.grey, &lens)?;
+    let mut ways: Vec<&Waypoint<'_>> = between
+        .iter()
+        .filter(|w| w.from_first_m > 0.0 && w.from_first_m < travelled_m)
+        .collect();
+    ways.sort_by(|a, b| a.from_first_m.total_cmp(&b.from_first_m));
+    let at_m: Vec<f64> = ways.iter().map(|w| w.from_first_m).collect();
+    let stops = super::chain::stops(&at_m, travelled_m, params.chain_step_m);
+    let f_pose = if stops.is_empty() {
+        direct_motion(
+            (&g1, first.bbox),
+            (&g2, second.bbox),
+            box1,
+            &cam,
+            (travelled_m, params),
+        )?
     } else {
-        (first.grey.try_clone()?, second.grey.try_clone()?, *cam)
+        let mut frames = vec![(g1.try_clone()?, 0.0)];
+        for &i in &stops {
+            frames.push((undistorted_frame(ways[i].grey, &lens)?.0, at_m[i]));
+        }
+        frames.push((g2.try_clone()?, travelled_m));
+        chained_motion(&frames, &cam, params)?
     };
-    // The motion's support: the whole frame's ORB matches and the box's (refined by
-    // correlation; on the pipe's repetitive wall few of the frame's alone meet the 1 px
-    // threshold, measured), and with `frame_flow` the frame's Lucas–Kanade tracks, which
-    // pin the direction down where they follow the wall (short baselines; at longer ones
-    // the wall's texture grows past what they follow and the ORB matches carry it).
-    let (mut s1, mut s2) = frame_matches(&g1, &g2, &cam, params)?;
-    let views = |g, b| View { grey: g, bbox: b };
-    if let Ok((b1, b2)) = box_orb_matches(
-        views(&g1, first.bbox),
-        views(&g2, second.bbox),
-        box1,
-        params,
-    ) {
-        s1.extend(b1);
-        s2.extend(b2);
-    }
-    if params.frame_flow {
-        let zoom = params
-            .bore_radius_m
-            .and_then(|r| super::motion::WallZoom::of(&cam, r, travelled_m));
-        let (f1, f2) = super::motion::frame_flow(&g1, &g2, params.flow_corners, zoom.as_ref())?;
-        s1.extend(f1);
-        s2.extend(f2);
-    }
-    let (fitted, pose) = translation_motion(&s1, &s2, &cam, params)?;
+    let (fitted_f, pose) = f_pose;
     // x₂ = R x₁ + t: the epipole of the second view is the image of −t.
     let d = -pose.t;
     let ep = super::epipolar::Epipolar::of(
@@ -427,7 +453,98 @@ fn measure_epipolar(
     }
     // The box's points lie on the epipolar lines of this motion by construction: they are
     // triangulated with it, not refitted (their own fit would follow their few errors).
-    locate(&p1, &p2, &fitted.f, pose, &cam, travelled_m, params)
+    locate(&p1, &p2, &fitted_f, pose, &cam, travelled_m, params)
+}
+
+/// A frame with the lens's distortion taken out (epipolar lines straight), and the camera
+/// that then describes it; a copy when there is none.
+fn undistorted_frame(grey: &Mat, cam: &CameraModel) -> Result<(Mat, CameraModel), TwoViewFailure> {
+    if !cam.distorted() {
+        return Ok((grey.try_clone()?, *cam));
+    }
+    let k = cam.k_mat()?;
+    let d = Mat::from_slice(&cam.dist)?;
+    let mut out = Mat::default();
+    calib3d::undistort(grey, &mut out, &k, &d, &k)?;
+    let pinhole = CameraModel {
+        dist: [0.0; 5],
+        ..*cam
+    };
+    Ok((out, pinhole))
+}
+
+/// The motion between the two views fitted from them alone: the whole frame's ORB
+/// matches and the box's (refined by correlation; on the pipe's repetitive wall few of the
+/// frame's alone meet the 1 px threshold, measured), and with `frame_flow` the frame's
+/// Lucas–Kanade tracks, which pin the direction down where they follow the wall. Returns
+/// the fundamental matrix of the motion and the motion.
+fn direct_motion(
+    (g1, bbox1): (&Mat, Option<PixelBox>),
+    (g2, bbox2): (&Mat, Option<PixelBox>),
+    box1: PixelBox,
+    cam: &CameraModel,
+    (travelled_m, params): (f64, &TwoViewParams),
+) -> Result<(Matrix3<f64>, Pose), TwoViewFailure> {
+    let (mut s1, mut s2) = frame_matches(g1, g2, cam, params)?;
+    let views = |g, b| View { grey: g, bbox: b };
+    if let Ok((b1, b2)) = box_orb_matches(views(g1, bbox1), views(g2, bbox2), box1, params) {
+        s1.extend(b1);
+        s2.extend(b2);
+    }
+    if params.frame_flow {
+        let zoom = params
+            .bore_radius_m
+            .and_then(|r| super::motion::WallZoom::of(cam, r, travelled_m));
+        let (f1, f2) = super::motion::frame_flow(g1, g2, params.flow_corners, zoom.as_ref())?;
+        s1.extend(f1);
+        s2.extend(f2);
+    }
+    let (fitted, pose) = translation_motion(&s1, &s2, cam, params)?;
+    Ok((fitted.f, pose))
+}
+
+/// The motion from the first of `frames` (undistorted, with their distances from it,
+/// ascending) to the last, composed of the steps between consecutive ones
+/// ([`super::chain`]): each step fitted to the whole frame's Lucas–Kanade tracks (zoomed by
+/// the wall's prediction for the step's length) as [`translation_motion`] fits a pair.
+fn chained_motion(
+    frames: &[(Mat, f64)],
+    cam: &CameraModel,
+    params: &TwoViewParams,
+) -> Result<(Matrix3<f64>, Pose), TwoViewFailure> {
+    let mut steps = Vec::with_capacity(frames.len());
+    for w in frames.windows(2) {
+        let ((ga, a_m), (gb, b_m)) = (&w[0], &w[1]);
+        let length_m = b_m - a_m;
+        let zoom = params
+            .bore_radius_m
+            .and_then(|r| super::motion::WallZoom::of(cam, r, length_m));
+        let (s1, s2) = super::motion::frame_flow(ga, gb, params.flow_corners, zoom.as_ref())?;
+        let (_, pose) = translation_motion(&s1, &s2, cam, params).map_err(|e| {
+            TwoViewFailure::DegenerateMotion(format!(
+                "the step {a_m:.3}–{b_m:.3} m on the way between the views: {e}"
+            ))
+        })?;
+        steps.push(super::chain::StepMotion {
+            r: pose.r,
+            t: pose.t,
+            length_m,
+            travel_sd_rad: pose.travel_sd_rad,
+        });
+    }
+    let (r, t, _, travel_sd_rad) = super::chain::compose(&steps).ok_or_else(|| {
+        TwoViewFailure::DegenerateMotion("the steps between the views add up to no motion".into())
+    })?;
+    let ki = cam.k_inverse();
+    Ok((
+        ki.transpose() * skew(&t) * r * ki,
+        Pose {
+            r,
+            t,
+            parallax_deg: f64::NAN,
+            travel_sd_rad,
+        },
+    ))
 }
 
 /// The geometric half of [`measure`]: from the box's matched points (undistorted pixels,
