@@ -201,14 +201,15 @@ impl RingDetector {
         Ok(self.detect_pair(grey, r_lo, r_lo, r_hi)?.0)
     }
 
-    /// Sector profiles of mean log intensity about (cx, cy), radius 0..nr, sampled straight
-    /// from the image (nearest pixel; eight rays a sector average the texture out), and how
-    /// far each sector's rays stay inside the image.
+    /// Sector profiles of mean log intensity about (cx, cy), radius `r0..nr` (below `r0`
+    /// they are 0: nothing reads them), sampled straight from the image (nearest pixel;
+    /// eight rays a sector average the texture out), and how far each sector's rays stay
+    /// inside the image.
     fn sector_means(
         &mut self,
         grey: &Mat,
-        cx: f64,
-        cy: f64,
+        (cx, cy): (f64, f64),
+        r0: usize,
         nr: usize,
     ) -> opencv::Result<(Vec<f32>, Vec<usize>)> {
         let s = self.params.sectors as usize;
@@ -248,7 +249,11 @@ impl RingDetector {
             let n = nr
                 .min(steps_inside(fx, sx, lo, w << FRAC_BITS))
                 .min(steps_inside(fy, sy, lo, h << FRAC_BITS));
-            for acc in &mut sum[base..base + n] {
+            // Straight to step r0: the same integer sum as r0 additions.
+            let first = r0.min(n);
+            fx += first as i64 * sx;
+            fy += first as i64 * sy;
+            for acc in &mut sum[base + first..base + n] {
                 let (x, y) = (fx.max(0) >> FRAC_BITS, fy.max(0) >> FRAC_BITS);
                 *acc += data[(y * w + x) as usize] as u32;
                 fx += sx;
@@ -273,16 +278,20 @@ impl RingDetector {
         let mut prof = vec![0f32; s * nr];
         let mut reach = vec![0usize; s];
         for (sec, sec_reach) in reach.iter_mut().enumerate() {
+            let row = sec * nr..(sec + 1) * nr;
+            // It counts as seen while at least half its rays are inside (the count falls
+            // with the radius: rays only leave).
+            *sec_reach = cnt[row.clone()]
+                .iter()
+                .rposition(|c| *c as i32 * 2 >= ROWS_PER_SECTOR)
+                .unwrap_or(0);
             let mut last = 0f32;
-            for r in 0..nr {
+            for r in r0.min(nr)..nr {
                 let k = sec * nr + r;
                 // Past the image edge a sector keeps its last value: no false edge there.
-                // It counts as seen while at least half its rays are inside.
+                // (A sector whose rays all left before r0 is seen at no radius read.)
                 if let Some(mean8) = (sum[k] * 8).checked_div(cnt[k]) {
                     last = self.log_lut[(mean8 as usize).min(self.log_lut.len() - 1)];
-                }
-                if cnt[k] as i32 * 2 >= ROWS_PER_SECTOR {
-                    *sec_reach = r;
                 }
                 prof[k] = last;
             }
@@ -290,21 +299,26 @@ impl RingDetector {
         Ok((prof, reach))
     }
 
-    /// Groove and ridge responses about (cx, cy), in units of each sector's noise.
+    /// Groove and ridge responses about `centre`, in units of each sector's noise, at radii
+    /// `read_from..nr` (0 below: nothing reads them).
     fn profiles(
         &mut self,
         grey: &Mat,
-        cx: f64,
-        cy: f64,
+        centre: (f64, f64),
+        read_from: usize,
         nr: usize,
         noise_from: usize,
     ) -> opencv::Result<SectorProfiles> {
         let s = self.params.sectors as usize;
-        let (prof, mut reach) = self.sector_means(grey, cx, cy, nr)?;
+        let noise_from = noise_from.max(3);
+        // The responses read reach `groove_half_width` (≤ 6) below themselves, the noise
+        // blocks 2 below theirs: the means below that are never read.
+        let r0 = read_from.saturating_sub(6).min(noise_from - 2);
+        let (prof, mut reach) = self.sector_means(grey, centre, r0, nr)?;
         let mut dip = vec![0f32; s * nr];
         let mut bump = vec![0f32; s * nr];
         let mut scratch = Vec::with_capacity(nr);
-        let blocks = noise_blocks(noise_from.max(3), nr.saturating_sub(3));
+        let blocks = noise_blocks(noise_from, nr.saturating_sub(3));
         let mut sigma_at = vec![0f32; nr];
         for sec in 0..s {
             let p = &prof[sec * nr..(sec + 1) * nr];
@@ -334,7 +348,7 @@ impl RingDetector {
                 sigma_at[..first.0].fill(lo_sigma);
                 sigma_at[last.1..].fill(hi_sigma);
             }
-            for r in 3..nr {
+            for r in read_from.max(3)..nr {
                 let half = groove_half_width(r);
                 if r < half || r + half >= nr {
                     continue;
@@ -365,9 +379,11 @@ impl RingDetector {
         let r_hi_all = ranges.iter().map(|r| r.1).fold(0.0, f64::max);
         let r_lo_all = ranges.iter().map(|r| r.0).fold(f64::INFINITY, f64::min);
         let nr = (r_hi_all * 1.25).ceil() as usize + 8;
-        let prof = self.profiles(grey, cx, cy, nr, (r_lo_all * 0.8) as usize)?;
         let lo_all = (r_lo_all.floor() as usize).max(4);
         let hi_all = (r_hi_all.ceil() as usize).min(nr.saturating_sub(8));
+        // The scans and the fit read responses from the lowest radius's window up.
+        let read_from = window(lo_all, tol, nr).0;
+        let prof = self.profiles(grey, (cx, cy), read_from, nr, (r_lo_all * 0.8) as usize)?;
         let mut out = Vec::with_capacity(ranges.len());
         let k = self.params.min_contrast;
         let scans: Vec<(RadiusScan, &[f32], f64)> = [&prof.dip, &prof.bump]
@@ -524,10 +540,12 @@ impl RadiusScan {
     fn new(z: &[f32], prof: &SectorProfiles, lo: usize, hi: usize, tol: f64, k: f64) -> RadiusScan {
         let (s, nr) = (prof.reach.len(), prof.nr);
         let k = k as f32;
-        // Per sector, prefix counts of responses for O(1) window tests.
+        // Per sector, prefix counts of responses for O(1) window tests, from the lowest
+        // window's start (only differences within the windows are read).
+        let from = window(lo, tol, nr).0;
         let mut prefix = vec![0u16; s * (nr + 1)];
         for sec in 0..s {
-            for r in 0..nr {
+            for r in from..nr {
                 let hit = (z[sec * nr + r] >= k) as u16;
                 prefix[sec * (nr + 1) + r + 1] = prefix[sec * (nr + 1) + r] + hit;
             }
@@ -783,12 +801,22 @@ mod tests {
         }));
         centres.extend((0..40).map(|_| (rng.gen_range(-30.0..350.0), rng.gen_range(-30.0..270.0))));
         for c in centres {
-            let fast = det.sector_means(&img, c.0, c.1, 150).unwrap();
+            // (The first call sets the rays up, which the reference reads.)
+            det.sector_means(&img, c, 0, 150).unwrap();
             let slow = sector_means_per_step(&det, &img, c, 150);
-            // (Compared whole; printed only where they first differ.)
-            let first = (0..fast.0.len()).find(|&k| fast.0[k].to_bits() != slow.0[k].to_bits());
-            assert_eq!(first, None, "about {c:?}");
-            assert_eq!(fast.1, slow.1, "about {c:?}");
+            // From radius 0, and from r0 up (below it nothing is read, so nothing sampled).
+            for r0 in [0, 17, 60] {
+                let fast = det.sector_means(&img, c, r0, 150).unwrap();
+                // (Compared whole; printed only where they first differ.)
+                let first = (0..fast.0.len()).find(|&k| {
+                    let r = k % 150;
+                    // A sector every ray of which left below r0 is seen nowhere read.
+                    let gone = slow.1[k / 150] < r0;
+                    r >= r0 && !gone && fast.0[k].to_bits() != slow.0[k].to_bits()
+                });
+                assert_eq!(first, None, "about {c:?} from {r0}");
+                assert_eq!(fast.1, slow.1, "about {c:?} from {r0}");
+            }
         }
     }
 
