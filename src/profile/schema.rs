@@ -336,7 +336,9 @@ pub struct ManholeParams {
     /// The furthest before a manhole's chainage that its chamber may be recognised. An
     /// estimate this close to the manhole is kept at the recognition, not snapped.
     pub lead_max_m: f64,
-    /// Classify every n-th frame (the score carries over between).
+    /// Classify every n-th frame (the score carries over between). 2 by default: a
+    /// chamber fills dozens of frames, while ORB and the word search were 30 % of a
+    /// survey's time at 320×240 (docs/performance.md, eleventh session).
     pub every_n_frames: u32,
 }
 impl Default for ManholeParams {
@@ -350,7 +352,7 @@ impl Default for ManholeParams {
             svm_c: 1.0,
             lead_m: 0.7,
             lead_max_m: 3.5,
-            every_n_frames: 1,
+            every_n_frames: 2,
         }
     }
 }
