@@ -11,10 +11,8 @@ use opencv::prelude::*;
 
 /// Votes are cast on an image this many times smaller than the working image.
 const DOWN: f64 = 2.0;
-/// Share of pixels, the strongest gradients, that vote. 0.15 until the eleventh session:
-/// the strongest tenth puts the same centres first on the runs measured (detect-eval in
-/// docs/performance.md) for two thirds of the votes.
-const VOTING_SHARE: f64 = 0.10;
+/// Share of pixels, the strongest gradients, that vote.
+const VOTING_SHARE: f64 = 0.15;
 
 /// Reusable buffers for [`CentreVoter::propose`].
 #[derive(Default)]
