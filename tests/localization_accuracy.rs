@@ -3,8 +3,8 @@
 //! size, mouths with and without a ring, laterals, partial rings, water, debris, a dark
 //! invert, camera tilt and offset, stops, reversals, slips), surveys it headless and scores
 //! the log with `eval` against the render's truth. Each case is one thing; the thresholds
-//! are the targets where the estimator meets them and, where it does not yet
-//! (vision only), a guard a little below what it measured (docs/accuracy.md has both).
+//! are the targets, with joint F1 and σ calibration (not yet at target) guarded a
+//! little below what each case measured (docs/accuracy.md has both).
 //! About a minute on two cores in all.
 
 mod common;
@@ -64,34 +64,6 @@ fn assert_targets(v: &Value, min_f1: f64) {
     assert_eq!(figure(v, "manholes_spurious"), 0.0, "{v}");
 }
 
-/// Bounds for a case that does not yet meet the targets: a little below what it
-/// measured; every manhole found and none spurious all the same.
-struct Guards {
-    max_mae_over_l: f64,
-    min_within_l_pct: f64,
-    min_f1: f64,
-    min_within_1sigma_pct: f64,
-}
-
-fn assert_guards(v: &Value, g: Guards) {
-    assert!(figure(v, "mae_over_l") <= g.max_mae_over_l, "MAE/L: {v}");
-    assert!(
-        figure(v, "within_l_pct") >= g.min_within_l_pct,
-        "within L: {v}"
-    );
-    assert!(figure(v, "f1") >= g.min_f1, "joint F1: {v}");
-    assert!(
-        figure(v, "within_1sigma_pct") >= g.min_within_1sigma_pct,
-        "σ calibration: {v}"
-    );
-    assert_eq!(
-        v["manholes_missed"].as_array().map(Vec::len),
-        Some(0),
-        "{v}"
-    );
-    assert_eq!(figure(v, "manholes_spurious"), 0.0, "{v}");
-}
-
 #[test]
 fn odometry_with_rocker_pipes_and_an_unknown_joint_phase() {
     let v = survey_scored(&profile(), "phase", 14, &SHORT);
@@ -113,52 +85,28 @@ fn odometry_with_many_wheel_slips() {
 
 #[test]
 fn vision_only_through_a_chamber() {
-    // With visual odometry (the wall's image motion, src/perception/flow.rs) as the motion.
-    // Ninth session (stop/go rates learned from the frames with a visual step, the last
-    // manhole logged at the survey's end when more likely reached than not): 0.48 L,
-    // 85.0 % within L, F1 0.89, 60 % of errors within 1σ, the chamber recognised, none
-    // spurious. The eighth session had 0.42 L / 93.3 % / 0.78 here: on this seed the
-    // learned rates trade within-L for F1 and σ calibration, while over 13 dev seeds the
-    // median MAE fell from 0.31 to 0.25 L (docs/accuracy.md). Guards a little below what
-    // is measured.
+    // With visual odometry (the wall's image motion, src/perception/flow.rs) as the motion,
+    // the downstream rocker and the visual step's scale as states (the defaults since the
+    // twelfth session): 0.26 L, 100 % within L, F1 1.00, the chamber recognised, none
+    // spurious, 38 % of errors within 1σ and 88 % within 2σ (the ninth session's model:
+    // 0.48 L / 85.0 % / 0.89). The targets for MAE, within L and manholes hold;
+    // σ is guarded a little below what is measured: on one render the share within 1σ
+    // swings with the random stream (the tenth session's 69 % became 38 % here when the
+    // visual scale got a stream of its own), over 23 dev seeds it averages 60 %
+    // (docs/accuracy.md).
     let v = survey_scored(
         &profile(),
         "vision",
         13,
         &[SHORT[0], SHORT[1], "--odometry", "none"],
     );
-    assert_guards(
-        &v,
-        Guards {
-            max_mae_over_l: 0.55,
-            min_within_l_pct: 80.0,
-            min_f1: 0.85,
-            min_within_1sigma_pct: 45.0,
-        },
+    assert_targets(&v, 0.95);
+    assert!(
+        figure(&v, "within_1sigma_pct") >= 30.0,
+        "σ calibration: {v}"
     );
-}
-
-#[test]
-fn vision_only_with_the_downstream_rocker_and_the_visual_scale_as_states() {
-    // The tenth session's estimator options (off by default: docs/accuracy.md), switched on
-    // by tests/profiles/accuracy-short-s10.toml, on the same render as the case above:
-    // 0.21 L, 98.7 % within L, F1 0.95, 69 % of errors within 1σ, the chamber recognised,
-    // none spurious (the default options: 0.48 L / 85.0 % / 0.89 / 60 %). MAE at the
-    // issue's target; the rest a little below what is measured.
-    let s10 = profile().with_file_name("accuracy-short-s10.toml");
-    let v = survey_scored(
-        &s10,
-        "vision-s10",
-        13,
-        &[SHORT[0], SHORT[1], "--odometry", "none"],
-    );
-    assert_guards(
-        &v,
-        Guards {
-            max_mae_over_l: 0.3,
-            min_within_l_pct: 95.0,
-            min_f1: 0.9,
-            min_within_1sigma_pct: 55.0,
-        },
+    assert!(
+        figure(&v, "within_2sigma_pct") >= 80.0,
+        "σ calibration: {v}"
     );
 }

@@ -109,6 +109,9 @@ const MOUTH_REDRAW: f64 = 0.03;
 /// the next joint at the wrong time.
 const VISUAL_SCALE_WALK: f64 = 0.0005;
 
+/// Mixed into the seed for the visual scale's random stream (the letters VISUAL).
+const VISUAL_STREAM: u64 = 0x5649_5355_414c;
+
 /// Distances over which a clutter ring may be seen, m.
 const CLUTTER_SPAN_M: f64 = 5.0;
 
@@ -119,6 +122,11 @@ pub struct ParticleFilter {
     pub particles: Vec<Particle>,
     logw: Vec<f64>,
     rng: ChaCha8Rng,
+    /// The visual-step scale's own random stream: its draws (prior, walk, roughening) are
+    /// then never taken from `rng`, so switching `visual_scale_sd` on or off leaves every
+    /// other draw as it was (an odometry run, where the scale plays no part, gives the
+    /// same log either way).
+    visual_rng: ChaCha8Rng,
     /// The last prediction's seconds, odometry increment, motion noise and visual step
     /// (when it moved the hypotheses).
     last_step: (f64, Option<f64>, f64, Option<f64>),
@@ -153,6 +161,7 @@ impl ParticleFilter {
             particles: Vec::new(),
             logw: Vec::new(),
             rng: ChaCha8Rng::seed_from_u64(p.seed),
+            visual_rng: ChaCha8Rng::seed_from_u64(p.seed ^ VISUAL_STREAM),
             last_step: (0.0, None, 0.0, None),
             last_switch: (0.0, 0.0),
             stop_go: StopGo::new(p.stop_rate, p.restart_rate),
@@ -181,7 +190,8 @@ impl ParticleFilter {
         if sd <= 0.0 {
             return 1.0;
         }
-        (1.0 + sd * self.gauss()).clamp(1.0 - 3.0 * sd, 1.0 + 3.0 * sd)
+        let z: f64 = self.visual_rng.sample(StandardNormal);
+        (1.0 + sd * z).clamp(1.0 - 3.0 * sd, 1.0 + 3.0 * sd)
     }
 
     /// Spread the particles about a known start.
@@ -298,7 +308,7 @@ impl ParticleFilter {
         let moved = q.visual_scale * d + sd * self.gauss();
         // The scale wanders a little as the look of the wall changes.
         if self.p.visual_scale_sd > 0.0 {
-            q.visual_scale += VISUAL_SCALE_WALK * self.gauss();
+            q.visual_scale += VISUAL_SCALE_WALK * self.visual_rng.sample::<f64, _>(StandardNormal);
         }
         if dt > 0.0 {
             q.v = moved / dt;
@@ -709,7 +719,7 @@ impl ParticleFilter {
             }
             q.scale += 0.001 * self.rng.sample::<f64, _>(StandardNormal);
             if self.p.visual_scale_sd > 0.0 {
-                q.visual_scale += 0.001 * self.rng.sample::<f64, _>(StandardNormal);
+                q.visual_scale += 0.001 * self.visual_rng.sample::<f64, _>(StandardNormal);
             }
         }
         // Mouths not yet seen would lose their prior's variety to copying: now and then one

@@ -434,11 +434,14 @@ pub struct EstimatorParams {
     /// the accuracy suite's slips case failed with it (docs/accuracy.md).
     pub visual_with_odometry: bool,
     /// Model each segment's downstream rocker pipe: the last joint a rocker's length short
-    /// of the downstream mouth, off the grid of L (docs/architecture.md). Off by default
-    /// until the estimator's simulated tests pass with it (docs/accuracy.md, tenth session).
+    /// of the downstream mouth, off the grid of L (docs/architecture.md). On by default:
+    /// over 23 vision-only dev seeds it lowered the median MAE from 0.22 to 0.19 L and
+    /// missed fewer manholes (docs/accuracy.md, twelfth session).
     pub downstream_rocker: bool,
     /// Standard deviation of the visual step's scale error, a per-hypothesis state
-    /// calibrated by the rings (0: the step is taken at its word).
+    /// calibrated by the rings (0: the step is taken at its word). 0.05 by default: with
+    /// the rocker, over 23 vision-only dev seeds, a median MAE of 0.15 L against 0.19 (0.1:
+    /// 0.19, two more manholes missed; docs/accuracy.md, twelfth session).
     pub visual_scale_sd: f64,
     /// Chance that a visual step is wrong altogether (tracks on something moving, a
     /// chamber's far wall): the rest of the time it is as precise as it says.
@@ -472,8 +475,8 @@ impl Default for EstimatorParams {
             manhole_false_rate: 0.05,
             visual_odometry: true,
             visual_with_odometry: false,
-            downstream_rocker: false,
-            visual_scale_sd: 0.0,
+            downstream_rocker: true,
+            visual_scale_sd: 0.05,
             visual_outlier_prob: 0.05,
             seed: 1,
         }
