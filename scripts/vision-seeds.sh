@@ -17,6 +17,9 @@ tag=$(basename "$profile" .toml)
 mkdir -p "$out"
 
 one_seed() {
+    # Under xargs' bash -c the script's `set -e` does not hold: without it a survey that
+    # refused an existing log would leave the old log to be scored.
+    set -euo pipefail
     local seed=$1 run="$out/seed-$1" log="$out/seed-$1-$tag.jsonl" smoothed="$out/seed-$1-$tag-s.jsonl"
     [ -f "$run/run.csv" ] || "$bin" synth --profile "$pipe" --out "$run" --seed "$seed" --odometry none 2>>"$out/synth.log"
     "$bin" survey --headless --no-defects --profile "$profile" --source "$run" --log "$log" 2>>"$out/survey-$tag.log" >/dev/null
@@ -26,7 +29,8 @@ one_seed() {
 }
 export -f one_seed
 export out profile bin pipe tag
-printf '%s\n' "$@" | xargs -P "$jobs" -I{} bash -c 'one_seed {}'
+printf '%s\n' "$@" | xargs -P "$jobs" -I{} bash -c 'one_seed {}' ||
+    { echo "vision-seeds: a seed failed (an existing log is never overwritten: another OUT_DIR or profile name)" >&2; exit 1; }
 
 python3 - "$out" "$tag" "$@" <<'EOF'
 import json, statistics, sys

@@ -71,15 +71,18 @@ pub trait FrameSource: Send {
 }
 
 /// The `imdecode` flag for grey frames at least `want` wide out of frames `frame_width`
-/// wide: reduced 4× or 2× when that still holds `want` pixels, else plain colour (the
-/// pipeline then converts and resizes itself, as for every other source).
+/// wide: reduced 4× or 2× when that still holds `want` pixels, else grey at full size
+/// (JPEG's luma plane as it is: no chroma upsampling or colour conversion, which were a
+/// third of a 320×240 frame's decode); `want` 0 asks for colour.
 pub fn reduced_grey_flag(frame_width: u32, want: u32) -> i32 {
-    use opencv::imgcodecs::{IMREAD_COLOR, IMREAD_REDUCED_GRAYSCALE_2, IMREAD_REDUCED_GRAYSCALE_4};
+    use opencv::imgcodecs::{
+        IMREAD_COLOR, IMREAD_GRAYSCALE, IMREAD_REDUCED_GRAYSCALE_2, IMREAD_REDUCED_GRAYSCALE_4,
+    };
     match want {
         0 => IMREAD_COLOR,
         w if frame_width >= 4 * w => IMREAD_REDUCED_GRAYSCALE_4,
         w if frame_width >= 2 * w => IMREAD_REDUCED_GRAYSCALE_2,
-        _ => IMREAD_COLOR,
+        _ => IMREAD_GRAYSCALE,
     }
 }
 
@@ -111,7 +114,7 @@ pub fn decode_image(bytes: &[u8]) -> Result<Mat, String> {
     decode_image_as(bytes, opencv::imgcodecs::IMREAD_COLOR)
 }
 
-/// Decode image bytes with an `imdecode` flag (colour, or reduced grey).
+/// Decode image bytes with an `imdecode` flag (colour, or grey, reduced or not).
 pub fn decode_image_as(bytes: &[u8], flag: i32) -> Result<Mat, String> {
     use opencv::prelude::*;
     if bytes.is_empty() {
@@ -124,4 +127,57 @@ pub fn decode_image_as(bytes: &[u8], flag: i32) -> Result<Mat, String> {
         return Err("not a decodable PNG or JPEG image".into());
     }
     Ok(mat)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use opencv::core::{Mat, Scalar, Vector, CV_8UC3};
+    use opencv::imgcodecs::{
+        IMREAD_COLOR, IMREAD_GRAYSCALE, IMREAD_REDUCED_GRAYSCALE_2, IMREAD_REDUCED_GRAYSCALE_4,
+    };
+    use opencv::prelude::*;
+
+    #[test]
+    fn grey_is_decoded_reduced_when_that_holds_the_working_width_else_at_full_size() {
+        assert_eq!(reduced_grey_flag(320, 0), IMREAD_COLOR);
+        assert_eq!(reduced_grey_flag(320, 320), IMREAD_GRAYSCALE);
+        assert_eq!(reduced_grey_flag(160, 320), IMREAD_GRAYSCALE);
+        assert_eq!(reduced_grey_flag(720, 320), IMREAD_REDUCED_GRAYSCALE_2);
+        assert_eq!(reduced_grey_flag(1280, 320), IMREAD_REDUCED_GRAYSCALE_4);
+    }
+
+    /// The pipeline's grey from a colour decode (`cvtColor`) and JPEG's own luma plane
+    /// differ by rounding only: the full-size grey decode is the same picture.
+    #[test]
+    fn a_full_size_grey_decode_matches_the_grey_of_the_colour_decode() {
+        let mut img = Mat::new_rows_cols_with_default(96, 128, CV_8UC3, Scalar::all(0.0)).unwrap();
+        for y in 0..96 {
+            for x in 0..128 {
+                let px = img.at_2d_mut::<opencv::core::Vec3b>(y, x).unwrap();
+                *px = [(x * 2) as u8, (y * 2 + x) as u8, (255 - y * 2) as u8].into();
+            }
+        }
+        let mut jpeg = Vector::<u8>::new();
+        opencv::imgcodecs::imencode(".jpg", &img, &mut jpeg, &Vector::new()).unwrap();
+        let bytes = jpeg.to_vec();
+        let colour = decode_image_as(&bytes, IMREAD_COLOR).unwrap();
+        let mut via_colour = Mat::default();
+        opencv::imgproc::cvt_color(&colour, &mut via_colour, opencv::imgproc::COLOR_BGR2GRAY, 0)
+            .unwrap();
+        let grey = decode_image_as(&bytes, reduced_grey_flag(128, 128)).unwrap();
+        assert_eq!(grey.channels(), 1);
+        assert_eq!((grey.cols(), grey.rows()), (128, 96));
+        let mut diff = Mat::default();
+        opencv::core::absdiff(&grey, &via_colour, &mut diff).unwrap();
+        let mean = opencv::core::mean(&diff, &opencv::core::no_array()).unwrap()[0];
+        // A few pixels where the colour decode clips a saturated colour differ by more.
+        let mut off = Mat::default();
+        opencv::core::compare(&diff, &Scalar::all(2.0), &mut off, opencv::core::CMP_GT).unwrap();
+        let off_share = f64::from(opencv::core::count_non_zero(&off).unwrap()) / (128.0 * 96.0);
+        assert!(
+            mean < 0.5 && off_share < 0.01,
+            "mean {mean:.2}, {off_share:.4} off by > 2"
+        );
+    }
 }

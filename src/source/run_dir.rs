@@ -201,7 +201,8 @@ pub struct RunDirSource {
     images: Vec<PathBuf>,
     total: u64,
     times: ReadDecodeTimes,
-    /// How frames are decoded (`imdecode` flag): colour, or reduced grey when asked.
+    /// How frames are decoded (`imdecode` flag): colour, or grey (reduced when that still
+    /// holds the working width) when asked.
     decode_flag: i32,
 }
 
