@@ -172,6 +172,11 @@ impl ParticleFilter {
         self.rng.sample(StandardNormal)
     }
 
+    /// A standard normal draw from the visual scale's own stream.
+    fn visual_gauss(&mut self) -> f64 {
+        self.visual_rng.sample(StandardNormal)
+    }
+
     /// Uniform draws for a segment's joint hypothesis (the third, the downstream rocker's,
     /// only when it is modelled: the random stream stays as it was without it).
     fn uniforms(&mut self) -> [f64; 3] {
@@ -190,8 +195,7 @@ impl ParticleFilter {
         if sd <= 0.0 {
             return 1.0;
         }
-        let z: f64 = self.visual_rng.sample(StandardNormal);
-        (1.0 + sd * z).clamp(1.0 - 3.0 * sd, 1.0 + 3.0 * sd)
+        (1.0 + sd * self.visual_gauss()).clamp(1.0 - 3.0 * sd, 1.0 + 3.0 * sd)
     }
 
     /// Spread the particles about a known start.
@@ -308,7 +312,7 @@ impl ParticleFilter {
         let moved = q.visual_scale * d + sd * self.gauss();
         // The scale wanders a little as the look of the wall changes.
         if self.p.visual_scale_sd > 0.0 {
-            q.visual_scale += VISUAL_SCALE_WALK * self.visual_rng.sample::<f64, _>(StandardNormal);
+            q.visual_scale += VISUAL_SCALE_WALK * self.visual_gauss();
         }
         if dt > 0.0 {
             q.v = moved / dt;
@@ -719,7 +723,7 @@ impl ParticleFilter {
             }
             q.scale += 0.001 * self.rng.sample::<f64, _>(StandardNormal);
             if self.p.visual_scale_sd > 0.0 {
-                q.visual_scale += 0.001 * self.visual_rng.sample::<f64, _>(StandardNormal);
+                q.visual_scale += 0.001 * self.visual_gauss();
             }
         }
         // Mouths not yet seen would lose their prior's variety to copying: now and then one

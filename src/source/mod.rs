@@ -74,7 +74,7 @@ pub trait FrameSource: Send {
 /// wide: reduced 4× or 2× when that still holds `want` pixels, else grey at full size
 /// (JPEG's luma plane as it is: no chroma upsampling or colour conversion, which were a
 /// third of a 320×240 frame's decode); `want` 0 asks for colour.
-pub fn reduced_grey_flag(frame_width: u32, want: u32) -> i32 {
+pub fn grey_decode_flag(frame_width: u32, want: u32) -> i32 {
     use opencv::imgcodecs::{
         IMREAD_COLOR, IMREAD_GRAYSCALE, IMREAD_REDUCED_GRAYSCALE_2, IMREAD_REDUCED_GRAYSCALE_4,
     };
@@ -140,11 +140,11 @@ mod tests {
 
     #[test]
     fn grey_is_decoded_reduced_when_that_holds_the_working_width_else_at_full_size() {
-        assert_eq!(reduced_grey_flag(320, 0), IMREAD_COLOR);
-        assert_eq!(reduced_grey_flag(320, 320), IMREAD_GRAYSCALE);
-        assert_eq!(reduced_grey_flag(160, 320), IMREAD_GRAYSCALE);
-        assert_eq!(reduced_grey_flag(720, 320), IMREAD_REDUCED_GRAYSCALE_2);
-        assert_eq!(reduced_grey_flag(1280, 320), IMREAD_REDUCED_GRAYSCALE_4);
+        assert_eq!(grey_decode_flag(320, 0), IMREAD_COLOR);
+        assert_eq!(grey_decode_flag(320, 320), IMREAD_GRAYSCALE);
+        assert_eq!(grey_decode_flag(160, 320), IMREAD_GRAYSCALE);
+        assert_eq!(grey_decode_flag(720, 320), IMREAD_REDUCED_GRAYSCALE_2);
+        assert_eq!(grey_decode_flag(1280, 320), IMREAD_REDUCED_GRAYSCALE_4);
     }
 
     /// The pipeline's grey from a colour decode (`cvtColor`) and JPEG's own luma plane
@@ -165,7 +165,7 @@ mod tests {
         let mut via_colour = Mat::default();
         opencv::imgproc::cvt_color(&colour, &mut via_colour, opencv::imgproc::COLOR_BGR2GRAY, 0)
             .unwrap();
-        let grey = decode_image_as(&bytes, reduced_grey_flag(128, 128)).unwrap();
+        let grey = decode_image_as(&bytes, grey_decode_flag(128, 128)).unwrap();
         assert_eq!(grey.channels(), 1);
         assert_eq!((grey.cols(), grey.rows()), (128, 96));
         let mut diff = Mat::default();

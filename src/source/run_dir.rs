@@ -308,7 +308,7 @@ impl FrameSource for RunDirSource {
 
     fn want_grey_at_least(&mut self, width: u32) {
         if let Some((w, _)) = self.frame_size() {
-            self.decode_flag = super::reduced_grey_flag(w, width);
+            self.decode_flag = super::grey_decode_flag(w, width);
         }
     }
 
