@@ -11,23 +11,46 @@ mod common;
 
 use common::{accuracy_profile as profile, run_ok};
 use serde_json::Value;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 /// Render `profile` with `seed` (and extra synth options), survey it, score it.
 fn survey_scored(profile: &Path, name: &str, seed: u64, extra: &[&str]) -> Value {
     let dir = tempfile::tempdir().unwrap();
-    let run = dir.path().join(name);
-    let log = dir.path().join(format!("{name}.jsonl"));
+    let run = render(profile, dir.path(), name, seed, extra);
+    scored_survey(
+        profile,
+        &run,
+        &dir.path().join(format!("{name}.jsonl")),
+        &[],
+    )
+}
+
+/// Render `profile` with `seed` (and extra synth options) into `dir/name`.
+fn render(profile: &Path, dir: &Path, name: &str, seed: u64, extra: &[&str]) -> PathBuf {
+    let run = dir.join(name);
+    let seed = seed.to_string();
+    let mut synth = vec![
+        "synth",
+        "--profile",
+        profile.to_str().unwrap(),
+        "--out",
+        run.to_str().unwrap(),
+        "--seed",
+        &seed,
+    ];
+    synth.extend_from_slice(extra);
+    run_ok(&synth);
+    run
+}
+
+/// Survey `run` headless into `log` (with `options` besides the usual ones), score the log.
+fn scored_survey(profile: &Path, run: &Path, log: &Path, options: &[&str]) -> Value {
     let (p, r, l) = (
         profile.to_str().unwrap(),
         run.to_str().unwrap(),
         log.to_str().unwrap(),
     );
-    let seed = seed.to_string();
-    let mut synth = vec!["synth", "--profile", p, "--out", r, "--seed", &seed];
-    synth.extend_from_slice(extra);
-    run_ok(&synth);
-    run_ok(&[
+    let mut survey = vec![
         "survey",
         "--headless",
         "--profile",
@@ -36,10 +59,12 @@ fn survey_scored(profile: &Path, name: &str, seed: u64, extra: &[&str]) -> Value
         r,
         "--log",
         l,
-    ]);
+    ];
+    survey.extend_from_slice(options);
+    run_ok(&survey);
     let json = run_ok(&["eval", "--profile", p, "--run", r, "--log", l, "--json"]).stdout;
     let v: Value = serde_json::from_str(json.trim()).expect("eval --json prints JSON");
-    eprintln!("{name}: {v}");
+    eprintln!("{}: {v}", log.display());
     v
 }
 
@@ -87,26 +112,32 @@ fn odometry_with_many_wheel_slips() {
 fn vision_only_through_a_chamber() {
     // With visual odometry (the wall's image motion, src/perception/flow.rs) as the motion,
     // the downstream rocker and the visual step's scale as states (the defaults since the
-    // twelfth session): 0.26 L, 100 % within L, F1 1.00, the chamber recognised, none
-    // spurious, 38 % of errors within 1σ and 88 % within 2σ (the ninth session's model:
-    // 0.48 L / 85.0 % / 0.89). The targets for MAE, within L and manholes hold;
-    // σ is guarded a little below what is measured: on one render the share within 1σ
-    // swings with the random stream (the tenth session's 69 % became 38 % here when the
-    // visual scale got a stream of its own), over 23 dev seeds it averages 60 %
-    // (docs/accuracy.md).
-    let v = survey_scored(
-        &profile(),
-        "vision",
-        13,
-        &[SHORT[0], SHORT[1], "--odometry", "none"],
-    );
-    assert_targets(&v, 0.95);
-    assert!(
-        figure(&v, "within_1sigma_pct") >= 30.0,
-        "σ calibration: {v}"
-    );
-    assert!(
-        figure(&v, "within_2sigma_pct") >= 80.0,
-        "σ calibration: {v}"
-    );
+    // twelfth session). Surveyed twice from one render: with the defect detector (frames
+    // decoded in colour, then made grey) and with `--no-defects` (decoded straight to grey
+    // at the working size, src/source/mod.rs), the survey's two decode paths. Measured
+    // (thirteenth session): colour 0.26 L, 100 % within L, F1 1.00, 38 / 88 % of errors
+    // within 1σ / 2σ; grey 0.23 L, 100 %, F1 1.00, 48 / 77 %; both with the chamber
+    // recognised and none spurious (the ninth session's model: 0.48 L / 85.0 % / 0.89).
+    // The targets for MAE, within L and manholes hold; σ is guarded a little below
+    // what is measured: on one render the share within 1σ swings with the random stream
+    // (the tenth session's 69 % became 38 % when the visual scale got a stream of its
+    // own), over 23 dev seeds it averages 60 % (docs/accuracy.md).
+    let dir = tempfile::tempdir().unwrap();
+    let extra = [SHORT[0], SHORT[1], "--odometry", "none"];
+    let run = render(&profile(), dir.path(), "vision", 13, &extra);
+    for (name, options, min_2sigma) in [
+        ("colour.jsonl", &[][..], 80.0),
+        ("grey.jsonl", &["--no-defects"][..], 70.0),
+    ] {
+        let v = scored_survey(&profile(), &run, &dir.path().join(name), options);
+        assert_targets(&v, 0.95);
+        assert!(
+            figure(&v, "within_1sigma_pct") >= 30.0,
+            "σ calibration ({name}): {v}"
+        );
+        assert!(
+            figure(&v, "within_2sigma_pct") >= min_2sigma,
+            "σ calibration ({name}): {v}"
+        );
+    }
 }
