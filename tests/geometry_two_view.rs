@@ -237,6 +237,18 @@ fn roots_trial(
     seed: u64,
     m: BoxMatching,
 ) -> Trial {
+    roots_trial_spoilt((ahead_m, baseline_m, clock), sway_rad, seed, m, |_| {})
+}
+
+/// [`roots_trial`] with the frames on the way passed through `spoil` first (a frame lost
+/// to a splash, a lamp's flicker).
+fn roots_trial_spoilt(
+    (ahead_m, baseline_m, clock): (f64, f64, f64),
+    sway_rad: (f64, f64),
+    seed: u64,
+    m: BoxMatching,
+    spoil: impl Fn(&mut Vec<(Mat, f64)>),
+) -> Trial {
     let d = SynthDefect {
         class: "roots".into(),
         chainage_m: 10.6,
@@ -253,7 +265,8 @@ fn roots_trial(
     let b1 = wall_box(&w, &k, &c1, &d, half_arc, 0.5 * d.size);
     let b2 = wall_box(&w, &k, &c2, &d, half_arc, 0.5 * d.size);
     // The frames a survey keeps on the way: the motion is composed of short steps.
-    let between = frames_between(&w, &k, (z1, z2), sway_rad);
+    let mut between = frames_between(&w, &k, (z1, z2), sway_rad);
+    spoil(&mut between);
     let got = measure_via(
         (&g1, Some(b1)),
         &between,
@@ -465,6 +478,40 @@ fn check(seed: u64, m: BoxMatching, sway: bool, g: &Guard) {
 /// The development seeds (the parameters were chosen looking at these). The bounds
 /// asserted are what is measured (docs/defects-geometry.md), with a margin, so a
 /// regression fails here.
+#[test]
+fn a_frame_on_the_way_that_gives_no_motion_is_stepped_round() {
+    // 1 m ahead, 0.45 m of travel: steps of 0.15 m through the frames kept every 5 cm. The
+    // frame at the first step's end is blank (a splash on the lens): no step to it can be
+    // fitted, so the chain steps to a neighbour instead of failing the whole pair.
+    let blank_first_stop = |ways: &mut Vec<(Mat, f64)>| {
+        let i = ways
+            .iter()
+            .position(|(_, m)| (m - 0.15).abs() < 1e-6)
+            .expect("a frame at 0.15 m");
+        let g = &ways[i].0;
+        ways[i].0 = Mat::zeros(g.rows(), g.cols(), g.typ())
+            .unwrap()
+            .to_mat()
+            .unwrap();
+    };
+    for seed in DEV_SEEDS {
+        let t = roots_trial_spoilt(
+            (1.0, 0.45, 2.0),
+            (0.0, 0.0),
+            seed,
+            BoxMatching::Epipolar,
+            blank_first_stop,
+        );
+        let (p, along, _) = t.got.unwrap_or_else(|e| panic!("seed {seed}: {e}"));
+        let e = p.range_m / along - 1.0;
+        assert!(
+            e.abs() < 0.06,
+            "seed {seed}: {:.3} m against {along:.3} m",
+            p.range_m
+        );
+    }
+}
+
 #[test]
 fn roots_range_on_synthetic_pairs_by_distance_dev_seeds() {
     for seed in DEV_SEEDS {

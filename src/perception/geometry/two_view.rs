@@ -414,12 +414,15 @@ fn measure_epipolar(
             (travelled_m, params),
         )?
     } else {
-        let mut frames = vec![(g1.try_clone()?, 0.0)];
-        for &i in &stops {
-            frames.push((undistorted_frame(ways[i].grey, &lens)?.0, at_m[i]));
-        }
-        frames.push((g2.try_clone()?, travelled_m));
-        chained_motion(&frames, &cam, params)?
+        // The route: the first view, every frame on the way, the second view; the plan
+        // steps through the chosen stops (indices shifted past the first view).
+        let mut frames: Vec<(&Mat, f64)> = vec![(&g1, 0.0)];
+        frames.extend(ways.iter().map(|w| (w.grey, w.from_first_m)));
+        frames.push((&g2, travelled_m));
+        let mut plan: Vec<usize> = stops.iter().map(|i| i + 1).collect();
+        plan.push(frames.len() - 1);
+        let route = Route { frames, plan };
+        chained_motion(&route, &lens, &cam, params)?
     };
     let (fitted_f, pose) = f_pose;
     // x₂ = R x₁ + t: the epipole of the second view is the image of −t.
@@ -503,34 +506,80 @@ fn direct_motion(
     Ok((fitted.f, pose))
 }
 
-/// The motion from the first of `frames` (undistorted, with their distances from it,
-/// ascending) to the last, composed of the steps between consecutive ones
-/// ([`super::chain`]): each step fitted to the whole frame's Lucas–Kanade tracks (zoomed by
-/// the wall's prediction for the step's length) as [`translation_motion`] fits a pair.
+/// The frames a chained motion may step through: the first view, the frames kept on the
+/// way and the second view, each with its distance from the first (ascending); the way
+/// frames as taken (distorted), the two views already undistorted.
+struct Route<'a> {
+    frames: Vec<(&'a Mat, f64)>,
+    /// Indices into `frames` of the planned stops, ascending, the second view last.
+    plan: Vec<usize>,
+}
+
+/// How many other frames a step whose planned end cannot be fitted tries in its place.
+const STEP_ALTERNATIVES: usize = 4;
+
+/// The motion from the route's first view to its last, composed of steps
+/// ([`super::chain`]): each fitted to the whole frame's Lucas–Kanade tracks (zoomed by the
+/// wall's prediction for the step's length) as [`translation_motion`] fits a pair. A step
+/// whose planned end gives no motion (a blurred or splashed frame, a wall with nothing to
+/// track) ends instead at another frame on the way, the nearest to the planned stop first,
+/// up to the stop after it; only when none fits does the pair fail, with the planned step's
+/// reason.
 fn chained_motion(
-    frames: &[(Mat, f64)],
+    route: &Route<'_>,
+    lens: &CameraModel,
     cam: &CameraModel,
     params: &TwoViewParams,
 ) -> Result<(Matrix3<f64>, Pose), TwoViewFailure> {
-    let mut steps = Vec::with_capacity(frames.len());
-    for w in frames.windows(2) {
-        let ((ga, a_m), (gb, b_m)) = (&w[0], &w[1]);
-        let length_m = b_m - a_m;
-        let zoom = params
-            .bore_radius_m
-            .and_then(|r| super::motion::WallZoom::of(cam, r, length_m));
-        let (s1, s2) = super::motion::frame_flow(ga, gb, params.flow_corners, zoom.as_ref())?;
-        let (_, pose) = translation_motion(&s1, &s2, cam, params).map_err(|e| {
-            TwoViewFailure::DegenerateMotion(format!(
-                "the step {a_m:.3}–{b_m:.3} m on the way between the views: {e}"
-            ))
-        })?;
-        steps.push(super::chain::StepMotion {
-            r: pose.r,
-            t: pose.t,
-            length_m,
-            travel_sd_rad: pose.travel_sd_rad,
+    let frames = &route.frames;
+    let last = frames.len() - 1;
+    let mut ready: Vec<Option<Mat>> = (0..frames.len()).map(|_| None).collect();
+    let mut steps = Vec::with_capacity(route.plan.len());
+    let mut from = 0;
+    while from < last {
+        let next_after = |i: usize| route.plan.iter().copied().find(|&p| p > i);
+        let planned = next_after(from).unwrap_or(last);
+        let reach = next_after(planned).unwrap_or(last);
+        let at = |i: usize| frames[i].1;
+        let mut others: Vec<usize> = (from + 1..=reach).filter(|&i| i != planned).collect();
+        others.sort_by(|a, b| {
+            (at(*a) - at(planned))
+                .abs()
+                .total_cmp(&(at(*b) - at(planned)).abs())
         });
+        others.truncate(STEP_ALTERNATIVES);
+        let mut planned_failure = None;
+        let mut taken = None;
+        for to in std::iter::once(planned).chain(others) {
+            for i in [from, to] {
+                if ready[i].is_none() {
+                    ready[i] = Some(route_frame(route, i, lens)?);
+                }
+            }
+            let (Some(ga), Some(gb)) = (ready[from].as_ref(), ready[to].as_ref()) else {
+                continue;
+            };
+            match chain_step(ga, gb, (at(from), at(to)), cam, params) {
+                Ok(step) => {
+                    taken = Some((to, step));
+                    break;
+                }
+                Err(e) => {
+                    planned_failure.get_or_insert(e);
+                }
+            }
+        }
+        match taken {
+            Some((to, step)) => {
+                steps.push(step);
+                from = to;
+            }
+            None => {
+                return Err(planned_failure.unwrap_or_else(|| {
+                    TwoViewFailure::DegenerateMotion("no step on the way could be tried".into())
+                }))
+            }
+        }
     }
     let (r, t, _, travel_sd_rad) = super::chain::compose(&steps).ok_or_else(|| {
         TwoViewFailure::DegenerateMotion("the steps between the views add up to no motion".into())
@@ -545,6 +594,44 @@ fn chained_motion(
             travel_sd_rad,
         },
     ))
+}
+
+/// Frame `i` of the route as a step is fitted on it: the views as given, a frame on the
+/// way undistorted.
+fn route_frame(route: &Route<'_>, i: usize, lens: &CameraModel) -> Result<Mat, TwoViewFailure> {
+    let g = route.frames[i].0;
+    if i == 0 || i == route.frames.len() - 1 {
+        Ok(g.try_clone()?)
+    } else {
+        Ok(undistorted_frame(g, lens)?.0)
+    }
+}
+
+/// One step of a chain, from frame `ga` at `a_m` to `gb` at `b_m` (metres from the first
+/// view).
+fn chain_step(
+    ga: &Mat,
+    gb: &Mat,
+    (a_m, b_m): (f64, f64),
+    cam: &CameraModel,
+    params: &TwoViewParams,
+) -> Result<super::chain::StepMotion, TwoViewFailure> {
+    let length_m = b_m - a_m;
+    let zoom = params
+        .bore_radius_m
+        .and_then(|r| super::motion::WallZoom::of(cam, r, length_m));
+    let (s1, s2) = super::motion::frame_flow(ga, gb, params.flow_corners, zoom.as_ref())?;
+    let (_, pose) = translation_motion(&s1, &s2, cam, params).map_err(|e| {
+        TwoViewFailure::DegenerateMotion(format!(
+            "the step {a_m:.3}–{b_m:.3} m on the way between the views: {e}"
+        ))
+    })?;
+    Ok(super::chain::StepMotion {
+        r: pose.r,
+        t: pose.t,
+        length_m,
+        travel_sd_rad: pose.travel_sd_rad,
+    })
 }
 
 /// The geometric half of [`measure`]: from the box's matched points (undistorted pixels,
