@@ -12,7 +12,8 @@
 //! f·δ / r of its range whatever the baseline, so the composed direction (the steps'
 //! errors averaged) is as good as a short step's while the box's points keep the long
 //! baseline's parallax. This module holds the choice of steps and the composition; the
-//! fitting is [`super::two_view`]'s.
+//! fitting is [`super::two_view`]'s, which also steps round a frame that gives no motion
+//! (it ends that step at a neighbouring frame on the way rather than fail the pair).
 
 use nalgebra::{Matrix3, Vector3};
 
