@@ -528,6 +528,11 @@ pub struct WorldParams {
     pub joint_phase: bool,
     /// Length of a rocker pipe, m.
     pub rocker_m: [f64; 2],
+    /// Probability that a segment's downstream end is laid with a rocker pipe; otherwise
+    /// (older sewers, pipes laid before flexible joints at chambers) the whole pipes run on
+    /// to the chamber wall, where the last one is cut. 1 by default: every render of an
+    /// earlier session stays as it was.
+    pub downstream_rocker_rate: f64,
     /// Half-length of a chamber along the pipe, m, drawn per manhole.
     pub chamber_half_m: [f64; 2],
     /// Probability that a pipe mouth shows a ring (a collar or a dark gap at the wall).
@@ -560,6 +565,7 @@ impl Default for WorldParams {
         WorldParams {
             joint_phase: true,
             rocker_m: [0.3, 1.0],
+            downstream_rocker_rate: 1.0,
             chamber_half_m: [0.4, 0.9],
             mouth_ring_rate: 0.5,
             laterals_per_10m: 0.5,
@@ -594,6 +600,7 @@ impl WorldParams {
             range_pair(&format!("{w}.{key}"), v, lo, hi, e);
         }
         for (key, v, hi) in [
+            ("downstream_rocker_rate", self.downstream_rocker_rate, 1.0),
             ("mouth_ring_rate", self.mouth_ring_rate, 1.0),
             ("laterals_per_10m", self.laterals_per_10m, 20.0),
             ("partial_ring_rate", self.partial_ring_rate, 1.0),

@@ -37,6 +37,37 @@ fn segment(from: &str, to: &str) -> Segment {
     }
 }
 
+/// The joints of `z` strictly between chainages `a` and `b`.
+fn between(z: &[f64], a: f64, b: f64) -> Vec<f64> {
+    z.iter().copied().filter(|j| *j > a && *j < b).collect()
+}
+
+#[test]
+fn without_a_downstream_rocker_whole_pipes_run_to_the_chamber_wall() {
+    let mut profile = Profile::demo();
+    let l = profile.pipe.joint_spacing_m.unwrap();
+    let mut params = profile.synth.clone().unwrap_or_default();
+    params.world.downstream_rocker_rate = 0.0;
+    profile.synth = Some(params);
+    for seed in 1..=10 {
+        let w = world_of(&profile, Variation::World, seed);
+        let z = w.joint_chainages();
+        for (i, mh) in profile.manholes.windows(2).enumerate() {
+            let seg = between(&z, mh[0].chainage_m, mh[1].chainage_m);
+            // Every pipe whole (L within a centimetre): no cut pipe, no rocker before the wall.
+            for p in seg.windows(2) {
+                assert!((p[1] - p[0] - l).abs() <= 0.011, "seed {seed}: {p:?}");
+            }
+            // The last pipe is cut at the wall: at least 0.2 m of it, at most a whole one.
+            let into_wall = w.chambers[i + 1].z0_m - seg.last().unwrap();
+            assert!(
+                into_wall >= 0.2 && into_wall <= l + 0.21,
+                "seed {seed}, segment {i}: last joint {into_wall:.3} m short of the mouth"
+            );
+        }
+    }
+}
+
 #[test]
 fn world_first_joint_lies_within_l_past_the_mouth_and_mostly_not_at_l() {
     let profile = Profile::demo();
@@ -61,11 +92,7 @@ fn world_first_joint_lies_within_l_past_the_mouth_and_mostly_not_at_l() {
             off_grid +=
                 usize::from(((first - mh[0].chainage_m) - l).abs() > 0.05 && past < l - 0.05);
             // Consecutive joints: whole pipes, a cut one, rockers; never longer than L.
-            let seg: Vec<f64> = z
-                .iter()
-                .copied()
-                .filter(|j| *j > mh[0].chainage_m && *j < mh[1].chainage_m)
-                .collect();
+            let seg = between(&z, mh[0].chainage_m, mh[1].chainage_m);
             for p in seg.windows(2) {
                 assert!(p[1] - p[0] > 0.0 && p[1] - p[0] <= l + 0.011, "{p:?}");
             }

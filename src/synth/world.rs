@@ -193,6 +193,19 @@ fn world_segment_joints(
         None => m0 + rocker(rng),
     };
     let mut last = m1 - rocker(rng);
+    // Drawn only when it can go either way, so the default leaves the random stream as
+    // it was.
+    let rate = w.downstream_rocker_rate;
+    let rocker_laid = rate >= 1.0 || rng.gen::<f64>() < rate;
+    if !rocker_laid {
+        // Whole pipes to the wall; the last is cut there (at least 0.2 m of it).
+        let mut z = first;
+        while z < m1 - 0.2 {
+            out.push(z);
+            z += l + rng.gen_range(-0.01..=0.01);
+        }
+        return;
+    }
     if first >= last {
         if first < m1 - 0.05 {
             out.push(first);
