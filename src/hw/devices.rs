@@ -579,16 +579,22 @@ impl CanHandle {
                     let _ = t.reply.send(Err(err(what, BusErrorKind::Preempted)));
                     continue;
                 }
-                let waited_s = super::boot_clock_s() - t.queued_at_s;
-                if !urgent && waited_s > super::rs485::STALE_AFTER_S {
-                    // Queued before a freeze: too old to send (see rs485::STALE_AFTER_S).
-                    let what = format!("dropped, {:.0} ms old in the queue", waited_s * 1e3);
-                    let _ = t.reply.send(Err(err(what, BusErrorKind::Preempted)));
-                    continue;
-                }
                 let mut result = Err(err("not sent".into(), BusErrorKind::NoAnswer));
                 let tries = if t.single_try { 1 } else { retries + 1 };
-                for _ in 0..tries {
+                for attempt in 0..tries {
+                    // Decided before a freeze: too old to send, and checked before every try
+                    // (a freeze while waiting for the answer must not re-send it on waking;
+                    // see rs485::STALE_AFTER_S).
+                    let waited_s = super::boot_clock_s() - t.queued_at_s;
+                    if !urgent && waited_s > super::rs485::STALE_AFTER_S {
+                        let what = format!(
+                            "dropped before try {}, decided {:.0} ms ago",
+                            attempt + 1,
+                            waited_s * 1e3
+                        );
+                        result = Err(err(what, BusErrorKind::Preempted));
+                        break;
+                    }
                     if let Err(e) = bus.send(t.frame).await {
                         result = Err(err(format!("send failed: {e}"), BusErrorKind::Link));
                         tokio::time::sleep(timeout).await;
@@ -889,6 +895,29 @@ impl RollDriver {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// As the RS485 bus's test of the same name: a motion frame whose tries outlast
+    /// [`super::super::rs485::STALE_AFTER_S`] (as a freeze while waiting for its answer
+    /// does) is not sent again.
+    #[tokio::test]
+    async fn a_set_point_that_grows_stale_unanswered_is_not_tried_again() {
+        let (ours, mut device) = crate::hw::can::memory_pair();
+        let bus = CanHandle::spawn(Box::new(ours), Duration::from_millis(300), 5);
+        bus.mark_decision_time(crate::hw::boot_clock_s() - 0.3);
+        let roll: Arc<str> = "roll-test".into();
+        let frame = rmd_position_frame(0x141, 90.0, 100.0);
+        let e = bus
+            .call(Priority::Motion, &roll, frame, Some((0x241, 0xA4)))
+            .await
+            .unwrap_err();
+        assert_eq!(e.kind, BusErrorKind::Preempted, "{e}");
+        let mut heard = 0;
+        while let Ok(Ok(_)) = tokio::time::timeout(Duration::from_millis(200), device.recv()).await
+        {
+            heard += 1;
+        }
+        assert_eq!(heard, 1, "the set-point went out more than once");
+    }
 
     #[test]
     fn rmd_position_frame_matches_the_protocol_layout() {

@@ -372,15 +372,30 @@ impl Scheduler {
             self.settings.retries + 1
         };
         let mut last = String::new();
-        // Decided before a freeze (SIGSTOP, suspend) — checked at the last moment before the
-        // bytes go out: a set-point that old is not what anybody wants now. No news to the
-        // caller.
-        let waited_s = super::boot_clock_s() - t.queued_at_s;
-        if !urgent && waited_s > STALE_AFTER_S {
-            let what = format!("{}: dropped, decided {:.0} ms ago", t.op, waited_s * 1e3);
-            return Err(self.error(t, BusErrorKind::Preempted, what));
-        }
+        // A normal request is not sent later than this (boot clock): decided before a freeze
+        // (SIGSTOP, suspend), a set-point is not what anybody wants now. A stop always goes.
+        let send_by_s = if urgent {
+            f64::INFINITY
+        } else {
+            t.queued_at_s + STALE_AFTER_S
+        };
         for attempt in 0..tries {
+            // Checked before every try, not once: a freeze while waiting for an answer
+            // times the try out on waking, and its retry would send the stale set-point
+            // again (seen in the SIGSTOP test: a wheel speed written after SIGCONT).
+            let now_s = super::boot_clock_s();
+            if now_s > send_by_s {
+                let waited_s = now_s - t.queued_at_s;
+                let what = match attempt {
+                    0 => format!("{}: dropped, decided {:.0} ms ago", t.op, waited_s * 1e3),
+                    _ => format!(
+                        "{}: not tried again, decided {:.0} ms ago ({last})",
+                        t.op,
+                        waited_s * 1e3
+                    ),
+                };
+                return Err(self.error(t, BusErrorKind::Preempted, what));
+            }
             if attempt > 0 {
                 if !urgent && !self.urgent.is_empty() {
                     return Err(self.error(
@@ -396,6 +411,7 @@ impl Scheduler {
             }
             if let Some(l) = &self.link {
                 l.drain();
+                l.send_by(send_by_s);
             }
             let timeout = if t.single_try {
                 self.settings.stop_timeout
@@ -518,7 +534,9 @@ fn check_answer(op: &ModbusOp, answer: Response) -> Result<Vec<u16>, String> {
 /// stale bytes between transactions and rebuild the Modbus framing without reopening the port.
 struct Link {
     shared: Arc<Mutex<LinkRx>>,
-    write_tx: mpsc::UnboundedSender<Vec<u8>>,
+    write_tx: mpsc::UnboundedSender<Outgoing>,
+    /// The latest boot-clock time the current try's bytes may go out (f64 bits).
+    send_by: Arc<AtomicU64>,
     alive: Arc<AtomicBool>,
     tasks: Vec<tokio::task::JoinHandle<()>>,
 }
@@ -532,7 +550,7 @@ impl Link {
     fn start(stream: Box<dyn ByteStream>) -> Link {
         let (mut rd, mut wr) = tokio::io::split(stream);
         let (in_tx, in_rx) = mpsc::unbounded_channel::<Vec<u8>>();
-        let (out_tx, mut out_rx) = mpsc::unbounded_channel::<Vec<u8>>();
+        let (out_tx, mut out_rx) = mpsc::unbounded_channel::<Outgoing>();
         let alive = Arc::new(AtomicBool::new(true));
         let a1 = alive.clone();
         let reader = tokio::spawn(async move {
@@ -551,8 +569,13 @@ impl Link {
         });
         let a2 = alive.clone();
         let writer = tokio::spawn(async move {
-            while let Some(bytes) = out_rx.recv().await {
-                if wr.write_all(&bytes).await.is_err() || wr.flush().await.is_err() {
+            while let Some(out) = out_rx.recv().await {
+                // The last look before the wire: bytes handed over before a freeze and
+                // written after it would carry a stale set-point. Unsent, the try times out.
+                if super::boot_clock_s() > out.send_by_s {
+                    continue;
+                }
+                if wr.write_all(&out.bytes).await.is_err() || wr.flush().await.is_err() {
                     break;
                 }
             }
@@ -564,6 +587,7 @@ impl Link {
                 leftover: VecDeque::new(),
             })),
             write_tx: out_tx,
+            send_by: Arc::new(AtomicU64::new(f64::INFINITY.to_bits())),
             alive,
             tasks: vec![reader, writer],
         }
@@ -584,10 +608,16 @@ impl Link {
         }
     }
 
+    /// Bytes written from now on are dropped unsent after `boot_s` ([`super::boot_clock_s`]).
+    fn send_by(&self, boot_s: f64) {
+        self.send_by.store(boot_s.to_bits(), Ordering::SeqCst);
+    }
+
     fn transport(&self) -> LinkTransport {
         LinkTransport {
             shared: self.shared.clone(),
             write_tx: self.write_tx.clone(),
+            send_by: self.send_by.clone(),
         }
     }
 }
@@ -602,7 +632,14 @@ impl Drop for Link {
 
 struct LinkTransport {
     shared: Arc<Mutex<LinkRx>>,
-    write_tx: mpsc::UnboundedSender<Vec<u8>>,
+    write_tx: mpsc::UnboundedSender<Outgoing>,
+    send_by: Arc<AtomicU64>,
+}
+
+/// Bytes for the wire and the time after which they must not go out.
+struct Outgoing {
+    bytes: Vec<u8>,
+    send_by_s: f64,
 }
 
 impl fmt::Debug for LinkTransport {
@@ -640,7 +677,11 @@ impl AsyncWrite for LinkTransport {
         _cx: &mut Context<'_>,
         buf: &[u8],
     ) -> Poll<std::io::Result<usize>> {
-        match self.write_tx.send(buf.to_vec()) {
+        let out = Outgoing {
+            bytes: buf.to_vec(),
+            send_by_s: f64::from_bits(self.send_by.load(Ordering::SeqCst)),
+        };
+        match self.write_tx.send(out) {
             Ok(()) => Poll::Ready(Ok(buf.len())),
             Err(_) => Poll::Ready(Err(std::io::ErrorKind::BrokenPipe.into())),
         }
@@ -656,6 +697,73 @@ impl AsyncWrite for LinkTransport {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::hw::boot_clock_s;
+
+    /// A device that never answers: counts the bytes it was sent until `quiet` passes
+    /// without any.
+    async fn bytes_heard(mut device: tokio::io::DuplexStream, quiet: Duration) -> usize {
+        let mut heard = 0;
+        let mut buf = [0u8; 256];
+        while let Ok(Ok(n)) = tokio::time::timeout(quiet, device.read(&mut buf)).await {
+            if n == 0 {
+                break;
+            }
+            heard += n;
+        }
+        heard
+    }
+
+    /// A freeze while a set-point waits for its answer wakes to a timed-out try: its
+    /// retries must not send the old set-point again. Without a freeze the same happens
+    /// to a set-point whose tries outlast [`STALE_AFTER_S`] — which this test uses.
+    #[tokio::test]
+    async fn a_set_point_that_grows_stale_unanswered_is_not_tried_again() {
+        let (ours, device) = tokio::io::duplex(4096);
+        let settings = Rs485Settings {
+            name: "test-bus".into(),
+            timeout: Duration::from_millis(300),
+            retries: 5,
+            gap: Duration::from_millis(5),
+            stop_timeout: Duration::from_millis(50),
+        };
+        let bus = Rs485Handle::spawn(settings, PortSpec::Stream(Box::new(ours)));
+        let listener = tokio::spawn(bytes_heard(device, Duration::from_millis(1500)));
+        // Decided 0.3 s ago: the first try goes out, the second would be 0.6 s old.
+        bus.mark_decision_time(boot_clock_s() - 0.3);
+        let hub: Arc<str> = "hub-test".into();
+        let op = ModbusOp::WriteMany {
+            addr: 0x2088,
+            values: vec![35, 65501],
+        };
+        let e = bus.call(Priority::Motion, &hub, 3, op).await.unwrap_err();
+        assert_eq!(e.kind, BusErrorKind::Preempted, "{e}");
+        assert!(e.what.contains("not tried again"), "{e}");
+        // slave, function, address, count, byte count, 2 words, CRC: one frame of 13 bytes.
+        assert_eq!(
+            listener.await.unwrap(),
+            13,
+            "the set-point went out more than once"
+        );
+    }
+
+    /// Bytes handed to the link before a freeze and reaching its writer after it are not
+    /// written: the writer is the last look before the wire.
+    #[tokio::test]
+    async fn the_link_drops_bytes_past_their_send_by_time() {
+        let (ours, mut device) = tokio::io::duplex(4096);
+        let link = Link::start(Box::new(ours));
+        let mut transport = link.transport();
+        link.send_by(boot_clock_s() - 1.0);
+        transport.write_all(b"stale").await.unwrap();
+        link.send_by(f64::INFINITY);
+        transport.write_all(b"fresh").await.unwrap();
+        let mut buf = [0u8; 16];
+        let n = tokio::time::timeout(Duration::from_secs(2), device.read(&mut buf))
+            .await
+            .expect("the fresh bytes arrive")
+            .unwrap();
+        assert_eq!(&buf[..n], b"fresh");
+    }
 
     #[test]
     fn answers_are_checked_against_what_was_asked() {
