@@ -475,9 +475,8 @@ fn check(seed: u64, m: BoxMatching, sway: bool, g: &Guard) {
     );
 }
 
-/// The development seeds (the parameters were chosen looking at these). The bounds
-/// asserted are what is measured (docs/defects-geometry.md), with a margin, so a
-/// regression fails here.
+/// A frame on the way that gives no motion (a splash on the lens) is stepped round: the
+/// chain ends that step at a neighbouring frame instead of failing the whole pair.
 #[test]
 fn a_frame_on_the_way_that_gives_no_motion_is_stepped_round() {
     // 1 m ahead, 0.45 m of travel: steps of 0.15 m through the frames kept every 5 cm. The
@@ -512,6 +511,9 @@ fn a_frame_on_the_way_that_gives_no_motion_is_stepped_round() {
     }
 }
 
+/// The development seeds (the parameters were chosen looking at these). The bounds
+/// asserted are what is measured (docs/defects-geometry.md), with a margin, so a
+/// regression fails here.
 #[test]
 fn roots_range_on_synthetic_pairs_by_distance_dev_seeds() {
     for seed in DEV_SEEDS {

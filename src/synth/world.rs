@@ -192,37 +192,31 @@ fn world_segment_joints(
         Some(f) => a + f,
         None => m0 + rocker(rng),
     };
-    let mut last = m1 - rocker(rng);
+    let last = m1 - rocker(rng);
     // Drawn only when it can go either way, so the default leaves the random stream as
-    // it was.
+    // it was. Without a downstream rocker whole pipes run to the wall and the last is cut
+    // there; the rocker above is drawn all the same, for the same reason.
     let rate = w.downstream_rocker_rate;
     let rocker_laid = rate >= 1.0 || rng.gen::<f64>() < rate;
-    if !rocker_laid {
-        // Whole pipes to the wall; the last is cut there (at least 0.2 m of it).
-        let mut z = first;
-        while z < m1 - 0.2 {
-            out.push(z);
-            z += l + rng.gen_range(-0.01..=0.01);
-        }
-        return;
-    }
-    if first >= last {
+    if rocker_laid && first >= last {
         if first < m1 - 0.05 {
             out.push(first);
         }
         return;
     }
+    let end = if rocker_laid { last } else { m1 };
     let mut z = first;
     // Whole pipes (each a centimetre off L at most) while a cut pipe of 0.2 m still fits.
     let mut prev = z;
-    while z < last - 0.2 {
+    while z < end - 0.2 {
         out.push(z);
         prev = z;
         z += l + rng.gen_range(-0.01..=0.01);
     }
-    // The cut pipe is at most L long: else the downstream rocker is that much longer.
-    last = last.min(prev + l);
-    out.push(last);
+    if rocker_laid {
+        // The cut pipe is at most L long: else the downstream rocker is that much longer.
+        out.push(last.min(prev + l));
+    }
 }
 
 /// A value in `[lo, hi]` (just `lo` when the range is empty).
