@@ -579,14 +579,21 @@ impl CanHandle {
                     let _ = t.reply.send(Err(err(what, BusErrorKind::Preempted)));
                     continue;
                 }
+                let waited_s = super::boot_clock_s() - t.queued_at_s;
+                if !urgent && waited_s > super::rs485::STALE_AFTER_S {
+                    // Queued before a freeze: too old to send (see rs485::STALE_AFTER_S).
+                    let what = format!("dropped, {:.0} ms old in the queue", waited_s * 1e3);
+                    let _ = t.reply.send(Err(err(what, BusErrorKind::Preempted)));
+                    continue;
+                }
                 let mut result = Err(err("not sent".into(), BusErrorKind::NoAnswer));
                 let tries = if t.single_try { 1 } else { retries + 1 };
                 for attempt in 0..tries {
-                    // Decided before a freeze: too old to send, and checked before every try
-                    // (a freeze while waiting for the answer must not re-send it on waking;
-                    // see rs485::STALE_AFTER_S).
+                    // A motion frame is not sent again once it is that old: a freeze while
+                    // it waits for its answer must not re-send it on waking. Polls keep
+                    // every try (see the RS485 scheduler's `execute`).
                     let waited_s = super::boot_clock_s() - t.queued_at_s;
-                    if !urgent && waited_s > super::rs485::STALE_AFTER_S {
+                    if t.motion && waited_s > super::rs485::STALE_AFTER_S {
                         let what = format!(
                             "dropped before try {}, decided {:.0} ms ago",
                             attempt + 1,
@@ -896,27 +903,47 @@ impl RollDriver {
 mod tests {
     use super::*;
 
-    /// As the RS485 bus's test of the same name: a motion frame whose tries outlast
-    /// [`super::super::rs485::STALE_AFTER_S`] (as a freeze while waiting for its answer
-    /// does) is not sent again.
-    #[tokio::test]
-    async fn a_set_point_that_grows_stale_unanswered_is_not_tried_again() {
+    /// `frame` sent as `prio` to a motor that never answers (tries of 300 ms, `retries`
+    /// retries), its set-points decided `decided_ago_s` before: the error, and how many
+    /// frames went out.
+    async fn call_a_silent_motor(
+        retries: u32,
+        prio: Priority,
+        frame: CanFrame,
+        decided_ago_s: f64,
+    ) -> (CanDeviceError, usize) {
         let (ours, mut device) = crate::hw::can::memory_pair();
-        let bus = CanHandle::spawn(Box::new(ours), Duration::from_millis(300), 5);
-        bus.mark_decision_time(crate::hw::boot_clock_s() - 0.3);
+        let bus = CanHandle::spawn(Box::new(ours), Duration::from_millis(300), retries);
+        bus.mark_decision_time(crate::hw::boot_clock_s() - decided_ago_s);
         let roll: Arc<str> = "roll-test".into();
-        let frame = rmd_position_frame(0x141, 90.0, 100.0);
-        let e = bus
-            .call(Priority::Motion, &roll, frame, Some((0x241, 0xA4)))
-            .await
-            .unwrap_err();
-        assert_eq!(e.kind, BusErrorKind::Preempted, "{e}");
+        let expect = Some((0x241, frame.data[0]));
+        let e = bus.call(prio, &roll, frame, expect).await.unwrap_err();
         let mut heard = 0;
         while let Ok(Ok(_)) = tokio::time::timeout(Duration::from_millis(200), device.recv()).await
         {
             heard += 1;
         }
+        (e, heard)
+    }
+
+    /// As the RS485 bus's test of the same name: a motion frame whose tries outlast
+    /// [`super::super::rs485::STALE_AFTER_S`] (as a freeze while waiting for its answer
+    /// does) is not sent again.
+    #[tokio::test]
+    async fn a_set_point_that_grows_stale_unanswered_is_not_tried_again() {
+        let frame = rmd_position_frame(0x141, 90.0, 100.0);
+        let (e, heard) = call_a_silent_motor(5, Priority::Motion, frame, 0.3).await;
+        assert_eq!(e.kind, BusErrorKind::Preempted, "{e}");
         assert_eq!(heard, 1, "the set-point went out more than once");
+    }
+
+    /// A poll keeps every try however long they take: a silent motor fails as "no answer".
+    #[tokio::test]
+    async fn a_poll_of_a_silent_motor_uses_every_try_and_fails_as_no_answer() {
+        let status = CanFrame::new(0x141, &[0x9C, 0, 0, 0, 0, 0, 0, 0]);
+        let (e, heard) = call_a_silent_motor(2, Priority::Normal, status, 0.0).await;
+        assert_eq!(e.kind, BusErrorKind::NoAnswer, "{e}");
+        assert_eq!(heard, 3);
     }
 
     #[test]

@@ -372,28 +372,32 @@ impl Scheduler {
             self.settings.retries + 1
         };
         let mut last = String::new();
-        // A normal request is not sent later than this (boot clock): decided before a freeze
-        // (SIGSTOP, suspend), a set-point is not what anybody wants now. A stop always goes.
-        let send_by_s = if urgent {
-            f64::INFINITY
-        } else {
+        // Decided before a freeze (SIGSTOP, suspend) — checked at the last moment before the
+        // bytes go out: a request that old is not what anybody wants now. No news to the
+        // caller.
+        let waited_s = super::boot_clock_s() - t.queued_at_s;
+        if !urgent && waited_s > STALE_AFTER_S {
+            let what = format!("{}: dropped, decided {:.0} ms ago", t.op, waited_s * 1e3);
+            return Err(self.error(t, BusErrorKind::Preempted, what));
+        }
+        // A set-point is not sent later than this (boot clock), by a retry either: a freeze
+        // while it waits for its answer times the try out on waking, and the retry sent the
+        // old wheel speed after SIGCONT (CI, 2026-12-24). Polls and stops are retried as long
+        // as their tries last (a late read is harmless, and a dead device must still be
+        // found by its polls' failures, whatever the profile's timeouts add up to).
+        let send_by_s = if t.motion {
             t.queued_at_s + STALE_AFTER_S
+        } else {
+            f64::INFINITY
         };
         for attempt in 0..tries {
-            // Checked before every try, not once: a freeze while waiting for an answer
-            // times the try out on waking, and its retry would send the stale set-point
-            // again (seen in the SIGSTOP test: a wheel speed written after SIGCONT).
             let now_s = super::boot_clock_s();
             if now_s > send_by_s {
-                let waited_s = now_s - t.queued_at_s;
-                let what = match attempt {
-                    0 => format!("{}: dropped, decided {:.0} ms ago", t.op, waited_s * 1e3),
-                    _ => format!(
-                        "{}: not tried again, decided {:.0} ms ago ({last})",
-                        t.op,
-                        waited_s * 1e3
-                    ),
-                };
+                let what = format!(
+                    "{}: not tried again, decided {:.0} ms ago ({last})",
+                    t.op,
+                    (now_s - t.queued_at_s) * 1e3
+                );
                 return Err(self.error(t, BusErrorKind::Preempted, what));
             }
             if attempt > 0 {
@@ -713,21 +717,30 @@ mod tests {
         heard
     }
 
+    /// A bus to a device that never answers (tries of 300 ms, `retries` retries), and the
+    /// count of the bytes the device was sent.
+    fn silent_bus(retries: u32) -> (Rs485Handle, tokio::task::JoinHandle<usize>) {
+        let (ours, device) = tokio::io::duplex(4096);
+        let settings = Rs485Settings {
+            name: "test-bus".into(),
+            timeout: Duration::from_millis(300),
+            retries,
+            gap: Duration::from_millis(5),
+            stop_timeout: Duration::from_millis(50),
+        };
+        let bus = Rs485Handle::spawn(settings, PortSpec::Stream(Box::new(ours)));
+        (
+            bus,
+            tokio::spawn(bytes_heard(device, Duration::from_millis(1500))),
+        )
+    }
+
     /// A freeze while a set-point waits for its answer wakes to a timed-out try: its
     /// retries must not send the old set-point again. Without a freeze the same happens
     /// to a set-point whose tries outlast [`STALE_AFTER_S`] — which this test uses.
     #[tokio::test]
     async fn a_set_point_that_grows_stale_unanswered_is_not_tried_again() {
-        let (ours, device) = tokio::io::duplex(4096);
-        let settings = Rs485Settings {
-            name: "test-bus".into(),
-            timeout: Duration::from_millis(300),
-            retries: 5,
-            gap: Duration::from_millis(5),
-            stop_timeout: Duration::from_millis(50),
-        };
-        let bus = Rs485Handle::spawn(settings, PortSpec::Stream(Box::new(ours)));
-        let listener = tokio::spawn(bytes_heard(device, Duration::from_millis(1500)));
+        let (bus, listener) = silent_bus(5);
         // Decided 0.3 s ago: the first try goes out, the second would be 0.6 s old.
         bus.mark_decision_time(boot_clock_s() - 0.3);
         let hub: Arc<str> = "hub-test".into();
@@ -744,6 +757,22 @@ mod tests {
             13,
             "the set-point went out more than once"
         );
+    }
+
+    /// A poll is tried as often as the profile says, however long its tries take: a dead
+    /// device is found by its polls' failures ("no answer"), never excused as a stale request.
+    #[tokio::test]
+    async fn a_poll_of_a_silent_device_uses_every_try_and_fails_as_no_answer() {
+        let (bus, listener) = silent_bus(2);
+        let hub: Arc<str> = "hub-test".into();
+        let op = ModbusOp::Read {
+            addr: 0x20AB,
+            count: 4,
+        };
+        let e = bus.call(Priority::Normal, &hub, 3, op).await.unwrap_err();
+        assert_eq!(e.kind, BusErrorKind::NoAnswer, "{e}");
+        // slave, function, address, count, CRC: 8 bytes a try, three tries over 0.9 s.
+        assert_eq!(listener.await.unwrap(), 3 * 8);
     }
 
     /// Bytes handed to the link before a freeze and reaching its writer after it are not
