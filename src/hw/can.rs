@@ -61,6 +61,14 @@ pub enum CanError {
 #[async_trait]
 pub trait CanBus: Send {
     async fn send(&mut self, frame: CanFrame) -> Result<(), CanError>;
+    /// [`CanBus::send`], the frame not to go out after `send_by_s` on the boot clock
+    /// ([`super::boot_clock_s`]): a back-end that hands frames to another thread drops one
+    /// that reaches the wire later (taken before a freeze, written after it). Back-ends that
+    /// write at once need nothing more than `send`.
+    async fn send_by(&mut self, frame: CanFrame, send_by_s: f64) -> Result<(), CanError> {
+        let _ = send_by_s;
+        self.send(frame).await
+    }
     async fn recv(&mut self) -> Result<CanFrame, CanError>;
     /// For messages: `slcan /dev/ttyACM0`, `socketcan can0`, `memory`.
     fn describe(&self) -> String;
@@ -239,8 +247,26 @@ impl CanBus for MemoryCan {
 /// it to the async side (the `socketcan` crate is built without its tokio feature).
 pub struct SocketCanBus {
     ifname: String,
-    tx: mpsc::UnboundedSender<CanFrame>,
+    tx: mpsc::UnboundedSender<(CanFrame, f64)>,
     rx: mpsc::UnboundedReceiver<CanFrame>,
+}
+
+/// The writer thread's loop: each frame written unless its send-by time (boot clock) has
+/// passed, until the channel closes or a write fails.
+fn write_frames(
+    out_rx: &mut mpsc::UnboundedReceiver<(CanFrame, f64)>,
+    mut write: impl FnMut(&CanFrame) -> std::io::Result<()>,
+) {
+    while let Some((f, send_by_s)) = out_rx.blocking_recv() {
+        // The last look before the wire: a set-point taken before a freeze and written
+        // after it is stale (see rs485::STALE_AFTER_S).
+        if super::boot_clock_s() > send_by_s {
+            continue;
+        }
+        if write(&f).is_err() {
+            return;
+        }
+    }
 }
 
 impl SocketCanBus {
@@ -250,7 +276,7 @@ impl SocketCanBus {
         sock.set_read_timeout(Duration::from_millis(100))?;
         let sock = std::sync::Arc::new(sock);
         let (in_tx, in_rx) = mpsc::unbounded_channel();
-        let (out_tx, mut out_rx) = mpsc::unbounded_channel::<CanFrame>();
+        let (out_tx, mut out_rx) = mpsc::unbounded_channel::<(CanFrame, f64)>();
         let reader = sock.clone();
         std::thread::Builder::new()
             .name(format!("socketcan-rx {ifname}"))
@@ -279,13 +305,10 @@ impl SocketCanBus {
         std::thread::Builder::new()
             .name(format!("socketcan-tx {ifname}"))
             .spawn(move || {
-                while let Some(f) = out_rx.blocking_recv() {
-                    if let Some(frame) = to_socketcan(&f) {
-                        if sock.write_frame(&frame).is_err() {
-                            return;
-                        }
-                    }
-                }
+                write_frames(&mut out_rx, |f| match to_socketcan(f) {
+                    Some(frame) => sock.write_frame(&frame),
+                    None => Ok(()),
+                })
             })?;
         Ok(SocketCanBus {
             ifname: ifname.to_string(),
@@ -319,7 +342,12 @@ fn from_socketcan(f: &socketcan::CanFrame) -> Option<CanFrame> {
 #[async_trait]
 impl CanBus for SocketCanBus {
     async fn send(&mut self, frame: CanFrame) -> Result<(), CanError> {
-        self.tx.send(frame).map_err(|_| CanError::Closed)
+        self.send_by(frame, f64::INFINITY).await
+    }
+    async fn send_by(&mut self, frame: CanFrame, send_by_s: f64) -> Result<(), CanError> {
+        self.tx
+            .send((frame, send_by_s))
+            .map_err(|_| CanError::Closed)
     }
     async fn recv(&mut self) -> Result<CanFrame, CanError> {
         self.rx.recv().await.ok_or(CanError::Closed)
@@ -332,6 +360,25 @@ impl CanBus for SocketCanBus {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// SocketCAN's writer thread drops a frame whose send-by time has passed and writes the
+    /// rest in order (the socket itself needs a kernel with SocketCAN: not tested here).
+    #[test]
+    fn the_socketcan_writer_drops_frames_past_their_send_by_time() {
+        let (tx, mut rx) = mpsc::unbounded_channel();
+        let now = crate::hw::boot_clock_s();
+        tx.send((CanFrame::new(0x141, &[1]), now - 1.0)).unwrap();
+        tx.send((CanFrame::new(0x141, &[2]), f64::INFINITY))
+            .unwrap();
+        tx.send((CanFrame::new(0x141, &[3]), now + 60.0)).unwrap();
+        drop(tx);
+        let mut written = Vec::new();
+        write_frames(&mut rx, |f| {
+            written.push(f.data[0]);
+            Ok(())
+        });
+        assert_eq!(written, vec![2, 3]);
+    }
 
     #[test]
     fn slcan_round_trips_standard_and_extended_frames() {

@@ -602,7 +602,12 @@ impl CanHandle {
                         result = Err(err(what, BusErrorKind::Preempted));
                         break;
                     }
-                    if let Err(e) = bus.send(t.frame).await {
+                    let send_by_s = if t.motion {
+                        t.queued_at_s + super::rs485::STALE_AFTER_S
+                    } else {
+                        f64::INFINITY
+                    };
+                    if let Err(e) = bus.send_by(t.frame, send_by_s).await {
                         result = Err(err(format!("send failed: {e}"), BusErrorKind::Link));
                         tokio::time::sleep(timeout).await;
                         continue;
