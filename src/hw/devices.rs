@@ -588,25 +588,20 @@ impl CanHandle {
                 }
                 let mut result = Err(err("not sent".into(), BusErrorKind::NoAnswer));
                 let tries = if t.single_try { 1 } else { retries + 1 };
+                // A motion frame is not sent again once it is that old: a freeze while it
+                // waits for its answer must not re-send it on waking (see rs485::send_by_s).
+                let send_by_s = super::rs485::send_by_s(t.motion, t.queued_at_s);
                 for attempt in 0..tries {
-                    // A motion frame is not sent again once it is that old: a freeze while
-                    // it waits for its answer must not re-send it on waking. Polls keep
-                    // every try (see the RS485 scheduler's `execute`).
-                    let waited_s = super::boot_clock_s() - t.queued_at_s;
-                    if t.motion && waited_s > super::rs485::STALE_AFTER_S {
+                    let now_s = super::boot_clock_s();
+                    if now_s > send_by_s {
                         let what = format!(
                             "dropped before try {}, decided {:.0} ms ago",
                             attempt + 1,
-                            waited_s * 1e3
+                            (now_s - t.queued_at_s) * 1e3
                         );
                         result = Err(err(what, BusErrorKind::Preempted));
                         break;
                     }
-                    let send_by_s = if t.motion {
-                        t.queued_at_s + super::rs485::STALE_AFTER_S
-                    } else {
-                        f64::INFINITY
-                    };
                     if let Err(e) = bus.send_by(t.frame, send_by_s).await {
                         result = Err(err(format!("send failed: {e}"), BusErrorKind::Link));
                         tokio::time::sleep(timeout).await;

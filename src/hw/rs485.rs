@@ -75,6 +75,21 @@ impl fmt::Display for ModbusOp {
 /// gap this long a freeze, too: `operator_timeout_ms` by default).
 pub const STALE_AFTER_S: f64 = 0.5;
 
+/// The boot-clock time after which a request's bytes must not go out, by a retry either.
+///
+/// A set-point (`motion`) is not sent later than [`STALE_AFTER_S`] after it was decided: a
+/// freeze while it waits for its answer times the try out on waking, and the retry sent the
+/// old wheel speed after SIGCONT (CI, 2026-12-24). Polls and stops are retried as long as their
+/// tries last (a late read is harmless, and a dead device must still be found by its polls'
+/// failures, whatever the profile's timeouts add up to). Both buses' schedulers use this.
+pub fn send_by_s(motion: bool, queued_at_s: f64) -> f64 {
+    if motion {
+        queued_at_s + STALE_AFTER_S
+    } else {
+        f64::INFINITY
+    }
+}
+
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Priority {
     /// Stops and e-stops: served before anything queued, and preempt retries of normal work.
@@ -380,16 +395,7 @@ impl Scheduler {
             let what = format!("{}: dropped, decided {:.0} ms ago", t.op, waited_s * 1e3);
             return Err(self.error(t, BusErrorKind::Preempted, what));
         }
-        // A set-point is not sent later than this (boot clock), by a retry either: a freeze
-        // while it waits for its answer times the try out on waking, and the retry sent the
-        // old wheel speed after SIGCONT (CI, 2026-12-24). Polls and stops are retried as long
-        // as their tries last (a late read is harmless, and a dead device must still be
-        // found by its polls' failures, whatever the profile's timeouts add up to).
-        let send_by_s = if t.motion {
-            t.queued_at_s + STALE_AFTER_S
-        } else {
-            f64::INFINITY
-        };
+        let send_by_s = send_by_s(t.motion, t.queued_at_s);
         for attempt in 0..tries {
             let now_s = super::boot_clock_s();
             if now_s > send_by_s {
