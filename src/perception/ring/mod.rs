@@ -524,12 +524,13 @@ fn window(r: usize, tol: f64, nr: usize) -> (usize, usize) {
     (a, b)
 }
 
-/// For one polarity about one centre: which sectors respond within each radius window,
-/// and how often a sector responds by chance.
+/// For one polarity about one centre: how many sectors are seen, and how many of them
+/// respond, within each radius's window, and how often a sector responds by chance.
 struct RadiusScan {
-    /// agree[(r - lo) * s + sec]: the sector responds within r's window (and is seen there).
-    agree: Vec<bool>,
+    /// seen[r - lo]: sectors seen to the end of r's window.
     seen: Vec<usize>,
+    /// agreeing[r - lo]: of those, the sectors with a response within the window.
+    agreeing: Vec<usize>,
     lo: usize,
     sectors: usize,
     /// The share of (seen sector, radius) windows holding a response: the chance rate.
@@ -540,42 +541,45 @@ impl RadiusScan {
     fn new(z: &[f32], prof: &SectorProfiles, lo: usize, hi: usize, tol: f64, k: f64) -> RadiusScan {
         let (s, nr) = (prof.reach.len(), prof.nr);
         let k = k as f32;
-        // Per sector, prefix counts of responses for O(1) window tests, from the lowest
-        // window's start (only differences within the windows are read).
-        let from = window(lo, tol, nr).0;
-        let mut prefix = vec![0u16; s * (nr + 1)];
-        for sec in 0..s {
-            for r in from..nr {
-                let hit = (z[sec * nr + r] >= k) as u16;
-                prefix[sec * (nr + 1) + r + 1] = prefix[sec * (nr + 1) + r] + hit;
+        let hi = hi.max(lo);
+        let windows: Vec<(usize, usize)> = (lo..=hi).map(|r| window(r, tol, nr)).collect();
+        // Only differences within the windows are read: prefix counts from the lowest
+        // window's start.
+        let from = windows[0].0;
+        let mut seen = vec![0usize; windows.len()];
+        let mut agreeing = vec![0usize; windows.len()];
+        // One sector's prefix counts of responses, for O(1) window tests (`prefix[r - from]`:
+        // responses in `from..r`).
+        let mut prefix = vec![0u16; nr + 1 - from];
+        for (sec, &reach) in prof.reach.iter().enumerate() {
+            // Windows end further out as r grows: a sector is seen for a first run of them.
+            let rows = windows.partition_point(|&(_, b)| b <= reach);
+            if rows == 0 {
+                continue;
+            }
+            let mut count = 0u16;
+            for (p, &v) in prefix[1..]
+                .iter_mut()
+                .zip(&z[sec * nr + from..(sec + 1) * nr])
+            {
+                count += (v >= k) as u16;
+                *p = count;
+            }
+            for ((&(a, b), n), hit) in windows[..rows].iter().zip(&mut seen).zip(&mut agreeing) {
+                *n += 1;
+                *hit += (prefix[b + 1 - from] > prefix[a - from]) as usize;
             }
         }
-        let rows = hi.saturating_sub(lo) + 1;
-        let mut agree = vec![false; rows * s];
-        let mut seen = vec![0usize; rows];
-        let (mut cells, mut hits) = (0usize, 0usize);
-        for r in lo..=hi.max(lo) {
-            let (a, b) = window(r, tol, nr);
-            for sec in 0..s {
-                if prof.reach[sec] < b {
-                    continue;
-                }
-                let base = sec * (nr + 1);
-                let ag = prefix[base + b + 1] > prefix[base + a];
-                agree[(r - lo) * s + sec] = ag;
-                seen[r - lo] += 1;
-                cells += 1;
-                hits += ag as usize;
-            }
-        }
+        let cells: usize = seen.iter().sum();
+        let hits: usize = agreeing.iter().sum();
         let p_chance = if cells == 0 {
             1.0
         } else {
             (hits as f64 / cells as f64).clamp(0.02, 0.95)
         };
         RadiusScan {
-            agree,
             seen,
+            agreeing,
             lo,
             sectors: s,
             p_chance,
@@ -604,10 +608,7 @@ impl RadiusScan {
             if n * 4 < self.sectors {
                 continue;
             }
-            let k = self.agree[row * self.sectors..(row + 1) * self.sectors]
-                .iter()
-                .filter(|a| **a)
-                .count();
+            let k = self.agreeing[row];
             let cell = &mut memo[n * s1 + k];
             if cell.is_nan() {
                 *cell = nfa::ln_false_alarms(f, hypotheses, n, k, self.p_chance);
