@@ -22,7 +22,6 @@ pub struct CentreVoter {
     gy: Mat,
     /// Votes per cell (counted as integers: exact, and cheaper than the float sums).
     votes: Vec<u32>,
-    acc: Vec<f32>,
     smooth: Vec<f32>,
     mags: Vec<u32>,
     hist: Vec<u32>,
@@ -109,9 +108,7 @@ impl CentreVoter {
                 }
             }
         }
-        self.acc.clear();
-        self.acc.extend(self.votes.iter().map(|v| *v as f32));
-        box_blur(&self.acc, &mut self.rows, &mut self.smooth, wu, hu, 2);
+        box_blur(&self.votes, &mut self.rows, &mut self.smooth, wu, hu, 2);
         Ok(local_maxima(&self.smooth, &mut self.keys, wu, hu, max, 6)
             .into_iter()
             .map(|(x, y, v)| Proposal {
@@ -194,16 +191,25 @@ fn kth_smallest(v: &[u32], k: usize, hist: &mut Vec<u32>) -> u32 {
     ((high as u32) << LOW) | low as u32
 }
 
-/// Mean over a (2k+1)² window, clipped at the borders. `src` holds whole vote counts, so
-/// the row sums are exact in any order; the column sums add the same terms in the same
-/// order (top row first) as a sum per cell would, row by row so that it vectorises.
-fn box_blur(src: &[f32], rows: &mut Vec<f32>, dst: &mut Vec<f32>, w: usize, h: usize, k: usize) {
+/// Mean over a (2k+1)² window, clipped at the borders, of whole vote counts. A row's sums
+/// are integers, so a running sum gives them exactly (a slice sum per cell and a float copy of
+/// the votes took a twelfth of the ring detector's time); the column sums add the same terms in the same order (top
+/// row first) as a sum per cell would, row by row so that it vectorises.
+fn box_blur(votes: &[u32], rows: &mut Vec<f32>, dst: &mut Vec<f32>, w: usize, h: usize, k: usize) {
     rows.clear();
     rows.resize(w * h, 0.0);
-    for y in 0..h {
-        for x in 0..w {
+    for (src, out) in votes.chunks_exact(w).zip(rows.chunks_exact_mut(w)) {
+        // The window of x = 0, then slid one cell at a time.
+        let mut sum: u32 = src[..(k + 1).min(w)].iter().sum();
+        for (x, o) in out.iter_mut().enumerate() {
             let (a, b) = (x.saturating_sub(k), (x + k).min(w - 1));
-            rows[y * w + x] = src[y * w + a..=y * w + b].iter().sum::<f32>() / (b - a + 1) as f32;
+            *o = sum as f32 / (b - a + 1) as f32;
+            if x + k + 1 < w {
+                sum += src[x + k + 1];
+            }
+            if x >= k {
+                sum -= src[x - k];
+            }
         }
     }
     dst.clear();
@@ -357,8 +363,8 @@ mod tests {
     fn peaks_and_blur_match_a_sort_of_every_cell_and_a_sum_per_cell() {
         let (w, h) = (60usize, 45usize);
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
-        let votes: Vec<f32> = (0..w * h)
-            .map(|_| [0.0, 0.0, 1.0, 2.0, 7.0, 30.0][rng.gen_range(0..6)])
+        let votes: Vec<u32> = (0..w * h)
+            .map(|_| [0, 0, 1, 2, 7, 30][rng.gen_range(0..6)])
             .collect();
         let (mut rows, mut smooth) = (Vec::new(), Vec::new());
         box_blur(&votes, &mut rows, &mut smooth, w, h, 2);
@@ -367,7 +373,8 @@ mod tests {
                 let (xa, xb) = (x.saturating_sub(2), (x + 2).min(w - 1));
                 let (ya, yb) = (y.saturating_sub(2), (y + 2).min(h - 1));
                 let row = |yy: usize| {
-                    votes[yy * w + xa..=yy * w + xb].iter().sum::<f32>() / (xb - xa + 1) as f32
+                    let sum = votes[yy * w + xa..=yy * w + xb].iter().map(|v| *v as f32);
+                    sum.sum::<f32>() / (xb - xa + 1) as f32
                 };
                 let want = (ya..=yb).map(row).sum::<f32>() / (yb - ya + 1) as f32;
                 assert_eq!(smooth[y * w + x].to_bits(), want.to_bits(), "({x}, {y})");
