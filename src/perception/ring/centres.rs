@@ -192,9 +192,10 @@ fn kth_smallest(v: &[u32], k: usize, hist: &mut Vec<u32>) -> u32 {
 }
 
 /// Mean over a (2k+1)² window, clipped at the borders, of whole vote counts. A row's sums
-/// are integers, so a running sum gives them exactly (a slice sum per cell and a float copy of
-/// the votes took a twelfth of the ring detector's time); the column sums add the same terms in the same order (top
-/// row first) as a sum per cell would, row by row so that it vectorises.
+/// are integers, so a running sum gives them exactly (a slice sum per cell and a float copy
+/// of the votes took a twelfth of the ring detector's time); the column sums add the same
+/// terms in the same order (top row first) as a sum per cell would, row by row so that it
+/// vectorises.
 fn box_blur(votes: &[u32], rows: &mut Vec<f32>, dst: &mut Vec<f32>, w: usize, h: usize, k: usize) {
     rows.clear();
     rows.resize(w * h, 0.0);

@@ -249,11 +249,24 @@ impl RingDetector {
             let n = nr
                 .min(steps_inside(fx, sx, lo, w << FRAC_BITS))
                 .min(steps_inside(fy, sy, lo, h << FRAC_BITS));
+            // The steps before the ray first goes below 0 (a run from the start: it moves one
+            // way) need no clamp: clamping every sample cost a twelfth of the ring detector's
+            // time (bench --run, sixteenth session).
+            let clear = n
+                .min(steps_inside(fx, sx, -1, w << FRAC_BITS))
+                .min(steps_inside(fy, sy, -1, h << FRAC_BITS));
             // Straight to step r0: the same integer sum as r0 additions.
             let first = r0.min(n);
+            let clear = clear.max(first);
             fx += first as i64 * sx;
             fy += first as i64 * sy;
-            for acc in &mut sum[base + first..base + n] {
+            for acc in &mut sum[base + first..base + clear] {
+                let (x, y) = (fx >> FRAC_BITS, fy >> FRAC_BITS);
+                *acc += data[(y * w + x) as usize] as u32;
+                fx += sx;
+                fy += sy;
+            }
+            for acc in &mut sum[base + clear..base + n] {
                 let (x, y) = (fx.max(0) >> FRAC_BITS, fy.max(0) >> FRAC_BITS);
                 *acc += data[(y * w + x) as usize] as u32;
                 fx += sx;
