@@ -835,6 +835,45 @@ mod tests {
     }
 
     #[test]
+    fn a_radius_scan_counts_what_testing_every_sector_at_every_radius_counts() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+        for trial in 0..40 {
+            let (s, nr) = (rng.gen_range(8..40usize), rng.gen_range(40..160usize));
+            let z: Vec<f32> = (0..s * nr).map(|_| rng.gen_range(-2.0..6.0f32)).collect();
+            // Sectors that leave the image at any radius, some never seen.
+            let reach: Vec<usize> = (0..s).map(|_| rng.gen_range(0..nr)).collect();
+            let prof = SectorProfiles {
+                dip: Vec::new(),
+                bump: Vec::new(),
+                reach: reach.clone(),
+                nr,
+            };
+            let lo = rng.gen_range(4..nr / 2);
+            let hi = rng.gen_range(lo..nr - 8);
+            let (tol, k) = ([FIRST_TOL, SECOND_TOL][trial % 2], 3.0);
+            let scan = RadiusScan::new(&z, &prof, lo, hi, tol, k);
+            let (mut cells, mut hits) = (0, 0);
+            for r in lo..=hi {
+                let (a, b) = window(r, tol, nr);
+                let seen: Vec<usize> = (0..s).filter(|&sec| reach[sec] >= b).collect();
+                let agreeing = seen
+                    .iter()
+                    .filter(|&&sec| (a..=b).any(|rr| z[sec * nr + rr] >= k as f32))
+                    .count();
+                assert_eq!(scan.seen[r - lo], seen.len(), "trial {trial}, r {r}");
+                assert_eq!(scan.agreeing[r - lo], agreeing, "trial {trial}, r {r}");
+                (cells, hits) = (cells + seen.len(), hits + agreeing);
+            }
+            let p = if cells == 0 {
+                1.0
+            } else {
+                (hits as f64 / cells as f64).clamp(0.02, 0.95)
+            };
+            assert_eq!(scan.p_chance, p, "trial {trial}");
+        }
+    }
+
+    #[test]
     fn the_groove_width_is_the_rounded_float_formula() {
         for r in 0..5000 {
             let float = ((r as f64 * 0.035).round() as usize).clamp(2, 6);
