@@ -524,13 +524,15 @@ fn roots_range_on_synthetic_pairs_by_distance_dev_seeds() {
 /// The same pairs with the second view's camera turned by 0.1–0.3° (a robot's sway): the
 /// motion model must take it out. Measured 2026-12-22 with the frame's tracks unzoomed by
 /// the wall's prediction: seeds 3 / 11 measured 38 / 39 of 42, to 1 m 1.5 / 0.9 %, 1–2 m
-/// 3.1 / 3.0 % (before: 25 / 29, 2.7 / 2.6 %, 51.5 / 7.8 %).
+/// 3.1 / 3.0 % (before: 25 / 29, 2.7 / 2.6 %, 51.5 / 7.8 %); 2026-12-24 (s17) with the
+/// joint ring's tracks masked: 39 / 40, 1.3 / 0.9 %, 1.4 / 1.9 % (without: 5.0 / 3.6 %
+/// at 1–2 m).
 #[test]
 fn roots_range_with_the_camera_swaying_dev_seeds() {
     let g = Guard {
         min_measured: 32,
         near_max: 0.025,
-        far_max: 0.07,
+        far_max: 0.04,
         intr_max: 5.0,
     };
     for seed in [3, 11] {
@@ -555,7 +557,7 @@ fn the_orb_chain_still_ranges_the_dev_seeds() {
     }
 }
 
-/// Seeds 91, 92 and 93 are held out: run once with the final code, reported as such in
+/// Seeds 121, 122 and 123 are held out: run once with the final code, reported as such in
 /// docs/defects-geometry.md; the guards were set before they were run.
 #[test]
 fn roots_range_on_synthetic_pairs_by_distance_held_out_seeds() {
@@ -565,25 +567,27 @@ fn roots_range_on_synthetic_pairs_by_distance_held_out_seeds() {
 }
 
 /// The development worlds: 3 and 11 tuned on since 2026-12-18; 12, 31 and 32 were held out
-/// on 2026-12-20, 51, 52 and 53 on 2026-12-22 (s9), 81, 82 and 83 on 2026-12-22 (s10), and
-/// once seen they became development seeds.
-const DEV_SEEDS: [u64; 11] = [3, 11, 12, 31, 32, 51, 52, 53, 81, 82, 83];
-/// Chosen by the lead before session s11's changes, not looked at while developing.
-const HELD_OUT_SEEDS: [u64; 3] = [91, 92, 93];
-// Measured 2026-12-23 (s11) with the motion composed of short steps through the frames
-// between the views (docs/defects-geometry.md).
+/// on 2026-12-20, 51, 52 and 53 on 2026-12-22 (s9), 81, 82 and 83 on 2026-12-22 (s10), 91,
+/// 92 and 93 on 2026-12-23 (s11, and seen again by the joint-ring mask's experiment of
+/// s16), and once seen they became development seeds.
+const DEV_SEEDS: [u64; 14] = [3, 11, 12, 31, 32, 51, 52, 53, 81, 82, 83, 91, 92, 93];
+/// Chosen before session s17 landed the joint-ring mask, not looked at while developing.
+const HELD_OUT_SEEDS: [u64; 3] = [121, 122, 123];
+// Measured 2026-12-24 (s17) with the joint ring's tracks masked out of the motion fit
+// (docs/defects-geometry.md): 1–2 m medians 1.1–2.8 % (without the mask 2.1–6.9 %: five
+// of the fourteen seeds above 4 %, so this guard fails without it).
 const DEV: Guard = Guard {
     min_measured: 32,
     near_max: 0.02,
-    far_max: 0.07,
+    far_max: 0.04,
     intr_max: 5.0,
 };
-// Set before the held-out seeds 91, 92, 93 were run (2026-12-23, s11): the 1–2 m
-// target (6 %) with a margin of one point.
+// Set before the held-out seeds 121, 122, 123 were run (2026-12-24, s17): the 1 m target
+// (3 %) and the worst dev median at 1–2 m, each with a margin.
 const HELD_OUT: Guard = Guard {
     min_measured: 34,
     near_max: 0.025,
-    far_max: 0.07,
+    far_max: 0.045,
     intr_max: 5.0,
 };
 

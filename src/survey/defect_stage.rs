@@ -70,6 +70,9 @@ pub struct DefectStage {
     tracker: Option<DefectTracker>,
     radius_m: f64,
     camera: crate::profile::Camera,
+    /// The profile's ring detector parameters: the joint rings in view are masked out of
+    /// the tracks the camera's motion is fitted to (`TwoViewParams::joint_mask`).
+    joint_ring: crate::profile::RingParams,
     codes: CodeTable,
     cadence: Cadence,
     last_run: Option<(u64, f64)>,
@@ -107,6 +110,7 @@ impl DefectStage {
             tracker: None,
             radius_m: profile.pipe.diameter_mm / 2000.0,
             camera: profile.camera.clone(),
+            joint_ring: profile.detection.ring.clone(),
             codes: CodeTable::en13508_2(),
             cadence: Cadence::default(),
             last_run: None,
@@ -310,6 +314,7 @@ impl DefectStage {
                 matching: SURVEY_MATCHING,
                 sway: SURVEY_SWAY,
                 bore_radius_m: Some(self.radius_m),
+                joint_mask: Some(self.joint_ring.clone()),
                 ..TwoViewParams::default()
             },
         )

@@ -190,6 +190,42 @@ pub fn frame_flow(
     Ok((p1, p2))
 }
 
+/// The radii searched for a joint ring to mask, as fractions of the frame's half-size:
+/// every ring in view, from the far ones near the vanishing point to the one about to pass
+/// the picture's corners (wider than the band where a ring is counted as a joint).
+const JOINT_MASK_RADII_FRAC: [f64; 2] = [0.15, 1.2];
+/// A track within this fraction of the ring's radius of its circle (at least
+/// [`JOINT_MASK_MIN_PX`]) is taken to lie on the ring.
+const JOINT_MASK_BAND_FRAC: f64 = 0.1;
+const JOINT_MASK_MIN_PX: f64 = 6.0;
+
+/// The tracks of [`frame_flow`] without those on a joint ring found in the first frame by
+/// the ring detector (`ring`: the profile's parameters): a frame with no ring keeps all.
+///
+/// Why: a joint in view is a circle of strong edges round the vanishing point, and its
+/// corners are corners of an edge, free to slide along it (the aperture problem). Sliding
+/// round a circle about the epipole is what a small turn of the camera does to them, so the
+/// sway fit found 0.1–0.5° of rotation where the camera did not turn and the direction of
+/// travel compensated it: the 1–2 m ranges' 2–7 % error. Dropping these tracks (found by
+/// the detector, no truth) took the dev seeds' 1–2 m medians to 0.8–2.8 %
+/// (docs/defects-geometry.md, seventeenth session).
+pub fn off_joint_ring(
+    first: &Mat,
+    (p1, p2): (Vec<Point2f>, Vec<Point2f>),
+    ring: &crate::profile::RingParams,
+) -> Result<(Vec<Point2f>, Vec<Point2f>), TwoViewFailure> {
+    let half = 0.5 * first.rows().min(first.cols()) as f64;
+    let [lo, hi] = JOINT_MASK_RADII_FRAC;
+    let found =
+        crate::perception::ring::RingDetector::new(ring).detect(first, lo * half, hi * half)?;
+    let Some(c) = found.map(|o| o.circle) else {
+        return Ok((p1, p2));
+    };
+    let band = (JOINT_MASK_BAND_FRAC * c.r).max(JOINT_MASK_MIN_PX);
+    let off_ring = |p: &Point2f| ((p.x as f64 - c.cx).hypot(p.y as f64 - c.cy) - c.r).abs() > band;
+    Ok(p1.into_iter().zip(p2).filter(|(a, _)| off_ring(a)).unzip())
+}
+
 /// A rotation vector (axis × angle, radians) as a matrix (Rodrigues).
 pub fn rotation(w: &Vector3<f64>) -> Matrix3<f64> {
     nalgebra::Rotation3::new(*w).into_inner()
@@ -458,5 +494,66 @@ mod tests {
             );
             assert!(fit.keep.iter().filter(|k| **k).count() * 10 >= a.len() * 9);
         }
+    }
+
+    /// A 320×240 wall of noise, lit towards the rim, with a dark joint groove of radius 70
+    /// about (165, 115) when `ring`.
+    fn wall_frame(ring: bool) -> Mat {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
+        let mut m =
+            Mat::new_rows_cols_with_default(240, 320, core::CV_8UC1, core::Scalar::all(0.0))
+                .unwrap();
+        let data = m.data_bytes_mut().unwrap();
+        for y in 0..240 {
+            for x in 0..320 {
+                let d = ((x as f64 - 160.0).powi(2) + (y as f64 - 120.0).powi(2)).sqrt();
+                let lit = 40.0 + 140.0 * (d / 160.0).min(1.0);
+                data[y * 320 + x] = (lit + rng.gen_range(-12.0..12.0)) as u8;
+            }
+        }
+        if ring {
+            opencv::imgproc::circle(
+                &mut m,
+                core::Point::new(165, 115),
+                70,
+                core::Scalar::all(15.0),
+                3,
+                opencv::imgproc::LINE_8,
+                0,
+            )
+            .unwrap();
+        }
+        m
+    }
+
+    #[test]
+    fn tracks_on_a_joint_ring_in_view_are_dropped_and_no_others() {
+        // Tracks every 20° on the ring (radius 70), and on circles 20 px inside and outside
+        // it; the second view's points the first's scaled by 1.01 (any motion will do: only
+        // the first view's place decides).
+        let mut p1 = Vec::new();
+        for r in [50.0f32, 70.0, 90.0] {
+            for k in 0..18 {
+                let a = (k as f32 * 20.0).to_radians();
+                p1.push(Point2f::new(165.0 + r * a.cos(), 115.0 + r * a.sin()));
+            }
+        }
+        let p2: Vec<Point2f> = p1
+            .iter()
+            .map(|p| Point2f::new(p.x * 1.01, p.y * 1.01))
+            .collect();
+        let ring = crate::profile::RingParams::default();
+        let (k1, k2) = off_joint_ring(&wall_frame(true), (p1.clone(), p2.clone()), &ring).unwrap();
+        assert_eq!(k1.len(), 36, "kept {k1:?}");
+        assert_eq!(k1.len(), k2.len());
+        for (a, b) in k1.iter().zip(&k2) {
+            let r = (a.x - 165.0).hypot(a.y - 115.0);
+            assert!((r - 70.0).abs() > 10.0, "a track on the ring kept: {a:?}");
+            let i = p1.iter().position(|p| p == a).unwrap();
+            assert_eq!(*b, p2[i], "the second view's point of {a:?} is its own");
+        }
+        let (all, _) = off_joint_ring(&wall_frame(false), (p1.clone(), p2), &ring).unwrap();
+        assert_eq!(all, p1, "a wall with no ring keeps every track");
     }
 }

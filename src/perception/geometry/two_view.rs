@@ -103,6 +103,10 @@ pub struct TwoViewParams {
     /// motion is composed of steps of at most this many metres through them
     /// ([`super::chain`]); a pair no farther apart than this is one step.
     pub chain_step_m: f64,
+    /// The frame's tracks that lie on a joint ring in view are dropped before the motion
+    /// is fitted ([`super::motion::off_joint_ring`]); the ring is looked for with these
+    /// parameters (the profile's `detection.ring`). None: every track is kept.
+    pub joint_mask: Option<crate::profile::RingParams>,
 }
 
 /// How the box's points are put in correspondence.
@@ -187,6 +191,7 @@ impl Default for TwoViewParams {
             sway_prior_deg: 0.5,
             max_range_sd_frac: 0.05,
             chain_step_m: 0.15,
+            joint_mask: Some(crate::profile::RingParams::default()),
         }
     }
 }
@@ -498,7 +503,11 @@ fn direct_motion(
         let zoom = params
             .bore_radius_m
             .and_then(|r| super::motion::WallZoom::of(cam, r, travelled_m));
-        let (f1, f2) = super::motion::frame_flow(g1, g2, params.flow_corners, zoom.as_ref())?;
+        let flow = super::motion::frame_flow(g1, g2, params.flow_corners, zoom.as_ref())?;
+        let (f1, f2) = match &params.joint_mask {
+            Some(ring) => super::motion::off_joint_ring(g1, flow, ring)?,
+            None => flow,
+        };
         s1.extend(f1);
         s2.extend(f2);
     }
@@ -620,7 +629,11 @@ fn chain_step(
     let zoom = params
         .bore_radius_m
         .and_then(|r| super::motion::WallZoom::of(cam, r, length_m));
-    let (s1, s2) = super::motion::frame_flow(ga, gb, params.flow_corners, zoom.as_ref())?;
+    let flow = super::motion::frame_flow(ga, gb, params.flow_corners, zoom.as_ref())?;
+    let (s1, s2) = match &params.joint_mask {
+        Some(ring) => super::motion::off_joint_ring(ga, flow, ring)?,
+        None => flow,
+    };
     let (_, pose) = translation_motion(&s1, &s2, cam, params).map_err(|e| {
         TwoViewFailure::DegenerateMotion(format!(
             "the step {a_m:.3}–{b_m:.3} m on the way between the views: {e}"
