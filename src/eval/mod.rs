@@ -6,8 +6,9 @@
 //! behind it by at most L/4; one-to-one, in order. Manholes: recognised when a `manhole`
 //! line names it while the camera is truly within 3 m of it; else missed; other manhole
 //! lines are spurious. The manhole the survey starts in is known, not recognised, and is
-//! not scored.
+//! not scored. Defects, when the run's truth lists them: [`defects`].
 
+pub mod defects;
 pub mod rings;
 
 use crate::profile::Profile;
@@ -38,6 +39,9 @@ pub struct EvalReport {
     pub manholes_recognised: usize,
     pub manholes_missed: Vec<String>,
     pub manholes_spurious: usize,
+    /// The `defect` lines against the run's `truth_defects.csv`, when it has one.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub defects: Option<defects::DefectScore>,
 }
 
 pub fn true_joints(run: &Path, profile: &Profile) -> anyhow::Result<Vec<f64>> {
@@ -64,8 +68,26 @@ pub fn evaluate(profile: &Profile, run: &Path, log: &Path) -> anyhow::Result<Eva
     let truth = read_truth(&run.join("truth.csv"))?;
     let contents = read_log(log)?;
     let joints = true_joints(run, profile)?;
-    evaluate_records(profile, &truth, &joints, &contents.records)
-        .map_err(|e| anyhow::anyhow!("{}: {e}", log.display()))
+    let mut report = evaluate_records(profile, &truth, &joints, &contents.records)
+        .map_err(|e| anyhow::anyhow!("{}: {e}", log.display()))?;
+    if let Some(true_defects) = defects::read_true_defects(&run.join("truth_defects.csv"))? {
+        let logged: Vec<(String, f64)> = contents
+            .records
+            .iter()
+            .filter_map(|r| match r {
+                Record::Defect {
+                    class, chainage_m, ..
+                } => Some((class.clone(), *chainage_m)),
+                _ => None,
+            })
+            .collect();
+        report.defects = Some(defects::score(
+            &true_defects,
+            &logged,
+            report.joint_spacing_m,
+        ));
+    }
+    Ok(report)
 }
 
 /// Score records against truth already in memory (`tune` scores thousands of candidates).
@@ -202,6 +224,7 @@ pub fn evaluate_records(
         manholes_recognised: recognised,
         manholes_missed: missed,
         manholes_spurious: spurious,
+        defects: None,
     })
 }
 
@@ -242,7 +265,33 @@ impl EvalReport {
         ) + &match (self.within_1sigma_pct, self.within_2sigma_pct) {
             (Some(a), Some(b)) => format!("\nσ calibration: {a:.1} % of frames within 1σ, {b:.1} % within 2σ\n"),
             _ => String::new(),
+        } + &match &self.defects {
+            Some(d) => format!(
+                "\ndefects: {} of {} seen found (recall {:.2}), {} spurious{}{}; {} never in view (under water, behind debris or past the run's end){}\n",
+                d.found,
+                d.true_seen,
+                d.recall(),
+                d.spurious.len(),
+                list(" — missed: ", &d.missed),
+                list(" — spurious: ", &d.spurious),
+                d.true_hidden,
+                if d.hidden_found > 0 {
+                    format!(" ({} of them logged)", d.hidden_found)
+                } else {
+                    String::new()
+                }
+            ),
+            None => String::new(),
         }
+    }
+}
+
+/// `head` and the items joined, or nothing for none.
+fn list(head: &str, items: &[String]) -> String {
+    if items.is_empty() {
+        String::new()
+    } else {
+        format!("{head}{}", items.join(", "))
     }
 }
 

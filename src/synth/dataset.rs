@@ -25,10 +25,10 @@ use std::path::Path;
 
 /// A pixel belongs to a defect when taking the defect out changes it by more than this (of
 /// 255): the renderer is exact before noise, so anything above rounding is the defect.
-const CHANGE_LEVELS: i32 = 4;
+pub(super) const CHANGE_LEVELS: i32 = 4;
 /// A defect showing fewer pixels than this is not labelled (a few pixels at the image edge
 /// or behind water are not something a detector should be asked to find).
-const MIN_PIXELS: usize = 12;
+pub(super) const MIN_PIXELS: usize = 12;
 /// The pipe sizes the set is drawn in, mm.
 const PIPE_DIAMETERS_MM: [f64; 5] = [225.0, 300.0, 450.0, 600.0, 900.0];
 /// How far ahead of the camera defects are placed, m.
@@ -214,12 +214,7 @@ fn truth_boxes(
     let mut boxes = Vec::new();
     let mut without = Vec::new();
     for (i, d) in all.iter().enumerate() {
-        scene.defects = all
-            .iter()
-            .enumerate()
-            .filter(|(j, _)| *j != i)
-            .map(|(_, d)| d.clone())
-            .collect();
+        scene.defects = all_but(&all, i);
         scene.render(pose, k, &mut without);
         if let Some(mut b) = changed_box(&direct, &without, k.width, k.height) {
             b.class_id = DEFECT_CLASSES
@@ -370,8 +365,14 @@ fn place_defects(z_cam: f64, ahead_max_m: f64, rng: &mut impl Rng) -> Vec<SceneD
     out
 }
 
+/// The defects without the `i`-th: the scene a defect's pixels are found against.
+pub(super) fn all_but(defects: &[SceneDefect], i: usize) -> Vec<SceneDefect> {
+    let others = defects.iter().enumerate().filter(|(j, _)| *j != i);
+    others.map(|(_, d)| d.clone()).collect()
+}
+
 /// The box of the pixels that differ between two renders, if enough do.
-fn changed_box(a: &[u8], b: &[u8], width: usize, height: usize) -> Option<TruthBox> {
+pub(super) fn changed_box(a: &[u8], b: &[u8], width: usize, height: usize) -> Option<TruthBox> {
     let (mut x0, mut y0, mut x1, mut y1) = (usize::MAX, usize::MAX, 0, 0);
     let mut pixels = 0;
     for y in 0..height {

@@ -94,9 +94,9 @@ pub fn synthesize(profile: &Profile, out: &Path, opts: &SynthOptions) -> Result<
         .unwrap_or_else(|| params.variation.clone());
     let variation = Variation::parse(&variation_name)
         .with_context(|| format!("unknown variation {variation_name:?}: use plain or world"))?;
-    let world = world::build(profile, &params, variation, family, &mut rng, &mut wrng);
+    let mut world = world::build(profile, &params, variation, family, &mut rng, &mut wrng);
     let mut files = RunFiles::create(out)?;
-    write_truth_extras(&params, &world, out)?;
+    let mut sight = DefectSight::new(world.scene.defects.len());
 
     let cam = &profile.camera;
     let k = Intrinsics::of(cam);
@@ -148,6 +148,9 @@ pub fn synthesize(profile: &Profile, out: &Path, opts: &SynthOptions) -> Result<
         )?;
         bytes += jpg.len() as u64;
         std::fs::write(out.join("frames").join(format!("{frame:06}.jpg")), &jpg)?;
+        if frame.is_multiple_of(SIGHT_EVERY_FRAMES) {
+            sight.look(&mut world.scene, &pose, &k, &buf);
+        }
         let odometry_m = (odo_mode != "none").then_some(odometer.odometry_m);
         files.frame(frame, t, odometry_m)?;
         write_joint_boxes(&world, &pose, &k, min_boxed_radius_px, out, frame)?;
@@ -168,6 +171,7 @@ pub fn synthesize(profile: &Profile, out: &Path, opts: &SynthOptions) -> Result<
         frame += 1;
     }
     files.flush()?;
+    write_truth_extras(&params, &world, &sight, out)?;
     Ok(SynthSummary {
         frames: frame,
         joints: world.joints.len(),
@@ -374,8 +378,58 @@ fn write_joint_boxes(
         .with_context(|| format!("{}: cannot write", path.display()))
 }
 
+/// Every this many frames the run checks which defects the camera can see.
+const SIGHT_EVERY_FRAMES: u64 = 5;
+/// How far ahead of the camera a defect is checked for, m: beyond it a defect is a few
+/// pixels at the vanishing point.
+const SIGHT_AHEAD_M: f64 = 4.5;
+
+/// Whether the camera ever sees each of a run's defects: a defect on the invert under the
+/// water line, or behind debris, is in the profile but no camera can find it, and a score
+/// of the survey must not count it as missed. A defect is seen in a frame when taking it
+/// out of the scene changes at least [`dataset::MIN_PIXELS`] pixels (the dataset's rule
+/// for a box), checked every [`SIGHT_EVERY_FRAMES`] frames while it is 0–[`SIGHT_AHEAD_M`]
+/// ahead.
+struct DefectSight {
+    /// The most pixels each defect changed in a frame checked (0: never seen).
+    most_px: Vec<usize>,
+    without: Vec<u8>,
+}
+
+impl DefectSight {
+    fn new(defects: usize) -> DefectSight {
+        DefectSight {
+            most_px: vec![0; defects],
+            without: Vec::new(),
+        }
+    }
+
+    /// Compare the frame as rendered (`full`) with the scene rendered without each defect
+    /// in range in turn.
+    fn look(&mut self, scene: &mut render::Scene, pose: &CameraPose, k: &Intrinsics, full: &[u8]) {
+        let all = std::mem::take(&mut scene.defects);
+        for (i, d) in all.iter().enumerate() {
+            let ahead = d.z_m - pose.z_m;
+            if !(0.0..=SIGHT_AHEAD_M).contains(&ahead) {
+                continue;
+            }
+            scene.defects = dataset::all_but(&all, i);
+            scene.render(pose, k, &mut self.without);
+            if let Some(b) = dataset::changed_box(full, &self.without, k.width, k.height) {
+                self.most_px[i] = self.most_px[i].max(b.pixels);
+            }
+        }
+        scene.defects = all;
+    }
+}
+
 /// Ground truth that is not per frame: joints, landmarks and defects with their 3D positions.
-fn write_truth_extras(params: &SynthParams, world: &World, out: &Path) -> Result<()> {
+fn write_truth_extras(
+    params: &SynthParams,
+    world: &World,
+    sight: &DefectSight,
+    out: &Path,
+) -> Result<()> {
     let radius = world.scene.radius_m;
     let mut j = std::io::BufWriter::new(std::fs::File::create(out.join("truth_joints.csv"))?);
     writeln!(j, "joint,chainage_m,kind,visible_deg")?;
@@ -421,8 +475,11 @@ fn write_truth_extras(params: &SynthParams, world: &World, out: &Path) -> Result
     }
     l.flush()?;
     let mut d = std::io::BufWriter::new(std::fs::File::create(out.join("truth_defects.csv"))?);
-    writeln!(d, "class,code,chainage_m,clock,x_m,y_m,z_m,size_m")?;
-    for df in &params.defects {
+    writeln!(
+        d,
+        "class,code,chainage_m,clock,x_m,y_m,z_m,size_m,visible_px"
+    )?;
+    for (i, df) in params.defects.iter().enumerate() {
         let code = DEFECT_CLASSES
             .iter()
             .find(|(c, _)| *c == df.class)
@@ -430,14 +487,15 @@ fn write_truth_extras(params: &SynthParams, world: &World, out: &Path) -> Result
         let a = df.clock / 12.0 * std::f64::consts::TAU;
         writeln!(
             d,
-            "{},{code},{:.3},{:.1},{:.4},{:.4},{:.4},{:.3}",
+            "{},{code},{:.3},{:.1},{:.4},{:.4},{:.4},{:.3},{}",
             df.class,
             df.chainage_m,
             df.clock,
             radius * a.sin(),
             -radius * a.cos(),
             df.chainage_m,
-            df.size
+            df.size,
+            sight.most_px.get(i).copied().unwrap_or(0)
         )?;
     }
     d.flush()?;

@@ -385,3 +385,57 @@ fn save_world_samples() {
         }
     }
 }
+
+/// A settled deposit under the water line is never seen (`visible_px` 0), the roots on
+/// the wall beside it are, and with the water let out the deposit is seen too.
+#[test]
+fn a_defect_under_the_water_line_is_never_in_view() {
+    let profile = Profile::demo();
+    let k = intrinsics(&profile);
+    let mut w = world_of(&profile, Variation::Plain, 3);
+    w.scene.chambers.clear();
+    let defect = |class: &str, z_m: f64, clock: f64| SceneDefect {
+        class: class.into(),
+        z_m,
+        clock_rad: clock / 12.0 * std::f64::consts::TAU,
+        size_m: 0.5,
+        shade: 1.0,
+    };
+    // A deposit of size 0.5 stands 0.175 of the radius above the invert.
+    w.scene.defects = vec![
+        defect("settled_deposit", 4.0, 6.0),
+        defect("roots", 4.0, 2.0),
+    ];
+    w.scene.water.wobble = 0.0;
+    let mut seen_with_water = |level: f32| {
+        w.scene.water.level_frac = level;
+        let mut sight = DefectSight::new(2);
+        let mut full = Vec::new();
+        for step in 0..20 {
+            let pose = CameraPose {
+                z_m: 1.5 + 0.1 * step as f64,
+                x_m: 0.0,
+                y_m: 0.0,
+                yaw_rad: 0.0,
+                pitch_rad: 0.0,
+                gain: 1.0,
+            };
+            w.scene.render(&pose, &k, &mut full);
+            sight.look(&mut w.scene, &pose, &k, &full);
+        }
+        assert_eq!(w.scene.defects.len(), 2, "the scene keeps its defects");
+        sight.most_px
+    };
+    let deep = seen_with_water(0.3);
+    assert_eq!(
+        deep[0], 0,
+        "a deposit under 0.3 of the radius of water was seen"
+    );
+    assert!(deep[1] > 100, "the roots showed {} px", deep[1]);
+    let dry = seen_with_water(0.0);
+    assert!(
+        dry[0] > 100,
+        "the deposit in a dry pipe showed {} px",
+        dry[0]
+    );
+}
