@@ -236,6 +236,26 @@ fn a_short_survey_logs_one_defect_line_per_true_defect_near_its_chainage() {
         crack["finish_chainage_m"].as_f64().expect("and a finish"),
     );
     assert!(s <= crack["chainage_m"].as_f64().unwrap() && f >= s);
+    // `eval` scores the same lines against the run's truth: all six are in view on this
+    // run (synth's defect sight), all six found, none spurious.
+    let scored: serde_json::Value = serde_json::from_str(&pipescout(&[
+        "eval".as_ref(),
+        "--json".as_ref(),
+        "--profile".as_ref(),
+        pp,
+        "--run".as_ref(),
+        run.as_os_str(),
+        "--log".as_ref(),
+        log.as_os_str(),
+    ]))
+    .unwrap();
+    let d = &scored["defects"];
+    assert_eq!(
+        (&d["true_seen"], &d["found"], &d["true_hidden"]),
+        (&6.into(), &6.into(), &0.into()),
+        "{d}"
+    );
+    assert_eq!(d["spurious"], serde_json::json!([]), "{d}");
 }
 
 #[test]
