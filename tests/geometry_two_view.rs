@@ -574,7 +574,7 @@ const DEV_SEEDS: [u64; 14] = [3, 11, 12, 31, 32, 51, 52, 53, 81, 82, 83, 91, 92,
 /// Chosen before session s17 landed the joint-ring mask, not looked at while developing.
 const HELD_OUT_SEEDS: [u64; 3] = [121, 122, 123];
 // Measured 2026-12-24 (s17) with the joint ring's tracks masked out of the motion fit
-// (docs/defects-geometry.md): 1–2 m medians 1.1–2.8 % (without the mask 2.1–6.9 %: five
+// (docs/defects-geometry.md): 1–2 m medians 1.1–2.8 % (without the mask 2.1–6.9 %: six
 // of the fourteen seeds above 4 %, so this guard fails without it).
 const DEV: Guard = Guard {
     min_measured: 32,

@@ -207,7 +207,7 @@ const JOINT_MASK_MIN_PX: f64 = 6.0;
 /// round a circle about the epipole is what a small turn of the camera does to them, so the
 /// sway fit found 0.1–0.5° of rotation where the camera did not turn and the direction of
 /// travel compensated it: the 1–2 m ranges' 2–7 % error. Dropping these tracks (found by
-/// the detector, no truth) took the dev seeds' 1–2 m medians to 0.8–2.8 %
+/// the detector, no truth) took the 14 dev seeds' 1–2 m medians to 1.1–2.8 %
 /// (docs/defects-geometry.md, seventeenth session).
 pub fn off_joint_ring(
     first: &Mat,
