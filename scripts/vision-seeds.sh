@@ -6,9 +6,10 @@
 #   scripts/vision-seeds.sh OUT_DIR PROFILE SEED [SEED ...]
 # Renders always come from tests/profiles/accuracy-short.toml (the pipe), whatever PROFILE's
 # estimator says, so two profiles compare on the same frames. PIPESCOUT names the binary
-# (default target/release/pipescout); JOBS how many seeds run at once (default 1).
+# (default target/release/pipescout); JOBS how many seeds run at once (default 1); MODEL a
+# trained model (`pipescout train`: the manhole classifier) to survey with (default none).
 set -euo pipefail
-[ $# -ge 3 ] || { sed -n '2,9p' "$0" | sed 's/^# \{0,1\}//'; exit 2; }
+[ $# -ge 3 ] || { sed -n '2,10p' "$0" | sed 's/^# \{0,1\}//'; exit 2; }
 out=$1; profile=$2; shift 2
 bin=${PIPESCOUT:-target/release/pipescout}
 jobs=${JOBS:-1}
@@ -22,13 +23,13 @@ one_seed() {
     set -euo pipefail
     local seed=$1 run="$out/seed-$1" log="$out/seed-$1-$tag.jsonl" smoothed="$out/seed-$1-$tag-s.jsonl"
     [ -f "$run/run.csv" ] || "$bin" synth --profile "$pipe" --out "$run" --seed "$seed" --odometry none 2>>"$out/synth.log"
-    "$bin" survey --headless --no-defects --profile "$profile" --source "$run" --log "$log" 2>>"$out/survey-$tag.log" >/dev/null
+    "$bin" survey --headless --no-defects --profile "$profile" ${MODEL:+--model "$MODEL"} --source "$run" --log "$log" 2>>"$out/survey-$tag.log" >/dev/null
     "$bin" eval --profile "$profile" --run "$run" --log "$log" --json >"$log.eval.json"
     "$bin" relocalize --profile "$profile" --log "$log" --out "$smoothed" 2>>"$out/survey-$tag.log" >/dev/null
     "$bin" eval --profile "$profile" --run "$run" --log "$smoothed" --json >"$smoothed.eval.json"
 }
 export -f one_seed
-export out profile bin pipe tag
+export out profile bin pipe tag MODEL
 printf '%s\n' "$@" | xargs -P "$jobs" -I{} bash -c 'one_seed {}' ||
     { echo "vision-seeds: a seed failed (an existing log is never overwritten: another OUT_DIR or profile name)" >&2; exit 1; }
 

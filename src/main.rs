@@ -669,6 +669,13 @@ impl TuneArgs {
             "cached perception in {:.1} s; searched {} candidates in {:.1} s; best {:?}",
             r.cache_seconds, r.candidates, r.search_seconds, r.best
         );
+        match r.lead {
+            Some(l) => eprintln!(
+                "manhole classifier's window rose {:.2} ± {:.2} m before the manholes ({} rises): detection.manhole.lead_m, lead_sd_m",
+                l.mean_m, l.sd_m, l.rises
+            ),
+            None => eprintln!("too few manhole rises on the runs (no classifier?): the profile's lead_m, lead_sd_m kept"),
+        }
         for (name, e) in r
             .training
             .iter()

@@ -1,10 +1,13 @@
 //! `pipescout tune`: the paper's grid search took days because it re-ran the whole pipeline
 //! per candidate. Here each run is perceived once with permissive thresholds and the
 //! per-frame observations are cached; every candidate (ring coherence, Algorithm 2's n_w,
-//! ζ, κ, the manhole window and lead) then replays only windowing and estimation, which is
-//! microseconds a frame. The best candidate on the training runs is checked on a held-out
-//! run and written as the profile's detection section.
+//! ζ, κ) then replays only windowing and estimation, which is microseconds a frame. Where
+//! the manhole classifier's window rises before a manhole is not searched but measured on
+//! the runs' truth (its mean and spread are the estimator's rise likelihood). The best
+//! candidate on the training runs is checked on a held-out run and written as the
+//! profile's detection section.
 
+use crate::estimate::window::WindowedManholeDetector;
 use crate::eval::{evaluate_records, true_joints, EvalReport};
 use crate::perception::model::Model;
 use crate::perception::{FramePerception, Perceiver};
@@ -12,6 +15,7 @@ use crate::profile::{DetectorKind, Profile};
 use crate::source::{read_truth, FrameSource, RunDirSource, TruthRow};
 use crate::survey::{header, Pipeline};
 use anyhow::Result;
+use std::collections::HashMap;
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -28,12 +32,14 @@ pub struct Candidate {
     pub n_w: u32,
     pub zeta: u32,
     pub kappa: u32,
-    pub lead_m: f64,
 }
 
 pub struct TuneReport {
     pub profile: Profile,
     pub best: Candidate,
+    /// The manhole lead measured on the training runs (mean, spread, rises), when they had
+    /// enough rises before manholes.
+    pub lead: Option<MeasuredLead>,
     pub train_score: f64,
     pub candidates: usize,
     pub cache_seconds: f64,
@@ -70,8 +76,80 @@ fn apply(profile: &Profile, c: &Candidate) -> Profile {
     p.detection.window.n_w = c.n_w;
     p.detection.window.zeta = c.zeta;
     p.detection.window.kappa = c.kappa;
-    p.detection.manhole.lead_m = c.lead_m;
     p
+}
+
+/// Fewer rises before manholes than this teach no lead: the profile's stays.
+const MIN_LEADS: usize = 3;
+
+/// How far before the manholes the classifier's window rose on the training runs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MeasuredLead {
+    pub mean_m: f64,
+    pub sd_m: f64,
+    pub rises: usize,
+}
+
+/// The leads (manhole − camera) of the rises that are the camera starting to look into a
+/// chamber: per manhole, the last rise within `lead_max_m` before it with the camera still
+/// in the pipe (not past `half_m` before the manhole). Earlier rises there were false alarms
+/// the window dropped again; rises inside the chamber are the window flickering. `rises`
+/// are true chainages, in the order they happened.
+fn leads_before_manholes(
+    rises: &[f64],
+    manholes: &[f64],
+    half_m: f64,
+    lead_max_m: f64,
+) -> Vec<f64> {
+    manholes
+        .iter()
+        .filter_map(|m| {
+            rises
+                .iter()
+                .rev()
+                .find(|x| **x >= m - lead_max_m && **x < m - half_m)
+                .map(|x| m - x)
+        })
+        .collect()
+}
+
+/// The lead's mean and spread over the cached runs (the classifier's score per frame through
+/// the profile's window; the camera's chainage from the runs' truth), or None with fewer
+/// than [`MIN_LEADS`] rises before manholes (no classifier, or no manhole reached).
+fn measured_lead(profile: &Profile, runs: &[CachedRun]) -> Option<MeasuredLead> {
+    let manholes: Vec<f64> = profile.manholes.iter().map(|m| m.chainage_m).collect();
+    let mut leads = Vec::new();
+    for run in runs {
+        let truth: HashMap<u64, f64> = run.truth.iter().map(|t| (t.frame, t.chainage_m)).collect();
+        let mut window = WindowedManholeDetector::new(&profile.detection.manhole);
+        let mut rises = Vec::new();
+        for (frame, _, _, p) in &run.frames {
+            let (_, rise, _) = window.update(p.manhole_score.is_some_and(|s| s > 0.0));
+            if let (true, Some(x)) = (rise, truth.get(frame)) {
+                rises.push(*x);
+            }
+        }
+        leads.extend(leads_before_manholes(
+            &rises,
+            &manholes,
+            profile.estimator.chamber_half_m,
+            profile.detection.manhole.lead_max_m,
+        ));
+    }
+    if leads.len() < MIN_LEADS {
+        return None;
+    }
+    let n = leads.len() as f64;
+    let mean_m = leads.iter().sum::<f64>() / n;
+    let var = leads.iter().map(|l| (l - mean_m).powi(2)).sum::<f64>() / (n - 1.0);
+    // A handful of rises can agree by chance: never claim the lead to better than 0.1 m.
+    // Centimetres: the profile is read by people.
+    let cm = |v: f64| (v * 100.0).round() / 100.0;
+    Some(MeasuredLead {
+        mean_m: cm(mean_m),
+        sd_m: cm(var.sqrt().max(0.1)),
+        rises: leads.len(),
+    })
 }
 
 fn replay(profile: &Profile, run: &CachedRun) -> Result<EvalReport> {
@@ -116,6 +194,14 @@ pub fn tune(
         .map(|r| cache_run(profile, model, r))
         .collect::<Result<_>>()?;
     let cache_seconds = t0.elapsed().as_secs_f64();
+    let lead = measured_lead(profile, &cached);
+    let mut profile = profile.clone();
+    if let Some(l) = lead {
+        profile.detection.manhole.lead_m = l.mean_m;
+        profile.detection.manhole.lead_sd_m = Some(l.sd_m);
+        profile.detection.manhole.lead_max_m = profile.detection.manhole.lead_max_m.max(l.mean_m);
+    }
+    let profile = &profile;
     let t1 = Instant::now();
     let mut best: Option<(f64, Candidate)> = None;
     let mut n = 0;
@@ -123,23 +209,20 @@ pub fn tune(
         for &n_w in &[4u32, 6, 8] {
             for zeta in 1..n_w.min(5) {
                 for kappa in 0..zeta.min(2) {
-                    for &lead_m in &[0.3, 0.7, 1.1, 1.5] {
-                        let c = Candidate {
-                            min_coherence,
-                            n_w,
-                            zeta,
-                            kappa,
-                            lead_m,
-                        };
-                        let p = apply(profile, &c);
-                        let mut total = 0.0;
-                        for run in &cached {
-                            total += replay(&p, run).map_or(f64::INFINITY, |r| score(&r));
-                        }
-                        n += 1;
-                        if best.as_ref().is_none_or(|b| total < b.0) {
-                            best = Some((total, c));
-                        }
+                    let c = Candidate {
+                        min_coherence,
+                        n_w,
+                        zeta,
+                        kappa,
+                    };
+                    let p = apply(profile, &c);
+                    let mut total = 0.0;
+                    for run in &cached {
+                        total += replay(&p, run).map_or(f64::INFINITY, |r| score(&r));
+                    }
+                    n += 1;
+                    if best.as_ref().is_none_or(|b| total < b.0) {
+                        best = Some((total, c));
                     }
                 }
             }
@@ -159,6 +242,7 @@ pub fn tune(
     Ok(TuneReport {
         profile: tuned,
         best,
+        lead,
         train_score: train_score / cached.len().max(1) as f64,
         candidates: n,
         cache_seconds,
@@ -166,4 +250,21 @@ pub fn tune(
         validation,
         training,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_lead_is_the_last_rise_before_each_chamber_from_the_pipe() {
+        // A false alarm 7 m out (too far to be this manhole's), one 2 m out that the window
+        // dropped again, the rise that held, and a flicker inside the chamber.
+        let rises = [3.0, 8.0, 9.1, 10.2];
+        let leads = leads_before_manholes(&rises, &[0.0, 10.0, 20.0], 0.6, 3.5);
+        assert_eq!(leads.len(), 1, "{leads:?}");
+        assert!((leads[0] - 0.9).abs() < 1e-9, "{leads:?}");
+        // No rise before a manhole: no lead from it (the first manhole, where the run starts).
+        assert!(leads_before_manholes(&[0.2, 5.0], &[0.0, 10.0], 0.6, 3.5).is_empty());
+    }
 }

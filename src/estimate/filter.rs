@@ -94,9 +94,29 @@ pub struct Sight {
     /// Distances ahead between which a ring lies in the counting band, m.
     pub band_near_m: f64,
     pub band_far_m: f64,
+    /// Where before a manhole the camera typically is when the classifier's window rises,
+    /// and the spread of that, m (None: not measured, anywhere up to `lead_max_m`).
+    pub lead_m: f64,
+    pub lead_sd_m: Option<f64>,
     /// How far before a manhole its chamber may be recognised, m.
     pub lead_max_m: f64,
 }
+
+impl Sight {
+    /// The furthest before a manhole that the classifier's window plausibly rises for it:
+    /// three spreads before the usual lead, never beyond `lead_max_m`.
+    fn lead_reach_m(&self) -> f64 {
+        self.lead_sd_m.map_or(self.lead_max_m, |sd| {
+            (self.lead_m + 3.0 * sd).min(self.lead_max_m)
+        })
+    }
+}
+
+/// Of the classifier's rises, the share that are the window rising again inside a chamber
+/// it had briefly dropped in (a flicker, the robot backing), rather than the camera
+/// starting to look into one: 10 of about 56 rises at manholes on the development runs
+/// (docs/accuracy.md, eighteenth session).
+const RERISE_SHARE: f64 = 0.2;
 
 /// Chance per resampling that a hypothesis's belief about a chamber mouth is redrawn.
 const MOUTH_REDRAW: f64 = 0.03;
@@ -552,26 +572,36 @@ impl ParticleFilter {
         e
     }
 
-    /// Weigh by the manhole classifier's window rising (the camera sees into a chamber:
-    /// from `lead_max_m` before the manhole to its far mouth) or falling (the camera has
-    /// left the chamber into the next pipe).
+    /// Weigh by the manhole classifier's window rising or falling. A rise is the camera
+    /// starting to look into a chamber: with a measured lead, about `lead_m` before the
+    /// manhole (a normal of `lead_sd_m`) or now and then the window rising again while
+    /// inside one; unmeasured, anywhere from `lead_max_m` before the manhole to its far
+    /// mouth. A fall is the camera leaving the chamber into the next pipe. Either may be a
+    /// false alarm (`manhole_false_rate`) anywhere.
     pub fn observe_chamber(&mut self, edge: ChamberEdge) {
         let half = self.map.chamber_half_m;
-        let lead = self.sight.lead_max_m;
-        let regions: Vec<(f64, f64)> = self
-            .map
-            .manhole_m
-            .iter()
-            .map(|m| match edge {
-                ChamberEdge::Rise => (m - lead, m + half + 0.3),
-                ChamberEdge::Fall => (m - 0.3, m + half + 1.5),
-            })
-            .collect();
+        let sight = self.sight;
+        let likelihood = |x: f64, m: f64| match (edge, sight.lead_sd_m) {
+            (ChamberEdge::Rise, None) => soft_box(x, m - sight.lead_max_m, m + half + 0.3, 0.3),
+            (ChamberEdge::Rise, Some(sd)) => {
+                let z = (x - (m - sight.lead_m)) / sd;
+                let entry = if x >= m - sight.lead_reach_m() {
+                    (-0.5 * z * z).exp()
+                } else {
+                    0.0
+                };
+                let inside = soft_box(x, m - half - 0.3, m + half + 0.3, 0.3);
+                (1.0 - RERISE_SHARE) * entry + RERISE_SHARE * inside
+            }
+            (ChamberEdge::Fall, _) => soft_box(x, m - 0.3, m + half + 1.5, 0.3),
+        };
         for i in 0..self.particles.len() {
             let x = self.particles[i].x;
-            let hit = regions
+            let hit = self
+                .map
+                .manhole_m
                 .iter()
-                .map(|(lo, hi)| soft_box(x, *lo, *hi, 0.3))
+                .map(|m| likelihood(x, *m))
                 .fold(0.0, f64::max);
             self.logw[i] += (self.p.manhole_false_rate + hit).ln();
         }
@@ -581,7 +611,7 @@ impl ParticleFilter {
     pub fn chamber_probability(&self, i: usize) -> f64 {
         let m = self.map.manhole_m[i];
         let (lo, hi) = (
-            m - self.sight.lead_max_m - 0.3,
+            m - self.sight.lead_reach_m() - 0.3,
             m + self.map.chamber_half_m + 1.8,
         );
         self.particles

@@ -125,6 +125,8 @@ impl Estimator {
             focal_radius,
             band_near_m: focal_radius / (band[1] * half_h),
             band_far_m: focal_radius / (band[0] * half_h),
+            lead_m: profile.detection.manhole.lead_m,
+            lead_sd_m: profile.detection.manhole.lead_sd_m,
             lead_max_m: profile.detection.manhole.lead_max_m,
         };
         Estimator {

@@ -408,3 +408,49 @@ fn a_survey_ending_in_the_last_chamber_logs_its_manhole_and_one_ending_midway_do
         );
     }
 }
+
+#[test]
+fn a_measured_lead_keeps_a_false_rise_well_before_a_chamber_from_recognising_it() {
+    // Odometry (exact), the demo pipe; the simulated classifier's window rises 1.0 m
+    // before the chambers it sees. A false alarm: it sees a "chamber" at 17.5 m, so it
+    // rises at 16.5 m, 3.5 m before MH2 (20 m). Unmeasured (a rise anywhere from
+    // `lead_max_m` = 3.5 m before), that rise recognises MH2 there; with the lead measured
+    // (1.0 ± 0.25 m, as `tune` does) it does not, and the true rise still does.
+    let recognised = |lead_sd_m: Option<f64>, chamber_seen_at: f64| {
+        let mut w = world([1.1, 1.7], 2.0);
+        w.manholes = vec![chamber_seen_at];
+        let xs = steady(19.8, 0.2);
+        let mut p = Profile::demo();
+        p.detection.manhole.lead_m = 1.0;
+        p.detection.manhole.lead_sd_m = lead_sd_m;
+        let o = drive(&p, &w, &xs, Some(&xs));
+        o.records
+            .iter()
+            .filter_map(|r| match r {
+                Record::Manhole {
+                    id,
+                    chainage_m,
+                    how,
+                    ..
+                } if how.as_deref() == Some("recognised") => Some((id.clone(), *chainage_m)),
+                _ => None,
+            })
+            .collect::<Vec<_>>()
+    };
+    let false_unmeasured = recognised(None, 17.5);
+    assert!(
+        false_unmeasured
+            .iter()
+            .any(|(id, x)| id == "MH2" && *x < 17.5),
+        "{false_unmeasured:?}"
+    );
+    let false_measured = recognised(Some(0.25), 17.5);
+    assert!(false_measured.is_empty(), "{false_measured:?}");
+    let true_measured = recognised(Some(0.25), 20.0);
+    assert!(
+        true_measured
+            .iter()
+            .any(|(id, x)| id == "MH2" && (x - 19.0).abs() < 0.3),
+        "{true_measured:?}"
+    );
+}

@@ -330,9 +330,16 @@ pub struct ManholeParams {
     pub snap_tolerance_m: f64,
     /// SVM soft-margin C.
     pub svm_c: f64,
-    /// How far before a manhole's chainage the camera typically is when its chamber is
-    /// recognised.
+    /// How far before a manhole's chainage the camera typically is when the classifier's
+    /// window rises (the camera starts to look into the chamber), and how much that varies
+    /// (chamber sizes, the classifier): with `lead_sd_m` the rise's likelihood is a normal
+    /// about there. `tune` measures both on runs with truth. Without `lead_sd_m` (a
+    /// classifier nobody measured, which may rise anywhere from 0.5 m to 3 m before a
+    /// manhole: docs/accuracy.md) a rise is equally likely anywhere from `lead_max_m`
+    /// before the manhole to its far mouth.
     pub lead_m: f64,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub lead_sd_m: Option<f64>,
     /// The furthest before a manhole's chainage that its chamber may be recognised. An
     /// estimate this close to the manhole is kept at the recognition, not snapped.
     pub lead_max_m: f64,
@@ -351,6 +358,7 @@ impl Default for ManholeParams {
             snap_tolerance_m: 2.5,
             svm_c: 1.0,
             lead_m: 0.7,
+            lead_sd_m: None,
             lead_max_m: 3.5,
             every_n_frames: 2,
         }
@@ -1042,6 +1050,9 @@ fn validate_manhole_detector(m: &ManholeParams, e: &mut Vec<Invalid>) {
     finite_positive("detection.manhole.snap_tolerance_m", m.snap_tolerance_m, e);
     finite_positive("detection.manhole.svm_c", m.svm_c, e);
     in_range("detection.manhole.lead_m", m.lead_m, 0.0, 5.0, e);
+    if let Some(sd) = m.lead_sd_m {
+        in_range("detection.manhole.lead_sd_m", sd, 0.05, 5.0, e);
+    }
     in_range("detection.manhole.lead_max_m", m.lead_max_m, 0.0, 20.0, e);
     if m.lead_max_m < m.lead_m {
         e.push(invalid(
