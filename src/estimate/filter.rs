@@ -114,8 +114,9 @@ impl Sight {
 
 /// Of the classifier's rises, the share that are the window rising again inside a chamber
 /// it had briefly dropped in (a flicker, the robot backing), rather than the camera
-/// starting to look into one: 10 of about 56 rises at manholes on the development runs
-/// (docs/accuracy.md, eighteenth session).
+/// starting to look into one: 14 of the 60 rises within 1.6 m before to 1.2 m past A2 and
+/// A3 on the 23 development runs with the classifier (docs/accuracy.md, eighteenth
+/// session).
 const RERISE_SHARE: f64 = 0.2;
 
 /// Chance per resampling that a hypothesis's belief about a chamber mouth is redrawn.
