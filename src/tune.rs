@@ -256,6 +256,49 @@ pub fn tune(
 mod tests {
     use super::*;
 
+    /// A run driving from 0 to 41 m at 2 cm a frame past the demo pipe's manholes (0, 20,
+    /// 40 m) whose classifier says "manhole" from `lead` before each to 0.6 m past it, and
+    /// once, for three frames, at 10 m (too few for the window to rise).
+    fn run_with_classifier(lead: f64) -> CachedRun {
+        let (mut frames, mut truth) = (Vec::new(), Vec::new());
+        for k in 0..2050u64 {
+            let x = k as f64 * 0.02;
+            let at_chamber = [0.0, 20.0, 40.0]
+                .iter()
+                .any(|m| x > m - lead && x < m + 0.6);
+            let blip = (10.0..10.06).contains(&x);
+            let p = FramePerception {
+                manhole_score: Some(if at_chamber || blip { 1.0 } else { -1.0 }),
+                ..FramePerception::default()
+            };
+            frames.push((k, k as f64 * 0.1, None, p));
+            truth.push(TruthRow {
+                frame: k,
+                chainage_m: x,
+            });
+        }
+        CachedRun {
+            name: format!("lead {lead}"),
+            frames,
+            truth,
+            joints: Vec::new(),
+        }
+    }
+
+    #[test]
+    fn the_lead_is_measured_through_the_profiles_window_on_the_runs_truth() {
+        let profile = Profile::demo();
+        // The classifier's first frame lies 0–2 cm inside its span, and the window (7 of 10)
+        // rises on its 7th: 0.14 m after the span starts, so leads of 0.86 and 1.06 m.
+        let runs = [run_with_classifier(1.0), run_with_classifier(1.2)];
+        let lead = measured_lead(&profile, &runs).expect("four rises before manholes");
+        assert_eq!(lead.rises, 4, "{lead:?}");
+        assert!((lead.mean_m - 0.96).abs() < 0.015, "{lead:?}");
+        assert!((0.1..0.13).contains(&lead.sd_m), "{lead:?}");
+        // One run: two rises, too few to say.
+        assert_eq!(measured_lead(&profile, &runs[..1]), None);
+    }
+
     #[test]
     fn the_lead_is_the_last_rise_before_each_chamber_from_the_pipe() {
         // A false alarm 7 m out (too far to be this manhole's), one 2 m out that the window
