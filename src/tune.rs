@@ -124,7 +124,7 @@ fn measured_lead(profile: &Profile, runs: &[CachedRun]) -> Option<MeasuredLead> 
         let mut window = WindowedManholeDetector::new(&profile.detection.manhole);
         let mut rises = Vec::new();
         for (frame, _, _, p) in &run.frames {
-            let (_, rise, _) = window.update(p.manhole_score.is_some_and(|s| s > 0.0));
+            let (_, rise, _) = window.update_from_score(p.manhole_score);
             if let (true, Some(x)) = (rise, truth.get(frame)) {
                 rises.push(*x);
             }

@@ -582,11 +582,12 @@ impl ParticleFilter {
     pub fn observe_chamber(&mut self, edge: ChamberEdge) {
         let half = self.map.chamber_half_m;
         let sight = self.sight;
+        let reach = sight.lead_reach_m();
         let likelihood = |x: f64, m: f64| match (edge, sight.lead_sd_m) {
             (ChamberEdge::Rise, None) => soft_box(x, m - sight.lead_max_m, m + half + 0.3, 0.3),
             (ChamberEdge::Rise, Some(sd)) => {
                 let z = (x - (m - sight.lead_m)) / sd;
-                let entry = if x >= m - sight.lead_reach_m() {
+                let entry = if x >= m - reach {
                     (-0.5 * z * z).exp()
                 } else {
                     0.0

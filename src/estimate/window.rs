@@ -93,6 +93,13 @@ impl WindowedManholeDetector {
         };
         (self.up, self.up && !was, was && !self.up)
     }
+
+    /// Feed one frame's classifier score (its SVM margin; None when no model ran): a
+    /// positive margin is a manhole frame. The survey and `tune` both read the window this
+    /// way, so the rises `tune` measures are the ones the survey sees.
+    pub fn update_from_score(&mut self, manhole_score: Option<f64>) -> (bool, bool, bool) {
+        self.update(manhole_score.is_some_and(|s| s > 0.0))
+    }
 }
 
 #[cfg(test)]

@@ -213,9 +213,8 @@ impl Pipeline {
         let started = Instant::now();
         let det: Option<Circle> = perception.joint.then_some(perception.circle).flatten();
         let (joint_flag, joint_edge) = self.joints.update(det);
-        let (manhole_flag, manhole_edge, manhole_fall) = self
-            .manholes
-            .update(perception.manhole_score.is_some_and(|s| s > 0.0));
+        let (manhole_flag, manhole_edge, manhole_fall) =
+            self.manholes.update_from_score(perception.manhole_score);
         let ob = Observation {
             frame,
             t_s,
