@@ -19,32 +19,10 @@ end_m) that `pipescout synth` writes: an evaluation of our own renders, never of
 """
 
 import collections
-import csv
-import json
 import statistics
 import sys
 
-
-def load(out, tag, seed):
-    run = f"{out}/seed-{seed}"
-    with open(f"{run}/truth.csv", newline="") as f:
-        truth = {int(r["frame"]): float(r["chainage_m"]) for r in csv.DictReader(f)}
-    with open(f"{run}/truth_landmarks.csv", newline="") as f:
-        chambers = [
-            (float(r["chainage_m"]), float(r["end_m"]))
-            for r in csv.DictReader(f)
-            if r["kind"] == "chamber"
-        ]
-    poses = []
-    with open(f"{out}/seed-{seed}-{tag}.jsonl") as f:
-        for n, line in enumerate(f, 1):
-            try:
-                j = json.loads(line)
-            except json.JSONDecodeError as e:
-                sys.exit(f"{out}/seed-{seed}-{tag}.jsonl line {n}: {e}")
-            if j.get("type") == "pose":
-                poses.append(j)
-    return truth, chambers, poses
+import seedruns
 
 
 def main(argv):
@@ -56,7 +34,9 @@ def main(argv):
     leave = collections.defaultdict(lambda: [0.0, 0.0, 0, 0])
     factors, changes = [], []
     for seed in seeds:
-        truth, chambers, poses = load(out, tag, seed)
+        truth = {f: x for f, (x,) in seedruns.truth(out, seed, "chainage_m").items()}
+        chambers = seedruns.chambers(out, seed)
+        poses = seedruns.poses(out, tag, seed)
         stretch = {c: [0.0, 0.0] for c in chambers[1:]}
         estimate = {}
         for p in poses:

@@ -14,10 +14,10 @@ renders, never of a survey.
 """
 
 import collections
-import csv
-import json
 import re
 import sys
+
+import seedruns
 
 MOTIONS = ("drives", "stands", "backs")
 
@@ -40,36 +40,26 @@ def looks(out):
 
 
 def one_run(out, tag, seed):
-    with open(f"{out}/seed-{seed}/truth.csv", newline="") as f:
-        truth = {
-            int(r["frame"]): (float(r["chainage_m"]), float(r["speed_m_s"]))
-            for r in csv.DictReader(f)
-        }
+    truth = seedruns.truth(out, seed, "chainage_m", "speed_m_s")
     c = collections.Counter()
     last = None
-    path = f"{out}/seed-{seed}-{tag}.jsonl"
-    with open(path) as f:
-        for n, line in enumerate(f, 1):
-            try:
-                p = json.loads(line)
-            except json.JSONDecodeError as e:
-                sys.exit(f"{path} line {n}: {e}")
-            if p.get("type") != "pose" or p["frame"] not in truth:
-                continue
-            x, speed = truth[p["frame"]]
-            k = motion(speed)
-            error = p["chainage_m"] - x
-            step = p["seen"].get("vo_m")
-            c[k] += 1
-            if step is not None:
-                c[k + " step"] += 1
-                if abs(step) < 2.0 * p["seen"].get("vo_sd_m", 0.002):
-                    c[k + " still"] += 1
-            if last is not None and last[0] == p["frame"] - 1:
-                c[k + " error"] += error - last[1]
-                if step is None:
-                    c[k + " error, no step"] += error - last[1]
-            last = (p["frame"], error)
+    for p in seedruns.poses(out, tag, seed):
+        if p["frame"] not in truth:
+            continue
+        x, speed = truth[p["frame"]]
+        k = motion(speed)
+        error = p["chainage_m"] - x
+        step = p["seen"].get("vo_m")
+        c[k] += 1
+        if step is not None:
+            c[k + " step"] += 1
+            if abs(step) < 2.0 * p["seen"].get("vo_sd_m", 0.002):
+                c[k + " still"] += 1
+        if last is not None and last[0] == p["frame"] - 1:
+            c[k + " error"] += error - last[1]
+            if step is None:
+                c[k + " error, no step"] += error - last[1]
+        last = (p["frame"], error)
     return c
 
 
