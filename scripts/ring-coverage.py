@@ -40,14 +40,18 @@ def robust_sd(v):
 def rings(out, seed):
     """Chainages of every ring the render drew: joints and mouths with a visible ring."""
     found = []
-    with open(f"{out}/seed-{seed}/truth_joints.csv", newline="") as f:
-        found += [float(r["chainage_m"]) for r in csv.DictReader(f)]
-    with open(f"{out}/seed-{seed}/truth_landmarks.csv", newline="") as f:
-        found += [
-            float(r["chainage_m"])
-            for r in csv.DictReader(f)
-            if r["kind"] == "mouth" and r["visible"] == "1"
-        ]
+    for name, wanted in (
+        ("truth_joints.csv", lambda r: True),
+        ("truth_landmarks.csv", lambda r: r["kind"] == "mouth" and r["visible"] == "1"),
+    ):
+        path = f"{out}/seed-{seed}/{name}"
+        with open(path, newline="") as f:
+            for n, r in enumerate(csv.DictReader(f), 2):
+                try:
+                    if wanted(r):
+                        found.append(float(r["chainage_m"]))
+                except (KeyError, TypeError, ValueError) as e:
+                    sys.exit(f"{path} line {n}: {e!r}")
     return sorted(found)
 
 
