@@ -8,7 +8,8 @@ whole, or a chamber mouth drawn with a ring; truth_joints.csv and truth_landmark
 `pipescout synth` writes them), binned by 0.1 m, against what the pose line says the
 estimator was told (`seen.ring_m`, `seen.in_band`): the share of frames with a ring range,
 the share of those whose range is that nearest ring's (within 15 % of it), the next one's,
-or neither, and the median range / true distance where it is the nearest. Then, for
+or neither, and the median range / true distance where it is the nearest (with the 10–90 %
+of range − true distance). Then, for
 consecutive frames that range the same nearest ring, the change of range against the true
 move (its median and robust σ) by distance, and per seed that scatter in radius pixels
 beside what the run's own second differences of the ranges say it is (σ of the second
@@ -61,6 +62,7 @@ def main(out, tag, seeds):
     in_band = collections.Counter()
     cause = collections.defaultdict(collections.Counter)
     ratios = collections.defaultdict(list)
+    errors = collections.defaultdict(list)
     for seed in seeds:
         truth = seedruns.truth(out, seed, "chainage_m", "in_chamber")
         ahead_of = rings(out, seed)
@@ -83,20 +85,23 @@ def main(out, tag, seeds):
             if abs(r - d) <= MATCH * d:
                 cause[b]["nearest"] += 1
                 ratios[b].append(r / d)
+                errors[b].append(r - d)
             elif len(ahead) > 1 and abs(r - ahead[1]) <= MATCH * ahead[1]:
                 cause[b]["next"] += 1
             else:
                 cause[b]["neither"] += 1
-    print("| nearest ring ahead, m | frames | ring range | in band | nearest / next / neither | range / true (nearest) |")
-    print("|---|---|---|---|---|---|")
+    print("| nearest ring ahead, m | frames | ring range | in band | nearest / next / neither | range / true (nearest) | range − true, 10–90 % |")
+    print("|---|---|---|---|---|---|---|")
     for b in sorted(frames):
         n, k = frames[b], ranged[b]
         c = cause[b]
         ratio = f"{statistics.median(ratios[b]):.3f}" if ratios[b] else "–"
+        e = sorted(errors[b])
+        spread = f"{100 * e[len(e) // 10]:+.1f} … {100 * e[(9 * len(e)) // 10]:+.1f} cm" if len(e) > 9 else "–"
         share = (lambda v: f"{100 * v / k:.0f}") if k else (lambda v: "–")
         print(
             f"| {b * BIN_M:.1f}–{(b + 1) * BIN_M:.1f} | {n} | {100 * k / n:.0f} % | {share(in_band[b])} % | "
-            f"{share(c['nearest'])} / {share(c['next'])} / {share(c['neither'])} % | {ratio} |"
+            f"{share(c['nearest'])} / {share(c['next'])} / {share(c['neither'])} % | {ratio} | {spread} |"
         )
     total, seen_total = sum(frames.values()), sum(ranged.values())
     print(f"\n{tag}: {len(seeds)} seeds, {total} frames in the pipe, a ring range on {100 * seen_total / max(total, 1):.0f} %")
