@@ -1,5 +1,6 @@
 """Reading what `scripts/vision-seeds.sh OUT PROFILE SEEDS` left in OUT: each seed's rendered
-run (OUT/seed-N: truth.csv, truth_landmarks.csv, as `pipescout synth` writes them) and its
+run (OUT/seed-N: truth.csv, truth_joints.csv, truth_landmarks.csv, as `pipescout synth`
+writes them) and its
 survey log (OUT/seed-N-TAG.jsonl). Shared by the scripts that analyse those runs."""
 
 import csv
@@ -10,24 +11,56 @@ import sys
 def truth(out, seed, *columns):
     """{frame: (column, ...)} from OUT/seed-N/truth.csv, the columns as floats."""
     path = f"{out}/seed-{seed}/truth.csv"
+    rows = {}
+    for n, r in _rows(path):
+        try:
+            rows[int(r["frame"])] = tuple(float(r[c]) for c in columns)
+        except (KeyError, TypeError, ValueError) as e:
+            sys.exit(f"{path} line {n}: {e!r}")
+    return rows
+
+
+def _rows(path):
+    """(line number, row) of a CSV file, the header being line 1."""
     with open(path, newline="") as f:
-        rows = {}
-        for n, r in enumerate(csv.DictReader(f), 2):
-            try:
-                rows[int(r["frame"])] = tuple(float(r[c]) for c in columns)
-            except (KeyError, TypeError, ValueError) as e:
-                sys.exit(f"{path} line {n}: {e!r}")
-        return rows
+        yield from enumerate(csv.DictReader(f), 2)
+
+
+def _landmarks(out, seed, name, wanted, value):
+    """value(row) for every row of OUT/seed-N/NAME that wanted(row) keeps; a bad row names
+    its file and line."""
+    path = f"{out}/seed-{seed}/{name}"
+    found = []
+    for n, r in _rows(path):
+        try:
+            if wanted(r):
+                found.append(value(r))
+        except (KeyError, TypeError, ValueError) as e:
+            sys.exit(f"{path} line {n}: {e!r}")
+    return found
 
 
 def chambers(out, seed):
     """[(start_m, end_m)] of the chambers in OUT/seed-N/truth_landmarks.csv."""
-    with open(f"{out}/seed-{seed}/truth_landmarks.csv", newline="") as f:
-        return [
-            (float(r["chainage_m"]), float(r["end_m"]))
-            for r in csv.DictReader(f)
-            if r["kind"] == "chamber"
-        ]
+    return _landmarks(
+        out, seed, "truth_landmarks.csv",
+        lambda r: r["kind"] == "chamber",
+        lambda r: (float(r["chainage_m"]), float(r["end_m"])),
+    )
+
+
+def rings(out, seed):
+    """Chainages of every ring the render drew, sorted: the joints of truth_joints.csv
+    (whole and partial) and the chamber mouths truth_landmarks.csv draws with a ring."""
+    chainage = lambda r: float(r["chainage_m"])
+    return sorted(
+        _landmarks(out, seed, "truth_joints.csv", lambda r: True, chainage)
+        + _landmarks(
+            out, seed, "truth_landmarks.csv",
+            lambda r: r["kind"] == "mouth" and r["visible"] == "1",
+            chainage,
+        )
+    )
 
 
 def poses(out, tag, seed):
