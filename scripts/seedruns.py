@@ -49,6 +49,16 @@ def chambers(out, seed):
     )
 
 
+def joints(out, seed):
+    """(chainage, kind) of every joint in OUT/seed-N/truth_joints.csv, kind "joint" (whole)
+    or "partial"."""
+    return _landmarks(
+        out, seed, "truth_joints.csv",
+        lambda r: True,
+        lambda r: (float(r["chainage_m"]), r["kind"]),
+    )
+
+
 def rings(out, seed):
     """Chainages of every ring the render drew, sorted: the joints of truth_joints.csv
     (whole and partial) and the chamber mouths truth_landmarks.csv draws with a ring."""
@@ -63,16 +73,20 @@ def rings(out, seed):
     )
 
 
-def poses(out, tag, seed):
-    """The pose lines of OUT/seed-N-TAG.jsonl, in order."""
+def lines(out, tag, seed):
+    """Every line of the survey log OUT/seed-N-TAG.jsonl, in order; a bad line names its file
+    and line."""
     path = f"{out}/seed-{seed}-{tag}.jsonl"
     found = []
     with open(path) as f:
         for n, line in enumerate(f, 1):
             try:
-                j = json.loads(line)
+                found.append(json.loads(line))
             except json.JSONDecodeError as e:
                 sys.exit(f"{path} line {n}: {e}")
-            if j.get("type") == "pose":
-                found.append(j)
     return found
+
+
+def poses(out, tag, seed):
+    """The pose lines of OUT/seed-N-TAG.jsonl, in order."""
+    return [j for j in lines(out, tag, seed) if j.get("type") == "pose"]

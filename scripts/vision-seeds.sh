@@ -1,15 +1,17 @@
 #!/usr/bin/env bash
-# Vision-only localization over many seeds of the accuracy suite's short pipe, as
-# docs/accuracy.md reports it: render each seed (once; renders are reused), survey it headless
-# without defects under PROFILE, score the live log and the smoothed one (`relocalize`), and
-# print one markdown row per seed and the medians.
+# Localization (vision only unless ODOMETRY says) over many seeds of the accuracy suite's
+# short pipe, as docs/accuracy.md reports it: render each seed (once; renders are reused),
+# survey it headless without defects under PROFILE, score the live log and the smoothed one
+# (`relocalize`), and print one markdown row per seed and the medians.
 #   scripts/vision-seeds.sh OUT_DIR PROFILE SEED [SEED ...]
 # Renders always come from tests/profiles/accuracy-short.toml (the pipe), whatever PROFILE's
 # estimator says, so two profiles compare on the same frames. PIPESCOUT names the binary
 # (default target/release/pipescout); JOBS how many seeds run at once (default 1); MODEL a
-# trained model (`pipescout train`: the manhole classifier) to survey with (default none).
+# trained model (`pipescout train`: the manhole classifier) to survey with (default none);
+# ODOMETRY the renders' odometry (`synth --odometry`, default none: vision only; renders
+# with another one belong in another OUT_DIR).
 set -euo pipefail
-[ $# -ge 3 ] || { sed -n '2,10p' "$0" | sed 's/^# \{0,1\}//'; exit 2; }
+[ $# -ge 3 ] || { sed -n '2,12p' "$0" | sed 's/^# \{0,1\}//'; exit 2; }
 out=$1; profile=$2; shift 2
 bin=${PIPESCOUT:-target/release/pipescout}
 jobs=${JOBS:-1}
@@ -22,14 +24,14 @@ one_seed() {
     # refused an existing log would leave the old log to be scored.
     set -euo pipefail
     local seed=$1 run="$out/seed-$1" log="$out/seed-$1-$tag.jsonl" smoothed="$out/seed-$1-$tag-s.jsonl"
-    [ -f "$run/run.csv" ] || "$bin" synth --profile "$pipe" --out "$run" --seed "$seed" --odometry none 2>>"$out/synth.log"
+    [ -f "$run/run.csv" ] || "$bin" synth --profile "$pipe" --out "$run" --seed "$seed" --odometry "${ODOMETRY:-none}" 2>>"$out/synth.log"
     "$bin" survey --headless --no-defects --profile "$profile" ${MODEL:+--model "$MODEL"} --source "$run" --log "$log" 2>>"$out/survey-$tag.log" >/dev/null
     "$bin" eval --profile "$profile" --run "$run" --log "$log" --json >"$log.eval.json"
     "$bin" relocalize --profile "$profile" --log "$log" --out "$smoothed" 2>>"$out/survey-$tag.log" >/dev/null
     "$bin" eval --profile "$profile" --run "$run" --log "$smoothed" --json >"$smoothed.eval.json"
 }
 export -f one_seed
-export out profile bin pipe tag MODEL
+export out profile bin pipe tag MODEL ODOMETRY
 printf '%s\n' "$@" | xargs -P "$jobs" -I{} bash -c 'one_seed {}' ||
     { echo "vision-seeds: a seed failed (an existing log is never overwritten: another OUT_DIR or profile name)" >&2; exit 1; }
 
