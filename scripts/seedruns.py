@@ -59,18 +59,19 @@ def joints(out, seed):
     )
 
 
+def mouths(out, seed):
+    """Chainages of the chamber mouths OUT/seed-N/truth_landmarks.csv draws with a ring."""
+    return _landmarks(
+        out, seed, "truth_landmarks.csv",
+        lambda r: r["kind"] == "mouth" and r["visible"] == "1",
+        lambda r: float(r["chainage_m"]),
+    )
+
+
 def rings(out, seed):
     """Chainages of every ring the render drew, sorted: the joints of truth_joints.csv
     (whole and partial) and the chamber mouths truth_landmarks.csv draws with a ring."""
-    chainage = lambda r: float(r["chainage_m"])
-    return sorted(
-        _landmarks(out, seed, "truth_joints.csv", lambda r: True, chainage)
-        + _landmarks(
-            out, seed, "truth_landmarks.csv",
-            lambda r: r["kind"] == "mouth" and r["visible"] == "1",
-            chainage,
-        )
-    )
+    return sorted([j for j, _ in joints(out, seed)] + mouths(out, seed))
 
 
 def lines(out, tag, seed):
