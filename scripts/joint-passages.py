@@ -15,23 +15,21 @@ tests/profiles/accuracy-short.toml, as the renders were made from it."""
 
 import collections
 import sys
-import tomllib
 
 import seedruns
 
-PIPE = "tests/profiles/accuracy-short.toml"
 # A ranged ring this near the joint is that joint, m.
 SAME_RING_M = 0.15
 
 
 def band_m():
-    """(near, far) edges of the counting band, m ahead, and the joint spacing L."""
-    with open(PIPE, "rb") as f:
-        p = tomllib.load(f)
-    focal_radius = p["camera"]["fy"] * p["pipe"]["diameter_mm"] / 2000.0
+    """(near, far) edges of the counting band, m ahead, and the joint spacing L, from the
+    renders' profile (the band's fractions of the half-height default as the profile's do)."""
+    p = seedruns.renders_profile()
+    fr = seedruns.focal_radius(p)
     half_h = p["camera"]["height"] / 2.0
     lo, hi = p.get("detection", {}).get("ring", {}).get("band_frac", [0.45, 0.95])
-    return focal_radius / (hi * half_h), focal_radius / (lo * half_h), p["pipe"]["joint_spacing_m"]
+    return fr / (hi * half_h), fr / (lo * half_h), p["pipe"]["joint_spacing_m"]
 
 
 def main():

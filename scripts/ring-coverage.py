@@ -20,32 +20,17 @@ evaluation of our own renders, never of a survey.
 """
 
 import collections
-import os
 import statistics
 import sys
-import tomllib
 
 import seedruns
 
 BIN_M = 0.1
 MATCH = 0.15
-# The profile the renders come from (scripts/vision-seeds.sh): its camera and pipe give f·R.
-PIPE_PROFILE = "tests/profiles/accuracy-short.toml"
 # A change of range larger than this between two frames is another ring, m.
 MAX_STEP_M = 0.125
 # Nearer than this a ring runs off the picture (the step's scatter in pixels is from here).
 NEAR_M = 0.33
-
-
-def focal_radius():
-    """f·R of the renders' camera and pipe, px·m."""
-    path = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), PIPE_PROFILE)
-    try:
-        with open(path, "rb") as f:
-            p = tomllib.load(f)
-        return p["camera"]["fy"] * p["pipe"]["diameter_mm"] / 2000.0
-    except (OSError, KeyError, TypeError, tomllib.TOMLDecodeError) as e:
-        sys.exit(f"{path}: {e!r}")
 
 
 def robust_sd(v):
@@ -164,7 +149,7 @@ class Steps:
 
 
 def main(out, tag, seeds):
-    coverage, steps = Coverage(), Steps(focal_radius())
+    coverage, steps = Coverage(), Steps(seedruns.focal_radius(seedruns.renders_profile()))
     for seed in seeds:
         steps.start_seed(seed)
         for frame, x, ahead, seen in frames_in_pipe(out, tag, seed):

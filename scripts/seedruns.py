@@ -5,7 +5,31 @@ survey log (OUT/seed-N-TAG.jsonl). Shared by the scripts that analyse those runs
 
 import csv
 import json
+import os
 import sys
+import tomllib
+
+# The profile the renders come from (scripts/vision-seeds.sh renders every seed with it).
+PIPE_PROFILE = "tests/profiles/accuracy-short.toml"
+
+
+def renders_profile():
+    """The renders' profile (PIPE_PROFILE, found from the repository), parsed; a bad one
+    names its file."""
+    path = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), PIPE_PROFILE)
+    try:
+        with open(path, "rb") as f:
+            return tomllib.load(f)
+    except (OSError, tomllib.TOMLDecodeError) as e:
+        sys.exit(f"{path}: {e!r}")
+
+
+def focal_radius(profile):
+    """f·R of a profile's camera and pipe, px·m: a ring d ahead shows at radius f·R/d."""
+    try:
+        return profile["camera"]["fy"] * profile["pipe"]["diameter_mm"] / 2000.0
+    except (KeyError, TypeError) as e:
+        sys.exit(f"{PIPE_PROFILE}: {e!r}")
 
 
 def truth(out, seed, *columns):
