@@ -136,6 +136,57 @@ const VISUAL_STREAM: u64 = 0x5649_5355_414c;
 /// Distances over which a clutter ring may be seen, m.
 const CLUTTER_SPAN_M: f64 = 5.0;
 
+/// How a ring looks under each cause that may explain it, as densities of the log of the
+/// ring's inside-over-outside grey ratio (perception::ring::inside). On the dev renders
+/// (docs/accuracy.md, twenty-first and twenty-second sessions) the ratio reads
+/// 0.04–0.56 (5–95 %, median 0.10) for a pipe's downstream mouth (the dark chamber behind
+/// it), 0.56–0.75 (median 0.64) for a joint (the pipe goes on, a little darker further), and
+/// 0.93–1.48 (median 1.06) for the next pipe's mouth seen from inside a chamber (the lit
+/// pipe inside a dark chamber's wall). Each cause is a normal in the log ratio, wider than the
+/// renders' spread, mixed with a share `LOOK_FLOOR` of "any look" so that no single odd
+/// frame decides; clutter (a lateral's opening, a stain) may look like anything.
+const LOOK_INTO_CHAMBER: (f64, f64) = (-2.3, 0.8);
+const LOOK_JOINT: (f64, f64) = (-0.45, 0.25);
+const LOOK_FROM_CHAMBER: (f64, f64) = (0.06, 0.25);
+const LOOK_FLOOR: f64 = 0.1;
+/// The log ratios a ring's look is spread over when it could be anything.
+const LOOK_SPAN: (f64, f64) = (-4.0, 1.5);
+
+/// How likely a ring's look is under each cause (all 1 when the look is unknown).
+struct RingLooks {
+    /// A pipe's downstream mouth, the camera in the pipe: the chamber behind it.
+    into_chamber: f64,
+    /// A joint: the pipe behind it.
+    joint: f64,
+    /// A pipe's upstream mouth seen from inside a chamber.
+    from_chamber: f64,
+    clutter: f64,
+}
+
+impl RingLooks {
+    fn of(inside: Option<f64>) -> RingLooks {
+        let Some(r) = inside.filter(|r| *r > 0.0 && r.is_finite()) else {
+            return RingLooks {
+                into_chamber: 1.0,
+                joint: 1.0,
+                from_chamber: 1.0,
+                clutter: 1.0,
+            };
+        };
+        let x = r.ln().clamp(LOOK_SPAN.0, LOOK_SPAN.1);
+        let any = 1.0 / (LOOK_SPAN.1 - LOOK_SPAN.0);
+        let cause = |(mean, sd): (f64, f64)| {
+            (1.0 - LOOK_FLOOR) * normal_pdf(x - mean, sd) + LOOK_FLOOR * any
+        };
+        RingLooks {
+            into_chamber: cause(LOOK_INTO_CHAMBER),
+            joint: cause(LOOK_JOINT),
+            from_chamber: cause(LOOK_FROM_CHAMBER),
+            clutter: any,
+        }
+    }
+}
+
 pub struct ParticleFilter {
     pub map: PipeMap,
     p: EstimatorParams,
@@ -448,8 +499,16 @@ impl ParticleFilter {
     /// the mouths either side of it and the next segment's joints (unknown phase: spread).
     /// `clutter` is the chance that such a ring is no landmark at all (spread over the
     /// range the detector sees, `CLUTTER_SPAN_M`).
-    fn likelihood_of_ring(&self, q: &Particle, z: f64, sd: f64, clutter: f64) -> (f64, RingCause) {
-        let floor = clutter / CLUTTER_SPAN_M;
+    fn likelihood_of_ring(
+        &self,
+        q: &Particle,
+        z: f64,
+        sd: f64,
+        clutter: f64,
+        inside: Option<f64>,
+    ) -> (f64, RingCause) {
+        let looks = RingLooks::of(inside);
+        let floor = looks.clutter * clutter / CLUTTER_SPAN_M;
         let keep = 1.0 - clutter;
         let mut best = (floor, RingCause::Clutter);
         let mut total = floor;
@@ -466,13 +525,25 @@ impl ParticleFilter {
         if let Some((k, j)) = seg.nearest_joint(&q.h, z) {
             let lay_sd = (sd * sd + self.p.laying_sd_m.powi(2)).sqrt();
             consider(
-                normal_pdf(z - j, lay_sd),
+                looks.joint * normal_pdf(z - j, lay_sd),
                 RingCause::Joint(q.seg, j, seg.neighbour_gap(&q.h, k)),
                 &mut best,
             );
         }
-        for m in q.mouths.iter().flatten() {
-            consider(normal_pdf(z - m, sd), RingCause::Mouth(*m), &mut best);
+        for (i, m) in q.mouths.iter().enumerate() {
+            let Some(m) = m else { continue };
+            // The segment's downstream mouth opens onto its chamber; the others are seen
+            // from inside a chamber, a lit pipe in the chamber's wall.
+            let look = if i == 1 {
+                looks.into_chamber
+            } else {
+                looks.from_chamber
+            };
+            consider(
+                look * normal_pdf(z - m, sd),
+                RingCause::Mouth(*m),
+                &mut best,
+            );
         }
         if let Some(next) = self.map.segments.get(q.seg + 1) {
             if z > next.mouth_up_m && !next.phase_known() {
@@ -483,7 +554,7 @@ impl ParticleFilter {
                     } => *l,
                     _ => 2.0,
                 };
-                consider(1.0 / l_next, RingCause::Clutter, &mut best);
+                consider(looks.joint / l_next, RingCause::Clutter, &mut best);
             }
         }
         (total, best.1)
@@ -511,10 +582,18 @@ impl ParticleFilter {
     /// none). A hypothesis is weighed by how well its expected rings explain the range
     /// (`weight` tempers evidence repeated over consecutive frames; 1 = one independent
     /// observation) and, where it expects a joint in the band nearer than anything
-    /// reported, by the chance the detector misses a joint altogether — spread over the
-    /// band's length as the hypothesis moves through it, since one faint joint is missed in
-    /// every frame alike, and a robot stopped at it adds no new evidence.
-    pub fn observe_ring(&mut self, seen: Option<f64>, in_band: bool, weight: f64) {
+    /// reported, by `miss_prob`, the chance the detector misses a joint altogether (learned
+    /// over the run, [`super::misses`]) — spread over the band's length as the hypothesis
+    /// moves through it, since one faint joint is missed in every frame alike, and a robot
+    /// stopped at it adds no new evidence.
+    pub fn observe_ring(
+        &mut self,
+        seen: Option<f64>,
+        in_band: bool,
+        inside: Option<f64>,
+        weight: f64,
+        miss_prob: f64,
+    ) {
         // Rings beyond the band are small, and on real pipes often the pipe's dark far end
         // or a stain at a constant range: by default they are not evidence.
         let seen = seen.filter(|_| in_band || self.p.use_far_rings);
@@ -527,7 +606,7 @@ impl ParticleFilter {
             self.p.far_ring_clutter
         };
         let band = (self.sight.band_far_m - self.sight.band_near_m).max(0.05);
-        let miss = self.p.joint_miss_prob.max(1e-6).ln() / band;
+        let miss = miss_prob.max(1e-6).ln() / band;
         for i in 0..self.particles.len() {
             let q = self.particles[i];
             let expected = self.joint_expected_in_band(&q);
@@ -537,7 +616,7 @@ impl ParticleFilter {
             };
             let mut logl = if unseen { miss * q.moved.abs() } else { 0.0 };
             if let (Some(d), Some(sd)) = (seen, sd) {
-                let (l, _) = self.likelihood_of_ring(&q, q.x + d, sd, clutter);
+                let (l, _) = self.likelihood_of_ring(&q, q.x + d, sd, clutter, inside);
                 logl += weight * l.max(1e-300).ln();
             }
             self.logw[i] += logl;
@@ -546,7 +625,7 @@ impl ParticleFilter {
 
     /// Weighted probabilities of what explains a ring `d` ahead: (joint, mouth, clutter)
     /// and the weighted mean chainage of the joint it would be.
-    pub fn explain_ring(&self, d: f64) -> RingExplanation {
+    pub fn explain_ring(&self, d: f64, inside: Option<f64>) -> RingExplanation {
         let sd = self.range_sd(d);
         let w = self.weights();
         let mut e = RingExplanation::default();
@@ -554,7 +633,7 @@ impl ParticleFilter {
         let mut gaps = Vec::new();
         for (q, wi) in self.particles.iter().zip(&w) {
             match self
-                .likelihood_of_ring(q, q.x + d, sd, self.p.ring_clutter)
+                .likelihood_of_ring(q, q.x + d, sd, self.p.ring_clutter, inside)
                 .1
             {
                 RingCause::Joint(_, z, gap) => {
@@ -783,4 +862,56 @@ pub struct RingExplanation {
     pub joint_m: Option<f64>,
     /// How far that joint lies from its nearer neighbour (weighted median), m.
     pub joint_gap_m: Option<f64>,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The cause a look favours most, of the three landmarks.
+    fn favoured(inside: f64) -> &'static str {
+        let l = RingLooks::of(Some(inside));
+        let mut causes = [
+            (l.into_chamber, "into a chamber"),
+            (l.joint, "joint"),
+            (l.from_chamber, "from a chamber"),
+        ];
+        causes.sort_by(|a, b| b.0.total_cmp(&a.0));
+        causes[0].1
+    }
+
+    #[test]
+    fn a_rings_look_tells_a_mouth_into_a_chamber_a_joint_and_a_mouth_seen_from_one_apart() {
+        // The renders' 5–95 % of each cause (docs/accuracy.md, twenty-first session).
+        for r in [0.04, 0.10, 0.30] {
+            assert_eq!(favoured(r), "into a chamber", "{r}");
+        }
+        for r in [0.56, 0.64, 0.75] {
+            assert_eq!(favoured(r), "joint", "{r}");
+        }
+        for r in [0.93, 1.06, 1.48] {
+            assert_eq!(favoured(r), "from a chamber", "{r}");
+        }
+    }
+
+    #[test]
+    fn no_look_is_ruled_out_by_one_frame_and_an_unknown_look_weighs_nothing() {
+        let unknown = RingLooks::of(None);
+        assert_eq!(
+            (
+                unknown.into_chamber,
+                unknown.joint,
+                unknown.from_chamber,
+                unknown.clutter
+            ),
+            (1.0, 1.0, 1.0, 1.0)
+        );
+        for r in [1e-6, 0.01, 0.2, 0.5, 0.8, 1.2, 3.0, 50.0, f64::NAN, -1.0] {
+            let l = RingLooks::of(Some(r));
+            for v in [l.into_chamber, l.joint, l.from_chamber, l.clutter] {
+                // At worst the floor: a tenth of "any look".
+                assert!(v.is_finite() && v >= 0.1 / 5.5 - 1e-9, "{r}: {v}");
+            }
+        }
+    }
 }

@@ -12,6 +12,7 @@
 
 pub mod filter;
 pub mod map;
+pub mod misses;
 pub mod motion;
 pub mod smooth;
 pub mod window;
@@ -34,6 +35,9 @@ pub struct Observation {
     /// Distance to the ring in view, from its image radius; `ring_in_band` when it lies in
     /// the counting band.
     pub ring_distance_m: Option<f64>,
+    /// That ring's grey level just inside over just outside it: a chamber's mouth reads
+    /// dark, a joint does not (perception::ring::inside).
+    pub ring_inside: Option<f64>,
     pub ring_in_band: bool,
     /// Rising and falling edges of the windowed manhole flag, and the flag.
     pub manhole_edge: bool,
@@ -104,6 +108,8 @@ pub struct Estimator {
     count: u64,
     /// Chainages of the joints counted (detected or inferred), in the order counted.
     counted: Vec<f64>,
+    /// How often this pipe's joints go unseen, from the joints counted so far.
+    misses: misses::JointMisses,
     /// Per manhole: recognised (or passed) already, or the start.
     done: Vec<bool>,
     spacing_logged: Vec<bool>,
@@ -137,6 +143,7 @@ impl Estimator {
             last_odometry: None,
             count: 0,
             counted: Vec::new(),
+            misses: misses::JointMisses::new(profile.estimator.joint_miss_prob),
             done,
             spacing_logged,
             band_near_m: sight.band_near_m,
@@ -178,8 +185,13 @@ impl Estimator {
         let mut records = Vec::new();
         let mut evidence = self.move_filter(ob, &mut records);
         let weight = self.filter.params().ring_weight;
-        self.filter
-            .observe_ring(ob.ring_distance_m, ob.ring_in_band, weight);
+        self.filter.observe_ring(
+            ob.ring_distance_m,
+            ob.ring_in_band,
+            ob.ring_inside,
+            weight,
+            self.misses.prob(),
+        );
         if ob.ring_distance_m.is_some() && ob.odometry_m.is_none() && evidence == Evidence::Hold {
             evidence = Evidence::Ring;
         }
@@ -266,7 +278,7 @@ impl Estimator {
         let d = ob
             .ring_distance_m
             .unwrap_or((self.band_near_m + self.band_far_m) / 2.0);
-        let e = self.filter.explain_ring(d);
+        let e = self.filter.explain_ring(d, ob.ring_inside);
         let reject = |r: Rejection, records: &mut Vec<Record>| {
             records.push(Record::JointRejected {
                 frame: ob.frame,
@@ -302,6 +314,7 @@ impl Estimator {
     fn count_joint(&mut self, ob: &Observation, z: f64, how: &str, records: &mut Vec<Record>) {
         self.count += 1;
         self.counted.push(z);
+        self.misses.counted(how == "detected");
         records.push(Record::Joint {
             frame: ob.frame,
             t_s: ob.t_s,

@@ -47,16 +47,30 @@ impl Sim {
     /// One frame with the camera truly at `x`; returns the estimate and the records.
     fn step(&mut self, w: &World, x: f64, odometry: Option<f64>) -> (Estimate, Vec<Record>) {
         // The nearest ring ahead in the band, or beyond it: a clean sensor (the rendered
-        // runs of tests/localization_accuracy.rs bring the detector's own faults).
-        let ring = w
+        // runs of tests/localization_accuracy.rs bring the detector's own faults). Its
+        // inside reads as the renders' do (perception::ring::inside, the dev medians): dark
+        // (0.1) when a chamber lies behind it (a pipe's downstream mouth), 1.06 for a pipe's
+        // upstream mouth (seen from its chamber), 0.64 for a joint or clutter.
+        let chamber_behind = |z: f64| w.manholes.iter().any(|m| *m > z && *m - z < 1.0);
+        let look = |z: f64| {
+            if chamber_behind(z) {
+                0.1
+            } else if w.mouths.contains(&z) {
+                1.06
+            } else {
+                0.64
+            }
+        };
+        let nearest = w
             .joints
             .iter()
             .filter(|j| !w.hidden.contains(j))
             .chain(&w.mouths)
             .chain(&w.clutter)
-            .map(|z| z - x)
-            .filter(|d| *d >= self.band.0 && *d <= 4.0)
-            .fold(None, |m: Option<f64>, d| Some(m.map_or(d, |m| m.min(d))));
+            .map(|z| (z - x, look(*z)))
+            .filter(|(d, _)| *d >= self.band.0 && *d <= 4.0)
+            .min_by(|a, b| a.0.total_cmp(&b.0));
+        let ring = nearest.map(|n| n.0);
         // The range from a radius measured to ±1.5 px.
         let ring_m = ring.map(|d| {
             let r = FOCAL_RADIUS / d + self.rng.gen_range(-1.5..1.5);
@@ -76,6 +90,7 @@ impl Sim {
             joint_edge: edge,
             joint_flag: in_band,
             ring_distance_m: ring_m,
+            ring_inside: nearest.map(|n| n.1),
             ring_in_band: in_band,
             manhole_edge,
             manhole_fall,
@@ -187,23 +202,46 @@ fn joints_match(counted: &[(f64, String)], truth: &[f64], tol: f64) -> (usize, u
     (tp, counted.len())
 }
 
-/// Every true joint counted, and nothing else.
-fn assert_every_joint_once(o: &Outcome, w: &World) {
-    let (tp, n) = joints_match(&o.joints(), &w.joints, 0.3);
+/// Every true joint counted within 0.3 m, and nothing else.
+fn every_joint_once(o: &Outcome, w: &World) -> bool {
     let all = w.joints.len();
-    assert_eq!((tp, n), (all, all), "{:?}", o.joints());
+    joints_match(&o.joints(), &w.joints, 0.3) == (all, all)
 }
+
+/// One drive with odometry under filter seeds 1–9: the median MAE, and on how many seeds
+/// every joint was counted once and nothing else. One filter seed's count is a draw: the
+/// estimator of the twentieth session counted a joint too many (a mouth, a lateral) on five
+/// of nine seeds of the rocker case and four of the chamber case, and lost or doubled one
+/// on four of the slips case, while passing all three on seed 1 (docs/accuracy.md,
+/// twenty-first session);
+/// so the model is judged on most seeds, not on one lucky or unlucky one. The outcomes come
+/// back in seed order for the case's own checks.
+fn over_filter_seeds(w: &World, xs: &[f64], odo: &[f64]) -> (f64, usize, Vec<Outcome>) {
+    let outcomes: Vec<Outcome> = (1..=9)
+        .map(|seed| {
+            let mut p = Profile::demo();
+            p.estimator.seed = seed;
+            drive(&p, w, xs, Some(odo))
+        })
+        .collect();
+    let mut maes: Vec<f64> = outcomes.iter().map(|o| o.mae()).collect();
+    maes.sort_by(f64::total_cmp);
+    let once = outcomes.iter().filter(|o| every_joint_once(o, w)).count();
+    (maes[maes.len() / 2], once, outcomes)
+}
+
+/// Most of nine filter seeds.
+const MOST_SEEDS: usize = 5;
 
 #[test]
 fn rocker_pipes_the_phase_is_estimated_not_assumed() {
-    let p = Profile::demo();
     let w = world([1.35, 0.55], 2.0);
     let xs = steady(39.0, 0.25);
     let odo: Vec<f64> = xs.iter().map(|x| 1.04 * x).collect();
-    let o = drive(&p, &w, &xs, Some(&odo));
-    assert!(o.mae() < 0.1, "MAE {:.3} m", o.mae());
-    assert_every_joint_once(&o, &w);
-    assert_eq!(o.manholes(), vec!["MH2".to_string()]);
+    let (mae, once, o) = over_filter_seeds(&w, &xs, &odo);
+    assert!(mae < 0.1, "median MAE {mae:.3} m");
+    assert!(once >= MOST_SEEDS, "every joint once on {once} of 9 seeds");
+    assert_eq!(o[0].manholes(), vec!["MH2".to_string()]);
 }
 
 #[test]
@@ -244,16 +282,13 @@ fn vision_only_missed_joints_are_recovered_by_the_joints_after_them() {
 
 #[test]
 fn chamber_mouths_and_laterals_are_not_counted_as_joints() {
-    let p = Profile::demo();
     let mut w = world([0.9, 1.2], 2.0);
     w.clutter = vec![5.5, 26.2];
     let xs = steady(39.0, 0.25);
     let odo: Vec<f64> = xs.iter().map(|x| 0.97 * x).collect();
-    let o = drive(&p, &w, &xs, Some(&odo));
-    let (tp, n) = joints_match(&o.joints(), &w.joints, 0.3);
-    assert_eq!(tp, w.joints.len(), "{:?} vs {:?}", o.joints(), w.joints);
-    assert_eq!(n, w.joints.len(), "{:?} vs {:?}", o.joints(), w.joints);
-    let rejected = o
+    let (_, once, o) = over_filter_seeds(&w, &xs, &odo);
+    assert!(once >= MOST_SEEDS, "every joint once on {once} of 9 seeds");
+    let rejected = o[0]
         .records
         .iter()
         .filter(|r| matches!(r, Record::JointRejected { .. }))
@@ -263,7 +298,6 @@ fn chamber_mouths_and_laterals_are_not_counted_as_joints() {
 
 #[test]
 fn slips_and_a_reversal_do_not_lose_the_count() {
-    let p = Profile::demo();
     let w = world([1.6, 0.4], 2.0);
     // Forward to 12 m, back 0.3 m, on to 39 m; the wheels slip 0.5 m near 8 m.
     let mut xs = steady(12.0, 0.25);
@@ -274,9 +308,9 @@ fn slips_and_a_reversal_do_not_lose_the_count() {
         .iter()
         .map(|x| x * 1.02 + if *x > 8.0 { 0.5 } else { 0.0 })
         .collect();
-    let o = drive(&p, &w, &xs, Some(&odo));
-    assert!(o.mae() < 0.15, "MAE {:.3} m", o.mae());
-    assert_every_joint_once(&o, &w);
+    let (mae, once, _) = over_filter_seeds(&w, &xs, &odo);
+    assert!(mae < 0.15, "median MAE {mae:.3} m");
+    assert!(once >= MOST_SEEDS, "every joint once on {once} of 9 seeds");
 }
 
 #[test]

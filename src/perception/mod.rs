@@ -56,6 +56,8 @@ pub struct FramePerception {
     /// one further away.
     pub ring: Option<ring::RingObservation>,
     pub ring_far: Option<ring::RingObservation>,
+    /// The reported ring's inside over outside grey level (a chamber's mouth reads dark).
+    pub ring_inside: Option<f64>,
     /// How far the camera moved since the previous frame, from the wall's image motion.
     pub visual_step: Option<flow::VisualStep>,
 }
@@ -69,6 +71,7 @@ impl FramePerception {
         let (lo, hi) = band_px;
         self.joint = near.is_some_and(|n| n.circle.r >= lo && n.circle.r <= hi);
         self.circle = near.or(far).map(|o| o.circle);
+        self.ring_inside = near.or(far).and_then(|o| o.inside_ratio);
         self.ring_distance_m = self
             .circle
             .filter(|c| c.r > 1.0)
@@ -355,9 +358,12 @@ impl Perceiver {
                 // Search from well inside the band so the next ring is seen early (for
                 // interpolation); only a ring inside the band counts as J_k.
                 let (lo, hi) = self.band_px;
-                let (near, far) = self
-                    .ring
-                    .detect_pair(&self.grey, self.far_from_px, lo, hi)?;
+                let (mut near, mut far) =
+                    self.ring
+                        .detect_pair(&self.grey, self.far_from_px, lo, hi)?;
+                for o in [&mut near, &mut far].into_iter().flatten() {
+                    o.inside_ratio = ring::inside::inside_ratio(&self.grey, &o.circle)?;
+                }
                 out.ring = near;
                 out.ring_far = far;
                 out.apply_rings(&self.geometry, self.band_px, self.min_coherence);

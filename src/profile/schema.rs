@@ -427,7 +427,12 @@ pub struct EstimatorParams {
     pub use_far_rings: bool,
     /// The chance that such a ring is no landmark, when they are used.
     pub far_ring_clutter: f64,
-    /// Chance that the detector misses a joint altogether (faint, under water, debris).
+    /// Chance that the detector misses a joint altogether (faint, under water, debris),
+    /// before the run has shown how often it does: the estimator learns it from the joints
+    /// it counts, detected or inferred as passed unseen, this value worth four joints
+    /// (src/estimate/misses.rs): the renders' detector misses about one joint passage in a
+    /// hundred, the real plastic pipe four faint joints in a row (docs/accuracy.md,
+    /// twenty-first session).
     pub joint_miss_prob: f64,
     /// Weight of one frame's ring range: consecutive frames see the same ring, so their
     /// evidence is not independent (1 would treat it as if it were).

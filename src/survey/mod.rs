@@ -44,6 +44,7 @@ fn round4(v: f64) -> f64 {
 pub fn seen_of(ob: &Observation, manhole_score: Option<f64>) -> crate::surveylog::Seen {
     crate::surveylog::Seen {
         ring_m: ob.ring_distance_m,
+        ring_inside: ob.ring_inside,
         in_band: ob.ring_in_band,
         joint_flag: ob.joint_flag,
         joint_edge: ob.joint_edge,
@@ -70,6 +71,7 @@ pub fn observation_of(
         joint_edge: seen.joint_edge,
         joint_flag: seen.joint_flag,
         ring_distance_m: seen.ring_m,
+        ring_inside: seen.ring_inside,
         ring_in_band: seen.in_band,
         manhole_edge: seen.manhole_edge,
         manhole_fall: seen.manhole_fall,
@@ -222,6 +224,7 @@ impl Pipeline {
             joint_edge,
             joint_flag,
             ring_distance_m: perception.ring_distance_m.map(round3),
+            ring_inside: perception.ring_inside.map(round3),
             ring_in_band: perception.joint,
             manhole_edge,
             manhole_fall,

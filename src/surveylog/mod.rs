@@ -169,6 +169,9 @@ pub struct Seen {
     /// Range to the ring in view from its image radius, m.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub ring_m: Option<f64>,
+    /// That ring's grey level just inside over just outside (a chamber's mouth reads dark).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ring_inside: Option<f64>,
     /// The ring lies in the counting band (J_k).
     #[serde(default, skip_serializing_if = "is_false")]
     pub in_band: bool,

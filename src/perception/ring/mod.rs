@@ -18,6 +18,7 @@
 //! No training and no look-specific thresholds.
 
 mod centres;
+pub mod inside;
 mod nfa;
 
 use crate::profile::RingParams;
@@ -47,6 +48,9 @@ pub struct RingObservation {
     /// ln of the expected number of rings this strong in texture alone, over every
     /// hypothesis tried this frame (negative: rarer than once a frame).
     pub ln_false_alarms: f64,
+    /// The grey level just inside the ring over just outside it ([`inside::inside_ratio`]):
+    /// a chamber's mouth reads dark, a joint does not. Filled in by the caller.
+    pub inside_ratio: Option<f64>,
 }
 
 pub struct RingDetector {
@@ -489,6 +493,7 @@ impl RingDetector {
             contrast,
             residual_px: residual,
             ln_false_alarms,
+            inside_ratio: None,
         })
     }
 }
