@@ -9,6 +9,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use pipescout::commands as cmd;
+use pipescout::tune::looks::LookCause;
 
 #[derive(Parser)]
 #[command(name = "pipescout", version, about = "Survey a sewer pipe with a robot: where it is, what is wrong, and drive it.", long_about = None)]
@@ -675,6 +676,16 @@ impl TuneArgs {
                 l.mean_m, l.sd_m, l.rises
             ),
             None => eprintln!("too few manhole rises on the runs (no classifier?): the profile's lead_m, lead_sd_m kept"),
+        }
+        for (cause, key) in [
+            (LookCause::IntoChamber, "ring_look_into_chamber"),
+            (LookCause::Joint, "ring_look_joint"),
+            (LookCause::FromChamber, "ring_look_from_chamber"),
+        ] {
+            match r.looks.get(&cause) {
+                Some(l) => eprintln!("rings' look ({cause:?}): ln(inside/outside) {:.2} ± {:.2} over {} rings: estimator.{key}", l.mean, l.sd, l.rings),
+                None => eprintln!("fewer than {} rings of {cause:?} on the runs: the profile's estimator.{key} kept", pipescout::tune::looks::MIN_RINGS),
+            }
         }
         for (name, e) in r
             .training

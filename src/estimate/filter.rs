@@ -137,17 +137,12 @@ const VISUAL_STREAM: u64 = 0x5649_5355_414c;
 const CLUTTER_SPAN_M: f64 = 5.0;
 
 /// How a ring looks under each cause that may explain it, as densities of the log of the
-/// ring's inside-over-outside grey ratio (perception::ring::inside). On the dev renders
-/// (docs/accuracy.md, twenty-first and twenty-second sessions) the ratio reads
-/// 0.04–0.56 (5–95 %, median 0.10) for a pipe's downstream mouth (the dark chamber behind
-/// it), 0.56–0.75 (median 0.64) for a joint (the pipe goes on, a little darker further), and
-/// 0.93–1.48 (median 1.06) for the next pipe's mouth seen from inside a chamber (the lit
-/// pipe inside a dark chamber's wall). Each cause is a normal in the log ratio, wider than the
-/// renders' spread, mixed with a share `LOOK_FLOOR` of "any look" so that no single odd
-/// frame decides; clutter (a lateral's opening, a stain) may look like anything.
-const LOOK_INTO_CHAMBER: (f64, f64) = (-2.3, 0.8);
-const LOOK_JOINT: (f64, f64) = (-0.45, 0.25);
-const LOOK_FROM_CHAMBER: (f64, f64) = (0.06, 0.25);
+/// ring's inside-over-outside grey ratio (perception::ring::inside): each cause a normal in
+/// the log ratio (the profile's `ring_look_*`: a pipe's downstream mouth has the dark
+/// chamber behind it, a joint the pipe going on, a pipe's upstream mouth seen from inside a
+/// chamber is a lit pipe in the chamber's dark wall), mixed with a share `LOOK_FLOOR` of
+/// "any look" so that no single odd frame decides; clutter (a lateral's opening, a stain)
+/// may look like anything.
 const LOOK_FLOOR: f64 = 0.1;
 /// The log ratios a ring's look is spread over when it could be anything.
 const LOOK_SPAN: (f64, f64) = (-4.0, 1.5);
@@ -164,7 +159,7 @@ struct RingLooks {
 }
 
 impl RingLooks {
-    fn of(inside: Option<f64>) -> RingLooks {
+    fn of(inside: Option<f64>, p: &EstimatorParams) -> RingLooks {
         let Some(r) = inside.filter(|r| *r > 0.0 && r.is_finite()) else {
             return RingLooks {
                 into_chamber: 1.0,
@@ -175,13 +170,12 @@ impl RingLooks {
         };
         let x = r.ln().clamp(LOOK_SPAN.0, LOOK_SPAN.1);
         let any = 1.0 / (LOOK_SPAN.1 - LOOK_SPAN.0);
-        let cause = |(mean, sd): (f64, f64)| {
-            (1.0 - LOOK_FLOOR) * normal_pdf(x - mean, sd) + LOOK_FLOOR * any
-        };
+        let cause =
+            |[mean, sd]: [f64; 2]| (1.0 - LOOK_FLOOR) * normal_pdf(x - mean, sd) + LOOK_FLOOR * any;
         RingLooks {
-            into_chamber: cause(LOOK_INTO_CHAMBER),
-            joint: cause(LOOK_JOINT),
-            from_chamber: cause(LOOK_FROM_CHAMBER),
+            into_chamber: cause(p.ring_look_into_chamber),
+            joint: cause(p.ring_look_joint),
+            from_chamber: cause(p.ring_look_from_chamber),
             clutter: any,
         }
     }
@@ -507,7 +501,7 @@ impl ParticleFilter {
         clutter: f64,
         inside: Option<f64>,
     ) -> (f64, RingCause) {
-        let looks = RingLooks::of(inside);
+        let looks = RingLooks::of(inside, &self.p);
         let floor = looks.clutter * clutter / CLUTTER_SPAN_M;
         let keep = 1.0 - clutter;
         let mut best = (floor, RingCause::Clutter);
@@ -870,7 +864,7 @@ mod tests {
 
     /// The cause a look favours most, of the three landmarks.
     fn favoured(inside: f64) -> &'static str {
-        let l = RingLooks::of(Some(inside));
+        let l = RingLooks::of(Some(inside), &EstimatorParams::default());
         let mut causes = [
             (l.into_chamber, "into a chamber"),
             (l.joint, "joint"),
@@ -896,7 +890,7 @@ mod tests {
 
     #[test]
     fn no_look_is_ruled_out_by_one_frame_and_an_unknown_look_weighs_nothing() {
-        let unknown = RingLooks::of(None);
+        let unknown = RingLooks::of(None, &EstimatorParams::default());
         assert_eq!(
             (
                 unknown.into_chamber,
@@ -907,7 +901,7 @@ mod tests {
             (1.0, 1.0, 1.0, 1.0)
         );
         for r in [1e-6, 0.01, 0.2, 0.5, 0.8, 1.2, 3.0, 50.0, f64::NAN, -1.0] {
-            let l = RingLooks::of(Some(r));
+            let l = RingLooks::of(Some(r), &EstimatorParams::default());
             for v in [l.into_chamber, l.joint, l.from_chamber, l.clutter] {
                 // At worst the floor: a tenth of "any look".
                 assert!(v.is_finite() && v >= 0.1 / 5.5 - 1e-9, "{r}: {v}");

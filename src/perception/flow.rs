@@ -543,7 +543,8 @@ fn gaussian(r: f64, sd: f64) -> f64 {
     (-0.5 * (r / sd).powi(2)).exp() / (sd * std::f64::consts::TAU.sqrt())
 }
 
-fn median(v: &mut [f64]) -> f64 {
+/// The median of `v` (sorted in place; the mean of the middle two for an even count).
+pub(crate) fn median(v: &mut [f64]) -> f64 {
     v.sort_by(f64::total_cmp);
     let n = v.len();
     if n % 2 == 1 {

@@ -427,6 +427,15 @@ pub struct EstimatorParams {
     pub use_far_rings: bool,
     /// The chance that such a ring is no landmark, when they are used.
     pub far_ring_clutter: f64,
+    /// How a ring looks under each cause that may explain it: the mean and spread of the log
+    /// of its inside-over-outside grey ratio (perception::ring::inside) for a pipe's
+    /// downstream mouth seen from the pipe (the dark chamber behind it), a joint, and a
+    /// pipe's upstream mouth seen from inside its chamber. The defaults are the dev renders'
+    /// medians with spreads wider than theirs (docs/accuracy.md, twenty-second session);
+    /// `pipescout tune` measures them on labelled runs.
+    pub ring_look_into_chamber: [f64; 2],
+    pub ring_look_joint: [f64; 2],
+    pub ring_look_from_chamber: [f64; 2],
     /// Chance that the detector misses a joint altogether (faint, under water, debris),
     /// before the run has shown how often it does: the estimator learns it from the joints
     /// it counts, detected or inferred as passed unseen, this value worth four joints
@@ -483,6 +492,9 @@ impl Default for EstimatorParams {
             ring_clutter: 0.05,
             use_far_rings: true,
             far_ring_clutter: 0.5,
+            ring_look_into_chamber: [-2.3, 0.8],
+            ring_look_joint: [-0.45, 0.25],
+            ring_look_from_chamber: [0.06, 0.25],
             joint_miss_prob: 0.2,
             ring_weight: 0.2,
             manhole_false_rate: 0.05,
@@ -1103,6 +1115,19 @@ fn validate_estimator(est: &EstimatorParams, e: &mut Vec<Invalid>) {
         ("manhole_false_rate", est.manhole_false_rate, 0.0001, 1.0),
     ] {
         in_range(&format!("estimator.{key}"), v, lo, hi, e);
+    }
+    for (key, [mean, sd]) in [
+        ("ring_look_into_chamber", est.ring_look_into_chamber),
+        ("ring_look_joint", est.ring_look_joint),
+        ("ring_look_from_chamber", est.ring_look_from_chamber),
+    ] {
+        if !((-5.0..=3.0).contains(&mean) && (0.02..=3.0).contains(&sd)) {
+            let key = format!("estimator.{key}");
+            let msg = format!(
+                "{key} must be [mean, sd] of ln(inside / outside) with mean -5..3 and sd 0.02..3, found [{mean}, {sd}]"
+            );
+            e.push(invalid(&key, &msg));
+        }
     }
 }
 

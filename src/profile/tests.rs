@@ -475,3 +475,24 @@ fn the_camera_mount_offset_defaults_to_the_axis_and_must_lie_inside_the_bore() {
         "{lines:?}"
     );
 }
+
+#[test]
+fn a_rings_look_with_no_spread_is_refused_at_its_line() {
+    let text = format!("{BASE}\n[estimator]\nring_look_joint = [-0.4, 0.0]\n");
+    let lines = error_lines(&text);
+    assert_eq!(lines.len(), 1, "{lines:?}");
+    assert!(
+        lines[0].contains("estimator.ring_look_joint must be [mean, sd]"),
+        "{}",
+        lines[0]
+    );
+    let line = BASE.lines().count() + 3;
+    assert!(
+        lines[0].starts_with(&format!("test.toml:{line}:")),
+        "{}",
+        lines[0]
+    );
+    // A measured look (as `tune` writes it) is taken.
+    let ok = format!("{BASE}\n[estimator]\nring_look_joint = [-0.39, 0.1]\n");
+    assert_eq!(parse(&ok).unwrap().estimator.ring_look_joint, [-0.39, 0.1]);
+}

@@ -3,9 +3,12 @@
 //! per-frame observations are cached; every candidate (ring coherence, Algorithm 2's n_w,
 //! ζ, κ) then replays only windowing and estimation, which is microseconds a frame. Where
 //! the manhole classifier's window rises before a manhole is not searched but measured on
-//! the runs' truth (its mean and spread are the estimator's rise likelihood). The best
+//! the runs' truth (its mean and spread are the estimator's rise likelihood), and so is how
+//! a ring looks under each of its causes ([`looks`]). The best
 //! candidate on the training runs is checked on a held-out run and written as the
 //! profile's detection section.
+
+pub mod looks;
 
 use crate::estimate::window::WindowedManholeDetector;
 use crate::eval::{evaluate_records, true_joints, EvalReport};
@@ -40,6 +43,8 @@ pub struct TuneReport {
     /// The manhole lead measured on the training runs (mean, spread, rises), when they had
     /// enough rises before manholes.
     pub lead: Option<MeasuredLead>,
+    /// How rings looked on the training runs, per cause seen often enough.
+    pub looks: HashMap<looks::LookCause, looks::MeasuredLook>,
     pub train_score: f64,
     pub candidates: usize,
     pub cache_seconds: f64,
@@ -152,6 +157,34 @@ fn measured_lead(profile: &Profile, runs: &[CachedRun]) -> Option<MeasuredLead> 
     })
 }
 
+/// The rings in the counting band on the cached runs (at the profile's coherence), each with
+/// what the truth says it was and how it looked.
+fn rings_by_cause(profile: &Profile, runs: &[CachedRun]) -> Vec<(looks::LookCause, f64)> {
+    let geometry = crate::perception::Geometry::for_profile(profile);
+    let half_h = geometry.height as f64 / 2.0;
+    let band = profile.detection.ring.band_frac;
+    let band_px = (band[0] * half_h, band[1] * half_h);
+    let manholes: Vec<f64> = profile.manholes.iter().map(|m| m.chainage_m).collect();
+    let half = profile.estimator.chamber_half_m;
+    let mut rings = Vec::new();
+    for run in runs {
+        let truth: HashMap<u64, f64> = run.truth.iter().map(|t| (t.frame, t.chainage_m)).collect();
+        for (frame, _, _, p) in &run.frames {
+            let mut p = p.clone();
+            p.apply_rings(&geometry, band_px, profile.detection.ring.min_coherence);
+            let (Some(x), Some(d), Some(inside), true) =
+                (truth.get(frame), p.ring_distance_m, p.ring_inside, p.joint)
+            else {
+                continue;
+            };
+            if let Some(cause) = looks::ring_cause(x + d, *x, &run.joints, &manholes, half) {
+                rings.push((cause, inside));
+            }
+        }
+    }
+    rings
+}
+
 fn replay(profile: &Profile, run: &CachedRun) -> Result<EvalReport> {
     // Perception is cached; only windowing and estimation run, so no model is needed here.
     let mut pipeline = Pipeline::new(profile, None, DetectorKind::Hough)?;
@@ -201,6 +234,15 @@ pub fn tune(
         profile.detection.manhole.lead_sd_m = Some(l.sd_m);
         profile.detection.manhole.lead_max_m = profile.detection.manhole.lead_max_m.max(l.mean_m);
     }
+    let looks = looks::measured_looks(&rings_by_cause(&profile, &cached));
+    for (cause, l) in &looks {
+        let key = match cause {
+            looks::LookCause::IntoChamber => &mut profile.estimator.ring_look_into_chamber,
+            looks::LookCause::Joint => &mut profile.estimator.ring_look_joint,
+            looks::LookCause::FromChamber => &mut profile.estimator.ring_look_from_chamber,
+        };
+        *key = [l.mean, l.sd];
+    }
     let profile = &profile;
     let t1 = Instant::now();
     let mut best: Option<(f64, Candidate)> = None;
@@ -243,6 +285,7 @@ pub fn tune(
         profile: tuned,
         best,
         lead,
+        looks,
         train_score: train_score / cached.len().max(1) as f64,
         candidates: n,
         cache_seconds,
