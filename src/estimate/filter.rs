@@ -492,16 +492,16 @@ impl ParticleFilter {
     /// seeing such a ring: joints of the particle's segment and, across the chamber ahead,
     /// the mouths either side of it and the next segment's joints (unknown phase: spread).
     /// `clutter` is the chance that such a ring is no landmark at all (spread over the
-    /// range the detector sees, `CLUTTER_SPAN_M`).
+    /// range the detector sees, `CLUTTER_SPAN_M`); `looks` how likely the ring's look is
+    /// under each cause (worked out once a frame, not per hypothesis).
     fn likelihood_of_ring(
         &self,
         q: &Particle,
         z: f64,
         sd: f64,
         clutter: f64,
-        inside: Option<f64>,
+        looks: &RingLooks,
     ) -> (f64, RingCause) {
-        let looks = RingLooks::of(inside, &self.p);
         let floor = looks.clutter * clutter / CLUTTER_SPAN_M;
         let keep = 1.0 - clutter;
         let mut best = (floor, RingCause::Clutter);
@@ -601,6 +601,7 @@ impl ParticleFilter {
         };
         let band = (self.sight.band_far_m - self.sight.band_near_m).max(0.05);
         let miss = miss_prob.max(1e-6).ln() / band;
+        let looks = RingLooks::of(inside, &self.p);
         for i in 0..self.particles.len() {
             let q = self.particles[i];
             let expected = self.joint_expected_in_band(&q);
@@ -610,7 +611,7 @@ impl ParticleFilter {
             };
             let mut logl = if unseen { miss * q.moved.abs() } else { 0.0 };
             if let (Some(d), Some(sd)) = (seen, sd) {
-                let (l, _) = self.likelihood_of_ring(&q, q.x + d, sd, clutter, inside);
+                let (l, _) = self.likelihood_of_ring(&q, q.x + d, sd, clutter, &looks);
                 logl += weight * l.max(1e-300).ln();
             }
             self.logw[i] += logl;
@@ -622,12 +623,13 @@ impl ParticleFilter {
     pub fn explain_ring(&self, d: f64, inside: Option<f64>) -> RingExplanation {
         let sd = self.range_sd(d);
         let w = self.weights();
+        let looks = RingLooks::of(inside, &self.p);
         let mut e = RingExplanation::default();
         let mut joints = Vec::new();
         let mut gaps = Vec::new();
         for (q, wi) in self.particles.iter().zip(&w) {
             match self
-                .likelihood_of_ring(q, q.x + d, sd, self.p.ring_clutter, inside)
+                .likelihood_of_ring(q, q.x + d, sd, self.p.ring_clutter, &looks)
                 .1
             {
                 RingCause::Joint(_, z, gap) => {

@@ -160,10 +160,7 @@ fn measured_lead(profile: &Profile, runs: &[CachedRun]) -> Option<MeasuredLead> 
 /// The rings in the counting band on the cached runs (at the profile's coherence), each with
 /// what the truth says it was and how it looked.
 fn rings_by_cause(profile: &Profile, runs: &[CachedRun]) -> Vec<(looks::LookCause, f64)> {
-    let geometry = crate::perception::Geometry::for_profile(profile);
-    let half_h = geometry.height as f64 / 2.0;
-    let band = profile.detection.ring.band_frac;
-    let band_px = (band[0] * half_h, band[1] * half_h);
+    let (geometry, band_px) = working_band(profile);
     let manholes: Vec<f64> = profile.manholes.iter().map(|m| m.chainage_m).collect();
     let half = profile.estimator.chamber_half_m;
     let mut rings = Vec::new();
@@ -185,13 +182,19 @@ fn rings_by_cause(profile: &Profile, runs: &[CachedRun]) -> Vec<(looks::LookCaus
     rings
 }
 
+/// The working image's geometry and the counting band's radii in its pixels, as the
+/// perceiver applies them to a frame's rings.
+fn working_band(profile: &Profile) -> (crate::perception::Geometry, (f64, f64)) {
+    let geometry = crate::perception::Geometry::for_profile(profile);
+    let half_h = geometry.height as f64 / 2.0;
+    let band = profile.detection.ring.band_frac;
+    (geometry, (band[0] * half_h, band[1] * half_h))
+}
+
 fn replay(profile: &Profile, run: &CachedRun) -> Result<EvalReport> {
     // Perception is cached; only windowing and estimation run, so no model is needed here.
     let mut pipeline = Pipeline::new(profile, None, DetectorKind::Hough)?;
-    let perceiver_geometry = crate::perception::Geometry::for_profile(profile);
-    let half_h = perceiver_geometry.height as f64 / 2.0;
-    let band = profile.detection.ring.band_frac;
-    let band_px = (band[0] * half_h, band[1] * half_h);
+    let (perceiver_geometry, band_px) = working_band(profile);
     let mut records = vec![header(profile, &run.name, DetectorKind::Ring, None)];
     for (frame, t, odo, p) in &run.frames {
         let mut p = p.clone();
