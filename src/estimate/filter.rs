@@ -12,6 +12,7 @@ use super::map::{
     rocker_for, JointHypothesis, JointLayout, PipeMap, MIN_ROCKER_M, SPACING_PRIOR_M,
 };
 use super::motion::StopGo;
+use super::relocate::{self, LostTest};
 use crate::profile::EstimatorParams;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -40,6 +41,17 @@ pub struct Particle {
     /// as a ring (None: it does not). Chambers differ; these are fixed once drawn, so a
     /// mouth seen over many frames is not a fresh surprise in each.
     pub mouths: [Option<f64>; 3],
+}
+
+/// A lost estimate re-placed at a chamber's mouth ([`relocate`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Relocation {
+    /// The segment whose downstream mouth took most of the fresh hypotheses.
+    pub segment: usize,
+    /// The share of the hypotheses drawn afresh.
+    pub share: f64,
+    /// The estimate before, m.
+    pub before_m: f64,
 }
 
 /// What explains a ring seen at a chainage, under one hypothesis.
@@ -159,6 +171,11 @@ struct RingLooks {
 }
 
 impl RingLooks {
+    /// The ring looks more like a pipe's mouth into a chamber than like anything else.
+    fn looks_into_chamber(&self) -> bool {
+        self.into_chamber > self.joint && self.into_chamber > self.from_chamber
+    }
+
     fn of(inside: Option<f64>, p: &EstimatorParams) -> RingLooks {
         let Some(r) = inside.filter(|r| *r > 0.0 && r.is_finite()) else {
             return RingLooks {
@@ -201,6 +218,9 @@ pub struct ParticleFilter {
     last_switch: (f64, f64),
     /// The run's stop and restart rates, learned from the frames with a visual step.
     stop_go: StopGo,
+    /// Whether the cloud is lost, tested while a ring that looks like a chamber's mouth
+    /// is in view ([`relocate`]).
+    lost: LostTest,
 }
 
 fn normal_pdf(r: f64, sd: f64) -> f64 {
@@ -231,6 +251,7 @@ impl ParticleFilter {
             last_step: (0.0, None, 0.0, None),
             last_switch: (0.0, 0.0),
             stop_go: StopGo::new(p.stop_rate, p.restart_rate),
+            lost: LostTest::default(),
         }
     }
 
@@ -412,18 +433,25 @@ impl ParticleFilter {
         if seg == q.seg {
             return;
         }
-        let u = self.uniforms();
-        let mut h = self.map.draw_hypothesis(seg, u);
-        if !self.map.segments[seg].spacing_known() {
-            // One pipe product: a spacing learned upstream holds here too.
-            h.spacing_m = q.h.spacing_m;
-            h.phase_m = h.spacing_m * (1.0 - u[1]);
-            h.rocker_down_m = rocker_for(h.spacing_m, u[2]);
-        }
+        let h = self.draw_layout(seg, q.h.spacing_m);
         let carried = (seg == q.seg + 1).then_some(q.mouths[2]);
         q.seg = seg;
         q.h = h;
         self.draw_mouths(q, carried);
+    }
+
+    /// A fresh joint layout for segment `seg` from its prior; where the profile lacks the
+    /// spacing, the hypothesis's `spacing_m` holds (one pipe product: a spacing learned
+    /// upstream holds here too).
+    fn draw_layout(&mut self, seg: usize, spacing_m: f64) -> JointHypothesis {
+        let u = self.uniforms();
+        let mut h = self.map.draw_hypothesis(seg, u);
+        if !self.map.segments[seg].spacing_known() {
+            h.spacing_m = spacing_m;
+            h.phase_m = h.spacing_m * (1.0 - u[1]);
+            h.rocker_down_m = rocker_for(h.spacing_m, u[2]);
+        }
+        h
     }
 
     /// Draw where the particle's chambers' mouths are and whether each shows; `upstream`
@@ -587,7 +615,7 @@ impl ParticleFilter {
         inside: Option<f64>,
         weight: f64,
         miss_prob: f64,
-    ) {
+    ) -> Option<Relocation> {
         // Rings beyond the band are small, and on real pipes often the pipe's dark far end
         // or a stain at a constant range: by default they are not evidence.
         let seen = seen.filter(|_| in_band || self.p.use_far_rings);
@@ -602,6 +630,16 @@ impl ParticleFilter {
         let band = (self.sight.band_far_m - self.sight.band_near_m).max(0.05);
         let miss = miss_prob.max(1e-6).ln() / band;
         let looks = RingLooks::of(inside, &self.p);
+        // The cloud's own likelihood of the ring (its weights before this frame), for the
+        // test of whether it is lost: only a ring that looks like a mouth into a chamber
+        // can say so.
+        let mouth_like = self.p.relocate_at_mouths && in_band && looks.looks_into_chamber();
+        let prior = if mouth_like {
+            self.weights()
+        } else {
+            Vec::new()
+        };
+        let mut cloud = 0.0;
         for i in 0..self.particles.len() {
             let q = self.particles[i];
             let expected = self.joint_expected_in_band(&q);
@@ -613,9 +651,117 @@ impl ParticleFilter {
             if let (Some(d), Some(sd)) = (seen, sd) {
                 let (l, _) = self.likelihood_of_ring(&q, q.x + d, sd, clutter, &looks);
                 logl += weight * l.max(1e-300).ln();
+                if let Some(w) = prior.get(i) {
+                    cloud += w * l;
+                }
             }
             self.logw[i] += logl;
         }
+        match (seen, sd) {
+            (Some(d), Some(sd)) if mouth_like => self.test_lost(d, sd, &looks, cloud, weight),
+            _ => {
+                self.lost.quiet();
+                None
+            }
+        }
+    }
+
+    /// The downstream mouths a lost camera seeing a mouth `d` ahead could be at: each
+    /// segment's whose camera position lies within `relocate::REACH_M` of the cloud.
+    fn mouths_in_reach(&self, d: f64) -> Vec<usize> {
+        let (mean, _) = self.moments(|q| q.x);
+        (0..self.map.segments.len())
+            .filter(|k| (self.map.segments[*k].mouth_down_m - d - mean).abs() <= relocate::REACH_M)
+            .collect()
+    }
+
+    /// One frame of the lost test with a mouth-looking ring `d` ± `sd` ahead, whose
+    /// likelihood under the cloud is `cloud`; re-place the lost share at the mouth.
+    fn test_lost(
+        &mut self,
+        d: f64,
+        sd: f64,
+        looks: &RingLooks,
+        cloud: f64,
+        weight: f64,
+    ) -> Option<Relocation> {
+        let mouths = self.mouths_in_reach(d);
+        if mouths.is_empty() {
+            self.lost.quiet();
+            return None;
+        }
+        let (mean_spacing, _) = self.moments(|q| q.h.spacing_m);
+        let clutter = self.p.ring_clutter;
+        let lost = relocate::lost_likelihood(
+            mouths.len(),
+            self.p.mouth_visible_prob,
+            (looks.into_chamber, looks.joint),
+            mean_spacing.max(0.3),
+            1.0 - clutter,
+            looks.clutter * clutter / CLUTTER_SPAN_M,
+        );
+        let share = self.lost.observe(lost, cloud, weight)?;
+        let before = self.moments(|q| q.x).0;
+        let segment = self.relocate(d, sd, share, &mouths);
+        Some(Relocation {
+            segment,
+            share,
+            before_m: before,
+        })
+    }
+
+    /// Draw `share` of the hypotheses afresh at one of `mouths` (segments whose downstream
+    /// mouth the ring `d` ± `sd` ahead is), replacing the least likely ones; they keep a
+    /// random survivor's motion (speed, scales), and the weights are split `share` to
+    /// them and the rest to the survivors.
+    fn relocate(&mut self, d: f64, sd: f64, share: f64, mouths: &[usize]) -> usize {
+        let n = self.particles.len();
+        let fresh = ((share * n as f64).round() as usize).clamp(1, n - 1);
+        let w = self.weights();
+        let mut order: Vec<usize> = (0..n).collect();
+        order.sort_by(|a, b| w[*a].total_cmp(&w[*b]));
+        let (replaced, kept) = order.split_at(fresh);
+        let kept_mass: f64 = kept.iter().map(|i| w[*i]).sum::<f64>().max(1e-300);
+        let (mean, _) = self.moments(|q| q.x);
+        let mut farthest: f64 = 0.0;
+        for &i in replaced {
+            let donor = self.particles[kept[self.rng.gen_range(0..kept.len())]];
+            let seg = mouths[self.rng.gen_range(0..mouths.len())];
+            let mouth =
+                self.map.segments[seg].mouth_down_m - self.p.chamber_half_sd_m * self.gauss();
+            let x = mouth - d + sd * self.gauss();
+            let h = self.draw_layout(seg, donor.h.spacing_m);
+            let mut q = Particle {
+                x,
+                moved: 0.0,
+                slipping: false,
+                seg,
+                h,
+                ..donor
+            };
+            self.draw_mouths(&mut q, None);
+            q.mouths[1] = Some(mouth);
+            farthest = farthest.max(if x >= mean {
+                x - mean
+            } else {
+                4.0 * (mean - x)
+            });
+            self.particles[i] = q;
+            self.logw[i] = (share / fresh as f64).ln();
+        }
+        for &i in kept {
+            self.logw[i] = (w[i] * (1.0 - share) / kept_mass).max(1e-300).ln();
+        }
+        // The smoother's transition must allow the jump (its switched move reaches a
+        // quarter as far back as ahead).
+        let (switch, reach) = self.last_switch;
+        self.last_switch = (switch.max(share), reach.max(farthest));
+        // The chamber most of the fresh hypotheses went to.
+        let mut votes = vec![0usize; self.map.segments.len()];
+        for &i in replaced {
+            votes[self.particles[i].seg] += 1;
+        }
+        (0..votes.len()).max_by_key(|k| votes[*k]).unwrap_or(0)
     }
 
     /// Weighted probabilities of what explains a ring `d` ahead: (joint, mouth, clutter)

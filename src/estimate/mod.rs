@@ -14,6 +14,7 @@ pub mod filter;
 pub mod map;
 pub mod misses;
 pub mod motion;
+pub mod relocate;
 pub mod smooth;
 pub mod window;
 
@@ -185,13 +186,16 @@ impl Estimator {
         let mut records = Vec::new();
         let mut evidence = self.move_filter(ob, &mut records);
         let weight = self.filter.params().ring_weight;
-        self.filter.observe_ring(
+        let relocated = self.filter.observe_ring(
             ob.ring_distance_m,
             ob.ring_in_band,
             ob.ring_inside,
             weight,
             self.misses.prob(),
         );
+        if let Some(r) = relocated {
+            self.log_relocation(ob, r, &mut records);
+        }
         if ob.ring_distance_m.is_some() && ob.odometry_m.is_none() && evidence == Evidence::Hold {
             evidence = Evidence::Ring;
         }
@@ -222,6 +226,25 @@ impl Estimator {
         let estimate = self.estimate(evidence);
         self.filter.maybe_resample();
         (estimate, records)
+    }
+
+    fn log_relocation(&self, ob: &Observation, r: filter::Relocation, records: &mut Vec<Record>) {
+        let after = self.filter.moments(|q| q.x).0;
+        let manhole = self
+            .filter
+            .map
+            .segments
+            .get(r.segment)
+            .map(|s| s.downstream.clone())
+            .unwrap_or_default();
+        records.push(Record::Relocated {
+            frame: ob.frame,
+            t_s: ob.t_s,
+            manhole,
+            chainage_m: round3(after),
+            correction_m: round3(after - r.before_m),
+            share: round3(r.share),
+        });
     }
 
     /// Start the filter at the origin, or move it by the time and odometry since the last

@@ -17,6 +17,8 @@ struct World {
     manholes: Vec<f64>,
     /// Rings that are no landmark (laterals), chainage.
     clutter: Vec<f64>,
+    /// A manhole classifier's window rises before each chamber (false: no model).
+    classifier: bool,
 }
 
 struct Sim {
@@ -79,7 +81,7 @@ impl Sim {
         let in_band = ring.is_some_and(|d| d <= self.band.1);
         let edge = in_band && !self.in_band;
         self.in_band = in_band;
-        let near_manhole = w.manholes.iter().any(|m| x > m - 1.0 && x < m + 0.6);
+        let near_manhole = w.classifier && w.manholes.iter().any(|m| x > m - 1.0 && x < m + 0.6);
         let manhole_edge = near_manhole && !self.manhole_up;
         let manhole_fall = !near_manhole && self.manhole_up;
         self.manhole_up = near_manhole;
@@ -119,6 +121,7 @@ fn world(first: [f64; 2], l: f64) -> World {
         mouths: vec![0.6, 19.4, 20.6, 39.4],
         manholes: vec![0.0, 20.0, 40.0],
         clutter: Vec::new(),
+        classifier: true,
     }
 }
 
@@ -487,4 +490,62 @@ fn a_measured_lead_keeps_a_false_rise_well_before_a_chamber_from_recognising_it(
             .any(|(id, x)| id == "MH2" && (x - 19.0).abs() < 0.3),
         "{true_measured:?}"
     );
+}
+
+#[test]
+fn a_lost_estimate_is_re_placed_at_the_dark_mouth_of_the_chamber_ahead() {
+    // No manhole classifier. The odometer stops counting for 2.5 m from 14 m (a loose
+    // encoder), where no joint is seen until the chamber: the cloud reaches MH2 2.5 m
+    // behind the camera, where no landmark it expects explains the chamber's mouth (less
+    // than L behind, the segment's last joint, a rocker's length short of the mouth, would
+    // explain it, dark look and all), and the next segment's joints could not take that
+    // back (their phase is unknown). MH2's downstream mouth (19.4 m), dark with the
+    // chamber behind it, is where the map says.
+    let mut w = world([1.1, 1.7], 2.0);
+    w.classifier = false;
+    w.hidden = w
+        .joints
+        .iter()
+        .copied()
+        .filter(|j| *j > 12.0 && *j < 19.4)
+        .collect();
+    let xs = steady(30.0, 0.2);
+    let odo: Vec<f64> = xs.iter().map(|x| x - (x - 14.0).clamp(0.0, 2.5)).collect();
+    let past_mh2 = |relocate: bool| -> (Vec<f64>, usize) {
+        let mut maes = Vec::new();
+        let mut relocated_on = 0;
+        for seed in 1..=5 {
+            let mut p = Profile::demo();
+            p.estimator.seed = seed;
+            p.estimator.relocate_at_mouths = relocate;
+            let o = drive(&p, &w, &xs, Some(&odo));
+            let back = o.records.iter().any(|r| {
+                matches!(r, Record::Relocated { manhole, correction_m, .. }
+                    if manhole == "MH2" && *correction_m > 0.3)
+            });
+            relocated_on += usize::from(back);
+            let after: Vec<f64> = xs
+                .iter()
+                .zip(&o.errors)
+                .filter(|(x, _)| **x > 22.0)
+                .map(|(_, e)| e.abs())
+                .collect();
+            maes.push(after.iter().sum::<f64>() / after.len() as f64);
+        }
+        maes.sort_by(f64::total_cmp);
+        (maes, relocated_on)
+    };
+    let (with, relocated_on) = past_mh2(true);
+    let (without, _) = past_mh2(false);
+    eprintln!("past MH2: with {with:.3?} ({relocated_on} re-placed), without {without:.3?}");
+    assert!(
+        relocated_on >= 3,
+        "re-placed back on {relocated_on} of 5 seeds"
+    );
+    assert!(
+        with[2] < 0.3,
+        "median MAE past MH2 {:.3} m: {with:.3?}",
+        with[2]
+    );
+    assert!(without[2] > 0.6, "the case needs the mouth: {without:.3?}");
 }

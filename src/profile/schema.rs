@@ -468,6 +468,9 @@ pub struct EstimatorParams {
     /// Chance that a visual step is wrong altogether (tracks on something moving, a
     /// chamber's far wall): the rest of the time it is as precise as it says.
     pub visual_outlier_prob: f64,
+    /// When the estimate is lost (no hypothesis near the camera), re-place part of it at
+    /// a chamber's mouth that a ring's dark look says is in view (src/estimate/relocate.rs).
+    pub relocate_at_mouths: bool,
     /// Seed of the filter's random numbers: the same run gives the same log.
     pub seed: u64,
 }
@@ -503,6 +506,7 @@ impl Default for EstimatorParams {
             downstream_rocker: true,
             visual_scale_sd: 0.05,
             visual_outlier_prob: 0.05,
+            relocate_at_mouths: true,
             seed: 1,
         }
     }

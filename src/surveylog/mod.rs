@@ -299,6 +299,17 @@ pub enum Record {
         #[serde(flatten)]
         detected: Box<DetectedDefect>,
     },
+    /// The estimate was lost and a ring that looks like a chamber's mouth re-placed part
+    /// of it there (estimate::relocate): the manhole whose chamber it is, the estimate
+    /// after, how far it moved, and the share of the hypotheses drawn afresh.
+    Relocated {
+        frame: u64,
+        t_s: f64,
+        manhole: String,
+        chainage_m: f64,
+        correction_m: f64,
+        share: f64,
+    },
     /// The estimator learned the joint spacing from odometry (the profile did not give it).
     JointSpacing {
         frame: u64,

@@ -1028,6 +1028,16 @@ fn event_line(r: Record, now_t_s: f64) -> Option<(f64, EventKind, String)> {
         Record::JointRejected { t_s, reason, .. } => {
             Some((t_s, EventKind::Info, format!("joint not counted: {reason}")))
         }
+        Record::Relocated {
+            t_s,
+            manhole,
+            correction_m,
+            ..
+        } => Some((
+            t_s,
+            EventKind::Info,
+            format!("estimate re-placed at {manhole}'s mouth ({correction_m:+.2} m)"),
+        )),
         Record::JointSpacing {
             joint_spacing_m, ..
         } => Some((
