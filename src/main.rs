@@ -687,6 +687,20 @@ impl TuneArgs {
                 None => eprintln!("fewer than {} rings of {cause:?} on the runs: the profile's estimator.{key} kept", pipescout::tune::looks::MIN_RINGS),
             }
         }
+        match &r.odometry {
+            Some(m) => eprintln!(
+                "odometry: scale {} per run{}, noise {:.4} of a step, {} slips in {:.1} m turned ({:.3} a metre, {} m each): estimator.odometry_noise_frac, slips_per_m, slip_length_m{}",
+                m.scales.iter().map(|s| format!("{s:.3}")).collect::<Vec<_>>().join(" / "),
+                m.scale_sd.map_or(String::new(), |sd| format!(" (spread {sd:.3})")),
+                m.noise_frac,
+                m.slips,
+                m.turned_m,
+                m.slips_per_m,
+                m.slip_length_m.map_or("–".into(), |l| format!("{l:.2}")),
+                if m.scale_sd.is_some() { ", odometry_scale_sd" } else { "" },
+            ),
+            None => eprintln!("too few frames with odometry on the runs: the profile's odometry model kept"),
+        }
         for (name, e) in r
             .training
             .iter()

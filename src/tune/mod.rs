@@ -9,6 +9,7 @@
 //! profile's detection section.
 
 pub mod looks;
+pub mod odometry;
 
 use crate::estimate::window::WindowedManholeDetector;
 use crate::eval::{evaluate_records, true_joints, EvalReport};
@@ -45,6 +46,8 @@ pub struct TuneReport {
     pub lead: Option<MeasuredLead>,
     /// How rings looked on the training runs, per cause seen often enough.
     pub looks: HashMap<looks::LookCause, looks::MeasuredLook>,
+    /// How the training runs' odometry erred (None: too few frames with odometry).
+    pub odometry: Option<odometry::MeasuredOdometry>,
     pub train_score: f64,
     pub candidates: usize,
     pub cache_seconds: f64,
@@ -184,6 +187,29 @@ fn rings_by_cause(profile: &Profile, runs: &[CachedRun]) -> Vec<(looks::LookCaus
 
 /// The working image's geometry and the counting band's radii in its pixels, as the
 /// perceiver applies them to a frame's rings.
+/// The runs' odometry against their truth, frame by frame ([`odometry`]).
+fn measured_odometry(runs: &[CachedRun]) -> Option<odometry::MeasuredOdometry> {
+    let aligned: Vec<(Vec<Option<f64>>, Vec<f64>)> = runs
+        .iter()
+        .map(|run| {
+            let truth: HashMap<u64, f64> =
+                run.truth.iter().map(|t| (t.frame, t.chainage_m)).collect();
+            run.frames
+                .iter()
+                .filter_map(|(frame, _, odo, _)| Some((*odo, *truth.get(frame)?)))
+                .unzip()
+        })
+        .collect();
+    let views: Vec<odometry::OdometryRun> = aligned
+        .iter()
+        .map(|(o, x)| odometry::OdometryRun {
+            odometry_m: o,
+            chainage_m: x,
+        })
+        .collect();
+    odometry::measure(&views)
+}
+
 fn working_band(profile: &Profile) -> (crate::perception::Geometry, (f64, f64)) {
     let geometry = crate::perception::Geometry::for_profile(profile);
     let half_h = geometry.height as f64 / 2.0;
@@ -246,6 +272,18 @@ pub fn tune(
         };
         *key = [l.mean, l.sd];
     }
+    let odometry = measured_odometry(&cached);
+    if let Some(m) = &odometry {
+        let est = &mut profile.estimator;
+        est.odometry_noise_frac = m.noise_frac;
+        est.slips_per_m = m.slips_per_m;
+        if let Some(len) = m.slip_length_m {
+            est.slip_length_m = len;
+        }
+        if let Some(sd) = m.scale_sd {
+            est.odometry_scale_sd = sd;
+        }
+    }
     let profile = &profile;
     let t1 = Instant::now();
     let mut best: Option<(f64, Candidate)> = None;
@@ -289,6 +327,7 @@ pub fn tune(
         best,
         lead,
         looks,
+        odometry,
         train_score: train_score / cached.len().max(1) as f64,
         candidates: n,
         cache_seconds,
