@@ -25,8 +25,9 @@
 /// mouth (docs/accuracy.md, twenty-third session).
 pub const LOST_PRIOR: f64 = 0.13;
 
-/// How far from the cloud's mean a lost camera may be, m: the error the development runs'
-/// lost estimates reached before a chamber (0.7–2 m).
+/// How far from the cloud's mean a lost camera may be, m. The lost estimates of those
+/// development approaches were 0.5–1.2 m off; 3 m keeps one lost by two pipe lengths in
+/// reach, while a wider reach thins the lost model's density and so its evidence.
 pub const REACH_M: f64 = 3.0;
 
 /// Frames without a mouth-looking ring after which one sighting has ended.
