@@ -70,22 +70,26 @@ pub fn measure(runs: &[OdometryRun]) -> Option<MeasuredOdometry> {
     if per_run.iter().map(|v| moving(v).len()).sum::<usize>() < MIN_FRAMES {
         return None;
     }
-    let mut scales = Vec::new();
+    // Each run's scale (None: the run never moved with odometry), in run order.
+    let mut run_scales: Vec<Option<f64>> = Vec::new();
     let mut residual_fracs = Vec::new();
     for v in &per_run {
         let mut ratios: Vec<f64> = moving(v).iter().map(|(d, dx)| d / dx).collect();
         if ratios.is_empty() {
+            run_scales.push(None);
             continue;
         }
         let s = median(&mut ratios);
         residual_fracs.extend(moving(v).iter().map(|(d, dx)| (d - s * dx) / dx.abs()));
-        scales.push(s);
+        run_scales.push(Some(s));
     }
+    let scales: Vec<f64> = run_scales.iter().flatten().copied().collect();
     // The noise: a robust spread of the moving frames' relative residual (MAD × 1.4826).
     let mut abs_dev: Vec<f64> = residual_fracs.iter().map(|r| r.abs()).collect();
     let noise_frac = 1.4826 * median(&mut abs_dev);
     let (mut slips, mut turned, mut counted) = (0usize, 0.0, Vec::new());
-    for (v, s) in per_run.iter().zip(&scales) {
+    for (v, s) in per_run.iter().zip(&run_scales) {
+        let Some(s) = s else { continue };
         let mut current: Option<f64> = None;
         for (d, dx) in v {
             turned += d.abs();
@@ -174,6 +178,27 @@ mod tests {
         let len = m.slip_length_m.unwrap();
         assert!(len > 0.38 && len < 0.46, "{len}");
         assert!((m.slips_per_m - 6.0 / m.turned_m).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_run_without_odometry_among_others_does_not_shift_their_scales() {
+        let x: Vec<f64> = (0..1000).map(|i| i as f64 * 0.03).collect();
+        let none = vec![None; 1000];
+        let (o, xs) = run(1.05, &[400], 8, 5);
+        let m = measure(&[
+            OdometryRun {
+                odometry_m: &none,
+                chainage_m: &x,
+            },
+            OdometryRun {
+                odometry_m: &o,
+                chainage_m: &xs,
+            },
+        ])
+        .unwrap();
+        assert_eq!(m.scales.len(), 1);
+        assert!((m.scales[0] - 1.05).abs() < 0.002, "{:?}", m.scales);
+        assert_eq!(m.slips, 1);
     }
 
     #[test]
