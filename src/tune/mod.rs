@@ -185,8 +185,6 @@ fn rings_by_cause(profile: &Profile, runs: &[CachedRun]) -> Vec<(looks::LookCaus
     rings
 }
 
-/// The working image's geometry and the counting band's radii in its pixels, as the
-/// perceiver applies them to a frame's rings.
 /// The runs' odometry against their truth, frame by frame ([`odometry`]).
 fn measured_odometry(runs: &[CachedRun]) -> Option<odometry::MeasuredOdometry> {
     let aligned: Vec<(Vec<Option<f64>>, Vec<f64>)> = runs
@@ -210,6 +208,8 @@ fn measured_odometry(runs: &[CachedRun]) -> Option<odometry::MeasuredOdometry> {
     odometry::measure(&views)
 }
 
+/// The working image's geometry and the counting band's radii in its pixels, as the
+/// perceiver applies them to a frame's rings.
 fn working_band(profile: &Profile) -> (crate::perception::Geometry, (f64, f64)) {
     let geometry = crate::perception::Geometry::for_profile(profile);
     let half_h = geometry.height as f64 / 2.0;
@@ -278,7 +278,8 @@ pub fn tune(
         est.odometry_noise_frac = m.noise_frac;
         est.slips_per_m = m.slips_per_m;
         if let Some(len) = m.slip_length_m {
-            est.slip_length_m = len;
+            // The profile's floor (schema's validation): one short slip may count less.
+            est.slip_length_m = len.max(0.01);
         }
         if let Some(sd) = m.scale_sd {
             est.odometry_scale_sd = sd;
