@@ -686,7 +686,8 @@ impl ParticleFilter {
         weight: f64,
     ) -> Option<Relocation> {
         let mouths = self.mouths_in_reach(d);
-        if mouths.is_empty() {
+        // Re-placing needs survivors to take the motion from.
+        if mouths.is_empty() || self.particles.len() < 2 {
             self.lost.quiet();
             return None;
         }
@@ -722,7 +723,15 @@ impl ParticleFilter {
         order.sort_by(|a, b| w[*a].total_cmp(&w[*b]));
         let (replaced, kept) = order.split_at(fresh);
         let kept_mass: f64 = kept.iter().map(|i| w[*i]).sum::<f64>().max(1e-300);
-        let (mean, _) = self.moments(|q| q.x);
+        // Where the hypotheses were in the previous frame: the smoother's switched move
+        // starts from there.
+        let (lo, hi) = self
+            .particles
+            .iter()
+            .map(|q| q.x - q.moved)
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), x| {
+                (lo.min(x), hi.max(x))
+            });
         let mut farthest: f64 = 0.0;
         for &i in replaced {
             let donor = self.particles[kept[self.rng.gen_range(0..kept.len())]];
@@ -741,11 +750,7 @@ impl ParticleFilter {
             };
             self.draw_mouths(&mut q, None);
             q.mouths[1] = Some(mouth);
-            farthest = farthest.max(if x >= mean {
-                x - mean
-            } else {
-                4.0 * (mean - x)
-            });
+            farthest = farthest.max((x - lo).max(4.0 * (hi - x)));
             self.particles[i] = q;
             self.logw[i] = (share / fresh as f64).ln();
         }

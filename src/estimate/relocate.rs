@@ -9,7 +9,7 @@
 //!
 //! The one landmark the map places absolutely, and that the camera recognises by its
 //! look alone, is a pipe's downstream mouth: the dark chamber behind it (its inside over
-//! outside grey ratio is e^−2 where a joint's is e^−0.4). So two models are compared,
+//! outside grey ratio is about e^−2.3 where a joint's is e^−0.45). So two models are compared,
 //! frame by frame, while such a ring is in view: the cloud as it stands, and "the cloud is
 //! lost and the camera is anywhere within `REACH_M` of it" — under which the ring is one
 //! of the map's downstream mouths in that reach. The log Bayes factor of the second is
@@ -30,7 +30,7 @@ pub const LOST_PRIOR: f64 = 0.13;
 /// reach, while a wider reach thins the lost model's density and so its evidence.
 pub const REACH_M: f64 = 3.0;
 
-/// Frames without a mouth-looking ring after which one sighting has ended.
+/// A sighting has ended after more than this many frames without a mouth-looking ring.
 const SIGHTING_GAP_FRAMES: u32 = 3;
 
 /// The running test of "the cloud is lost" against "the cloud is right".
@@ -61,7 +61,7 @@ impl LostTest {
 
     /// A frame with no mouth-looking ring: after a few, the sighting is over.
     pub fn quiet(&mut self) {
-        self.gap += 1;
+        self.gap = self.gap.saturating_add(1);
         if self.gap > SIGHTING_GAP_FRAMES {
             self.log_factor = 0.0;
         }

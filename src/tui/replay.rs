@@ -23,6 +23,7 @@ pub fn record_time(r: &Record) -> Option<f64> {
         | Record::Origin { t_s, .. }
         | Record::JointRejected { t_s, .. }
         | Record::Manhole { t_s, .. }
+        | Record::Relocated { t_s, .. }
         | Record::Defect { t_s, .. }
         | Record::Command { t_s, .. }
         | Record::Refused { t_s, .. }

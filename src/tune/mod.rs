@@ -274,15 +274,16 @@ pub fn tune(
     }
     let odometry = measured_odometry(&cached);
     if let Some(m) = &odometry {
+        // Within the ranges the profile's validation accepts (profile/schema.rs), so the
+        // tuned profile loads: one short slip may count less than its floor.
         let est = &mut profile.estimator;
-        est.odometry_noise_frac = m.noise_frac;
-        est.slips_per_m = m.slips_per_m;
+        est.odometry_noise_frac = m.noise_frac.clamp(0.0, 1.0);
+        est.slips_per_m = m.slips_per_m.clamp(0.0, 10.0);
         if let Some(len) = m.slip_length_m {
-            // The profile's floor (schema's validation): one short slip may count less.
-            est.slip_length_m = len.max(0.01);
+            est.slip_length_m = len.clamp(0.01, 10.0);
         }
         if let Some(sd) = m.scale_sd {
-            est.odometry_scale_sd = sd;
+            est.odometry_scale_sd = sd.clamp(0.0, 0.5);
         }
     }
     let profile = &profile;

@@ -30,7 +30,8 @@ pub const MIN_RUNS_FOR_SCALE_SD: usize = 3;
 pub struct MeasuredOdometry {
     /// Each run's scale (odometry over true travel).
     pub scales: Vec<f64>,
-    /// Their spread (None: fewer than `MIN_RUNS_FOR_SCALE_SD` runs).
+    /// Their spread about 1, where the estimator's prior is centred (None: fewer than
+    /// `MIN_RUNS_FOR_SCALE_SD` runs).
     pub scale_sd: Option<f64>,
     /// Counting noise as a share of the increment.
     pub noise_frac: f64,
@@ -107,9 +108,10 @@ pub fn measure(runs: &[OdometryRun]) -> Option<MeasuredOdometry> {
             counted.push(len);
         }
     }
+    // About 1, not about the runs' mean: the estimator draws each hypothesis's scale
+    // about 1, so a robot that reads 3 % long on every run needs a prior that reaches it.
     let scale_sd = (scales.len() >= MIN_RUNS_FOR_SCALE_SD).then(|| {
-        let m = scales.iter().sum::<f64>() / scales.len() as f64;
-        (scales.iter().map(|s| (s - m).powi(2)).sum::<f64>() / (scales.len() - 1) as f64).sqrt()
+        (scales.iter().map(|s| (s - 1.0).powi(2)).sum::<f64>() / scales.len() as f64).sqrt()
     });
     Some(MeasuredOdometry {
         scales,
@@ -169,8 +171,9 @@ mod tests {
         for (got, want) in m.scales.iter().zip([1.04, 0.97, 1.01]) {
             assert!((got - want).abs() < 0.002, "scale {got} for {want}");
         }
+        // √((0.04² + 0.03² + 0.01²) / 3) about 1.
         let sd = m.scale_sd.expect("three runs");
-        assert!((sd - 0.035).abs() < 0.005, "{sd}");
+        assert!((sd - 0.0294).abs() < 0.002, "{sd}");
         assert!(m.noise_frac < 0.003, "{}", m.noise_frac);
         assert_eq!(m.slips, 6);
         // Each slip turned 8 frames of a scaled 0.03 m move plus 0.025 m, standing frames
