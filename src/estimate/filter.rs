@@ -691,7 +691,10 @@ impl ParticleFilter {
             self.lost.quiet();
             return None;
         }
-        let (mean_spacing, _) = self.moments(|q| q.h.spacing_m);
+        // The weights once: the spacing's mean, the mean position before and the choice
+        // of hypotheses to replace all read them.
+        let w = self.weights();
+        let mean_spacing = self.weighted_mean(&w, |q| q.h.spacing_m);
         let clutter = self.p.ring_clutter;
         let lost = relocate::lost_likelihood(
             mouths.len(),
@@ -701,9 +704,9 @@ impl ParticleFilter {
             1.0 - clutter,
             looks.clutter * clutter / CLUTTER_SPAN_M,
         );
-        let share = self.lost.observe(lost, cloud, weight)?;
-        let before = self.moments(|q| q.x).0;
-        let segment = self.relocate(d, sd, share, &mouths);
+        let share = lost.at_a_mouth(self.lost.observe(lost.total, cloud, weight)?);
+        let before = self.weighted_mean(&w, |q| q.x);
+        let segment = self.relocate(d, sd, share, &mouths, &w);
         Some(Relocation {
             segment,
             share,
@@ -715,10 +718,9 @@ impl ParticleFilter {
     /// mouth the ring `d` ± `sd` ahead is), replacing the least likely ones; they keep a
     /// random survivor's motion (speed, scales), and the weights are split `share` to
     /// them and the rest to the survivors.
-    fn relocate(&mut self, d: f64, sd: f64, share: f64, mouths: &[usize]) -> usize {
+    fn relocate(&mut self, d: f64, sd: f64, share: f64, mouths: &[usize], w: &[f64]) -> usize {
         let n = self.particles.len();
         let fresh = ((share * n as f64).round() as usize).clamp(1, n - 1);
-        let w = self.weights();
         let mut order: Vec<usize> = (0..n).collect();
         order.sort_by(|a, b| w[*a].total_cmp(&w[*b]));
         let (replaced, kept) = order.split_at(fresh);
@@ -858,10 +860,15 @@ impl ParticleFilter {
         w.into_iter().map(|v| v / s).collect()
     }
 
+    /// Weighted mean of a particle quantity under the normalised weights `w`.
+    fn weighted_mean(&self, w: &[f64], f: impl Fn(&Particle) -> f64) -> f64 {
+        self.particles.iter().zip(w).map(|(q, w)| w * f(q)).sum()
+    }
+
     /// Weighted mean and standard deviation of a particle quantity.
     pub fn moments(&self, f: impl Fn(&Particle) -> f64) -> (f64, f64) {
         let w = self.weights();
-        let mean: f64 = self.particles.iter().zip(&w).map(|(q, w)| w * f(q)).sum();
+        let mean = self.weighted_mean(&w, &f);
         let var: f64 = self
             .particles
             .iter()

@@ -68,6 +68,22 @@ impl LostTest {
     }
 }
 
+/// The ring's likelihood if the camera is lost, and the part of it that is a mouth.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LostLikelihood {
+    pub total: f64,
+    pub mouth: f64,
+}
+
+impl LostLikelihood {
+    /// Of a posterior share `lost` of "lost", the part whose ring is a mouth: only those
+    /// hypotheses are re-placed at it (the rest explain the ring as a joint of unknown
+    /// phase or as clutter, which says nothing of where the camera is).
+    pub fn at_a_mouth(&self, lost: f64) -> f64 {
+        lost * self.mouth / self.total.max(1e-300)
+    }
+}
+
 /// The ring's likelihood if the camera is anywhere within `REACH_M` of the cloud: one of
 /// `mouths` downstream mouths in that reach (each showing with `visible`, looking
 /// `look_into`), a joint at any phase (`look_joint` over spacing `spacing_m`), or clutter
@@ -79,9 +95,13 @@ pub fn lost_likelihood(
     spacing_m: f64,
     keep: f64,
     floor: f64,
-) -> f64 {
+) -> LostLikelihood {
     let uniform = 1.0 / (2.0 * REACH_M);
-    floor + keep * (visible * look_into * mouths as f64 * uniform + look_joint / spacing_m)
+    let mouth = keep * visible * look_into * mouths as f64 * uniform;
+    LostLikelihood {
+        total: floor + mouth + keep * look_joint / spacing_m,
+        mouth,
+    }
 }
 
 #[cfg(test)]
@@ -126,7 +146,17 @@ mod tests {
         let one = lost_likelihood(1, 0.6, (0.45, 0.02), 1.5, 0.95, 0.001);
         let two = lost_likelihood(2, 0.6, (0.45, 0.02), 1.5, 0.95, 0.001);
         let none = lost_likelihood(0, 0.6, (0.45, 0.02), 1.5, 0.95, 0.001);
-        assert!(two > one && one > none);
-        assert!((none - (0.001 + 0.95 * 0.02 / 1.5)).abs() < 1e-12);
+        assert!(two.total > one.total && one.total > none.total);
+        assert!((none.total - (0.001 + 0.95 * 0.02 / 1.5)).abs() < 1e-12);
+        assert_eq!(none.mouth, 0.0);
+        assert_eq!(none.at_a_mouth(0.8), 0.0);
+    }
+
+    #[test]
+    fn only_the_mouths_part_of_a_lost_share_is_re_placed() {
+        let l = lost_likelihood(1, 0.6, (0.45, 0.02), 1.5, 0.95, 0.001);
+        let share = l.at_a_mouth(0.7);
+        assert!(share > 0.5 && share < 0.7, "{share}");
+        assert!((share - 0.7 * l.mouth / l.total).abs() < 1e-15);
     }
 }
