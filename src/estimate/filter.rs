@@ -11,7 +11,7 @@
 use super::map::{
     rocker_for, JointHypothesis, JointLayout, PipeMap, MIN_ROCKER_M, SPACING_PRIOR_M,
 };
-use super::motion::StopGo;
+use super::motion::{Habits, Regime, StopGo};
 use super::relocate::{self, LostTest};
 use crate::profile::EstimatorParams;
 use rand::{Rng, SeedableRng};
@@ -24,9 +24,10 @@ pub struct Particle {
     pub x: f64,
     /// How far the last prediction moved it, m.
     pub moved: f64,
-    /// The speed it drives at when moving (vision only); `stopped` while halted.
+    /// The speed it drives at when driving (vision only), and whether it drives, stands
+    /// or backs off.
     pub cruise: f64,
-    pub stopped: bool,
+    pub regime: Regime,
     /// The wheels are slipping (odometry runs ahead of the robot).
     pub slipping: bool,
     pub v: f64,
@@ -250,7 +251,12 @@ impl ParticleFilter {
             visual_rng: ChaCha8Rng::seed_from_u64(p.seed ^ VISUAL_STREAM),
             last_step: (0.0, None, 0.0, None),
             last_switch: (0.0, 0.0),
-            stop_go: StopGo::new(p.stop_rate, p.restart_rate),
+            stop_go: StopGo::new(Habits {
+                stop_rate: p.stop_rate,
+                restart_rate: p.restart_rate,
+                reverse_rate: p.reverse_rate,
+                reverse_speed_m_s: p.reverse_speed_m_s,
+            }),
             lost: LostTest::default(),
         }
     }
@@ -300,7 +306,7 @@ impl ParticleFilter {
                 x,
                 moved: 0.0,
                 cruise: v,
-                stopped: false,
+                regime: Regime::Drive,
                 slipping: false,
                 v,
                 scale,
@@ -351,10 +357,7 @@ impl ParticleFilter {
         let switch = match (odometry_step_m, visual) {
             (Some(d), _) => p.slips_per_m * d.abs(),
             (None, Some(_)) => p.visual_outlier_prob,
-            (None, None) => {
-                let rates = self.stop_go.stop_rate() + self.stop_go.restart_rate();
-                (rates + p.speed_jump_rate) * dt
-            }
+            (None, None) => (self.stop_go.total_rate() + p.speed_jump_rate) * dt,
         };
         let reach = (p.max_speed_m_s * dt).max(odometry_step_m.map_or(0.0, f64::abs));
         self.last_switch = (switch.clamp(0.0, 0.5), reach.max(0.01));
@@ -403,8 +406,9 @@ impl ParticleFilter {
         }
         if dt > 0.0 {
             q.v = moved / dt;
-            q.stopped = d.abs() < 0.2 * sd;
-            if !q.stopped {
+            // A stand or a back-off keeps the cruise speed the robot will drive on at.
+            q.regime = Regime::of_speed(d / dt);
+            if q.regime == Regime::Drive {
                 q.cruise = q.v.clamp(0.0, self.p.max_speed_m_s);
             }
         }
@@ -482,36 +486,32 @@ impl ParticleFilter {
     }
 
     /// Vision-only motion, as an operator drives: a cruise speed that wanders a little and
-    /// now and then changes; stops (short, as a robot's are) and short reversals.
+    /// now and then changes; stands, and back-offs from a stand, as often and as long as
+    /// the run has shown (`StopGo`).
     fn drive_without_odometry(&mut self, q: &mut Particle, dt: f64) -> f64 {
         let p = &self.p;
-        let (stop, restart, jump) = (
-            self.stop_go.stop_rate() * dt,
-            self.stop_go.restart_rate() * dt,
-            p.speed_jump_rate * dt,
-        );
+        let jump = p.speed_jump_rate * dt;
         let vmax = p.max_speed_m_s;
-        let (wander, u) = (p.speed_change_m_s * dt.sqrt(), self.rng.gen::<f64>());
-        if q.stopped {
-            if u < restart {
-                q.stopped = false;
+        let wander = p.speed_change_m_s * dt.sqrt();
+        let change = self.stop_go.change(q.regime, dt, self.rng.gen::<f64>());
+        match change {
+            Some(Regime::Drive) => q.v = q.cruise,
+            Some(Regime::Stand) => q.v = 0.0,
+            // Back-offs differ: half to one and a half times the run's speed.
+            Some(Regime::Back) => q.v = -self.stop_go.back_speed() * self.rng.gen_range(0.5..1.5),
+            None if q.regime != Regime::Drive => {}
+            None if self.rng.gen::<f64>() < jump => {
+                // A new speed is a nudge of the old one (half to one and a half times).
+                q.cruise = (q.cruise * self.rng.gen_range(0.5..1.5)).clamp(0.02, vmax);
                 q.v = q.cruise;
             }
-        } else if u < stop {
-            q.stopped = true;
-            // One stop in ten backs off a little.
-            q.v = if self.rng.gen::<f64>() < 0.1 {
-                -0.1 * self.rng.gen::<f64>()
-            } else {
-                0.0
-            };
-        } else if u < stop + jump {
-            // A new speed is a nudge of the old one (half to one and a half times).
-            q.cruise = (q.cruise * self.rng.gen_range(0.5..1.5)).clamp(0.02, vmax);
-            q.v = q.cruise;
-        } else {
-            q.cruise = (q.cruise + wander * self.gauss()).clamp(0.0, vmax);
-            q.v = q.cruise;
+            None => {
+                q.cruise = (q.cruise + wander * self.gauss()).clamp(0.0, vmax);
+                q.v = q.cruise;
+            }
+        }
+        if let Some(to) = change {
+            q.regime = to;
         }
         q.v * dt + 0.002 * self.gauss()
     }

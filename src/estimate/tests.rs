@@ -549,3 +549,47 @@ fn a_lost_estimate_is_re_placed_at_the_dark_mouth_of_the_chamber_ahead() {
     );
     assert!(without[2] > 0.6, "the case needs the mouth: {without:.3?}");
 }
+
+#[test]
+fn back_offs_learned_from_the_visual_step_carry_the_estimate_through_a_silent_wall() {
+    // The motion model alone (no rings). The crew drives 4 s at 0.25 m/s, stands 1.5 s,
+    // backs 1.5 s at 0.12 m/s, stands 1.5 s, over and over (8.5 s a round, 0.82 m); the
+    // visual step reads every frame for six rounds and 2 s of driving, then falls silent
+    // (a faint wall) for four rounds, in which the robot truly moves 3.28 m. The run's
+    // back-offs, learned from the steps, are in the motion the silent rounds are
+    // predicted by; read as stands (the two-regime model did), the cloud moves about
+    // 1.1 m too far. The profile's rates are this crew's, so that six rounds teach the
+    // chain its rates (the learning itself is `motion::tests`').
+    let round = [(40, 0.25), (15, 0.0), (15, -0.12), (15, 0.0)];
+    let speeds: Vec<f64> = round
+        .iter()
+        .flat_map(|(frames, v)| std::iter::repeat_n(*v, *frames))
+        .collect();
+    let (seen, silent) = (6 * speeds.len() + 20, 4 * speeds.len());
+    let mut moved = Vec::new();
+    for seed in 1..=5 {
+        let mut p = Profile::demo();
+        p.estimator.seed = seed;
+        p.estimator.stop_rate = 0.25;
+        p.estimator.restart_rate = 1.0 / 3.0;
+        p.estimator.reverse_rate = 1.0 / 3.0;
+        let mut f = Estimator::new(&p).filter;
+        f.start_at(0.0, 0.01);
+        for k in 0..seen {
+            let v = speeds[k % speeds.len()];
+            f.predict(0.1, None, Some((v * 0.1, 0.002)));
+        }
+        let before = f.moments(|q| q.x).0;
+        for _ in 0..silent {
+            f.predict(0.1, None, None);
+        }
+        moved.push(f.moments(|q| q.x).0 - before);
+    }
+    moved.sort_by(f64::total_cmp);
+    eprintln!("moved over four silent rounds: {moved:.3?} (truly 3.28 m)");
+    assert!(
+        (moved[2] - 3.28).abs() < 0.5,
+        "median {:.3} m: {moved:.3?}",
+        moved[2]
+    );
+}

@@ -401,6 +401,10 @@ pub struct EstimatorParams {
     /// How often, per second, a moving robot stops; how often a stopped one goes on.
     pub stop_rate: f64,
     pub restart_rate: f64,
+    /// How often, per second, a stopped robot backs off, and how fast, m/s (vision only;
+    /// all four rates are the prior of what the run teaches: src/estimate/motion.rs).
+    pub reverse_rate: f64,
+    pub reverse_speed_m_s: f64,
     /// Odometry noise as a fraction of each increment.
     pub odometry_noise_frac: f64,
     /// Spread of the odometry's scale error at the start (a fraction: 0.05 = 5 %).
@@ -483,6 +487,8 @@ impl Default for EstimatorParams {
             speed_jump_rate: 0.05,
             stop_rate: 0.1,
             restart_rate: 0.5,
+            reverse_rate: 0.1,
+            reverse_speed_m_s: 0.1,
             odometry_noise_frac: 0.03,
             odometry_scale_sd: 0.05,
             slips_per_m: 0.05,
@@ -1103,6 +1109,11 @@ fn validate_estimator(est: &EstimatorParams, e: &mut Vec<Invalid>) {
     for (key, v, lo, hi) in [
         ("max_speed_m_s", est.max_speed_m_s, 0.01, 5.0),
         ("speed_change_m_s", est.speed_change_m_s, 0.0, 5.0),
+        ("speed_jump_rate", est.speed_jump_rate, 0.0, 10.0),
+        ("stop_rate", est.stop_rate, 0.0, 10.0),
+        ("restart_rate", est.restart_rate, 0.001, 10.0),
+        ("reverse_rate", est.reverse_rate, 0.0, 10.0),
+        ("reverse_speed_m_s", est.reverse_speed_m_s, 0.0, 5.0),
         ("odometry_noise_frac", est.odometry_noise_frac, 0.0, 1.0),
         ("odometry_scale_sd", est.odometry_scale_sd, 0.0, 0.5),
         ("slips_per_m", est.slips_per_m, 0.0, 10.0),
