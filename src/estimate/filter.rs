@@ -35,6 +35,10 @@ pub struct Particle {
     /// How wrong the visual step's scale is (vision only): the step is this times the
     /// motion.
     pub visual_scale: f64,
+    /// How many times the move the visual step reads while the wall it reads is the
+    /// chamber ahead's (≥ 1: that wall is further than the pipe's radius, by how much the
+    /// chamber's size says; drawn with the segment).
+    pub chamber_read: f64,
     pub seg: usize,
     pub h: JointHypothesis,
     /// The chamber mouths this hypothesis believes in: the segment's upstream and
@@ -113,6 +117,8 @@ pub struct Sight {
     pub lead_sd_m: Option<f64>,
     /// How far before a manhole its chamber may be recognised, m.
     pub lead_max_m: f64,
+    /// The nearest wall the visual step reads, m ahead (the unrolled wall's near edge).
+    pub wall_near_m: f64,
 }
 
 impl Sight {
@@ -291,6 +297,13 @@ impl ParticleFilter {
         (1.0 + sd * self.visual_gauss()).clamp(1.0 - 3.0 * sd, 1.0 + 3.0 * sd)
     }
 
+    /// How short the visual step reads the chamber ahead, from its prior: uniform from 1
+    /// to 2 (the dev chambers' 10–90 % range was 1.04–1.59, the largest 2.89:
+    /// `scripts/chamber-steps.py`). From the visual stream: odometry runs are unchanged.
+    fn draw_chamber_read(&mut self) -> f64 {
+        self.visual_rng.gen_range(1.0..2.0)
+    }
+
     /// Spread the particles about a known start.
     pub fn start_at(&mut self, x0: f64, sd_m: f64) {
         let n = self.p.particles as usize;
@@ -301,6 +314,7 @@ impl ParticleFilter {
             let u = self.uniforms();
             let scale = 1.0 + self.p.odometry_scale_sd * self.gauss();
             let visual_scale = self.draw_visual_scale();
+            let chamber_read = self.draw_chamber_read();
             let v = self.rng.gen_range(0.0..=self.p.max_speed_m_s * 0.5);
             let mut q = Particle {
                 x,
@@ -311,6 +325,7 @@ impl ParticleFilter {
                 v,
                 scale,
                 visual_scale,
+                chamber_read,
                 seg,
                 h: self.map.draw_hypothesis(seg, u),
                 mouths: [None; 3],
@@ -399,7 +414,12 @@ impl ParticleFilter {
         if self.rng.gen::<f64>() < self.p.visual_outlier_prob {
             return self.drive_without_odometry(q, dt);
         }
-        let moved = q.visual_scale * d + sd * self.gauss();
+        let scale = if self.step_reads_a_chamber(q) {
+            q.visual_scale * q.chamber_read
+        } else {
+            q.visual_scale
+        };
+        let moved = scale * d + sd * self.gauss();
         // The scale wanders a little as the look of the wall changes.
         if self.p.visual_scale_sd > 0.0 {
             q.visual_scale += VISUAL_SCALE_WALK * self.visual_gauss();
@@ -413,6 +433,19 @@ impl ParticleFilter {
             }
         }
         moved
+    }
+
+    /// Whether the wall the visual step reads lies, for this hypothesis, in the chamber it
+    /// drives into: there the wall is not at the pipe's radius, so the step reads short
+    /// (`Particle::chamber_read`). On the dev runs it read 0.23–0.83 of the true move from
+    /// 0.2 m before an entry mouth to 0.4 m past it, and was absent on 52–91 % of those
+    /// frames; from the manhole on, the camera looking into the next pipe, it read
+    /// 0.92–1.03 (`scripts/chamber-steps.py`).
+    fn step_reads_a_chamber(&self, q: &Particle) -> bool {
+        self.map
+            .segments
+            .get(q.seg)
+            .is_some_and(|s| q.x + self.sight.wall_near_m > s.mouth_down_m)
     }
 
     /// With odometry, the visual step weighs how far each hypothesis moved: those that
@@ -441,6 +474,7 @@ impl ParticleFilter {
         let carried = (seg == q.seg + 1).then_some(q.mouths[2]);
         q.seg = seg;
         q.h = h;
+        q.chamber_read = self.draw_chamber_read();
         self.draw_mouths(q, carried);
     }
 
@@ -927,10 +961,18 @@ impl ParticleFilter {
             w: self.weights().into_iter().map(|w| w as f32).collect(),
             v: self.particles.iter().map(|q| q.v as f32).collect(),
             scale: self.particles.iter().map(|q| q.scale as f32).collect(),
+            // The scale the next visual step is taken at (the chamber's shortfall included).
             visual_scale: self
                 .particles
                 .iter()
-                .map(|q| q.visual_scale as f32)
+                .map(|q| {
+                    let read = if self.step_reads_a_chamber(q) {
+                        q.chamber_read
+                    } else {
+                        1.0
+                    };
+                    (q.visual_scale * read) as f32
+                })
                 .collect(),
             dt_s: self.last_step.0,
             odometry_step_m: self.last_step.1,

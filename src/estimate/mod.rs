@@ -18,6 +18,7 @@ pub mod relocate;
 pub mod smooth;
 pub mod window;
 
+use crate::perception::flow::FlowParams;
 use crate::profile::Profile;
 use crate::surveylog::{Evidence, Record};
 use filter::{ChamberEdge, ParticleFilter, Sight, Snapshot};
@@ -135,6 +136,7 @@ impl Estimator {
             lead_m: profile.detection.manhole.lead_m,
             lead_sd_m: profile.detection.manhole.lead_sd_m,
             lead_max_m: profile.detection.manhole.lead_max_m,
+            wall_near_m: focal_radius / (FlowParams::default().max_radius_frac * half_h),
         };
         Estimator {
             filter: ParticleFilter::new(map, &profile.estimator, sight),

@@ -28,6 +28,12 @@ struct Sim {
     frame: u64,
     in_band: bool,
     manhole_up: bool,
+    /// A visual step every frame (vision only), reading this share of the true move while
+    /// the wall it reads lies in the chamber ahead (None: no visual step).
+    visual_in_chamber: Option<f64>,
+    /// Frames from this one on have no visual step (a faint wall).
+    visual_silent_from: u64,
+    last_x: Option<f64>,
 }
 
 const FOCAL_RADIUS: f64 = 230.0 * 0.225;
@@ -43,6 +49,9 @@ impl Sim {
             frame: 0,
             in_band: false,
             manhole_up: false,
+            visual_in_chamber: None,
+            visual_silent_from: u64::MAX,
+            last_x: None,
         }
     }
 
@@ -85,6 +94,21 @@ impl Sim {
         let manhole_edge = near_manhole && !self.manhole_up;
         let manhole_fall = !near_manhole && self.manhole_up;
         self.manhole_up = near_manhole;
+        // The visual step reads the wall from 0.2 m before a chamber's entry mouth to its
+        // manhole short (the renders': scripts/chamber-steps.py).
+        let reads_chamber = w.mouths.iter().any(|m| {
+            w.manholes
+                .iter()
+                .any(|c| c > m && c - m < 1.0 && x > m - 0.2 && x < *c)
+        });
+        let visual_step_m = match (self.visual_in_chamber, self.last_x) {
+            (Some(share), Some(last)) if self.frame < self.visual_silent_from => {
+                let read = if reads_chamber { share } else { 1.0 };
+                Some((x - last) * read + 0.001 * self.rng.gen_range(-1.0..1.0))
+            }
+            _ => None,
+        };
+        self.last_x = Some(x);
         let ob = Observation {
             frame: self.frame,
             t_s: self.frame as f64 * 0.1,
@@ -97,7 +121,8 @@ impl Sim {
             manhole_edge,
             manhole_fall,
             manhole_flag: near_manhole,
-            ..Observation::default()
+            visual_step_m,
+            visual_sd_m: visual_step_m.map(|_| 0.002),
         };
         self.frame += 1;
         self.est.update(&ob)
@@ -548,6 +573,51 @@ fn a_lost_estimate_is_re_placed_at_the_dark_mouth_of_the_chamber_ahead() {
         with[2]
     );
     assert!(without[2] > 0.6, "the case needs the mouth: {without:.3?}");
+}
+
+#[test]
+fn a_visual_step_that_reads_the_chamber_short_does_not_leave_the_estimate_behind() {
+    // Vision only, no classifier, a visual step every frame that reads half the move from
+    // 0.2 m before MH2's entry mouth (19.4 m) to the manhole, as the step does when the
+    // wall it reads is the chamber's (the renders': 0.2–0.8). The survey ends in that
+    // chamber, 0.5 m past the mouth: taken at its word the step puts the estimate 0.3 m
+    // short there (0.29–0.37 on these five filter seeds), the last manhole then logged
+    // only at the run's end.
+    let w = world([1.1, 1.7], 2.0);
+    let w = World {
+        classifier: false,
+        ..w
+    };
+    let mut ends = Vec::new();
+    let mut logged = 0;
+    for seed in 1..=5 {
+        let mut p = Profile::demo();
+        p.estimator.seed = seed;
+        let mut sim = Sim::new(&p, 7);
+        sim.visual_in_chamber = Some(0.5);
+        let mut records = Vec::new();
+        let mut last = (0.0, 0.0);
+        for x in steady(19.9, 0.2) {
+            let (e, r) = sim.step(&w, x, None);
+            records.extend(r);
+            last = (x, e.chainage_m);
+        }
+        records.extend(sim.est.finish(sim.frame, 0.0));
+        logged += usize::from(
+            records
+                .iter()
+                .any(|r| matches!(r, Record::Manhole { id, .. } if id == "MH2")),
+        );
+        ends.push(last.1 - last.0);
+    }
+    ends.sort_by(f64::total_cmp);
+    eprintln!("error at the end: {ends:.3?}, MH2 logged on {logged} of 5");
+    assert!(
+        ends[2].abs() < 0.15,
+        "median error at the end {:.3} m: {ends:.3?}",
+        ends[2]
+    );
+    assert!(logged >= 4, "MH2 logged on {logged} of 5 seeds");
 }
 
 #[test]
