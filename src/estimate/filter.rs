@@ -223,7 +223,8 @@ pub struct ParticleFilter {
     /// The last prediction's chance of a switched move and that move's reach (see
     /// [`Snapshot::switch_prob`]).
     last_switch: (f64, f64),
-    /// The run's stop and restart rates, learned from the frames with a visual step.
+    /// The run's regime-change rates and back-off speed, learned from the frames with a
+    /// visual step.
     stop_go: StopGo,
     /// Whether the cloud is lost, tested while a ring that looks like a chamber's mouth
     /// is in view ([`relocate`]).
@@ -445,7 +446,7 @@ impl ParticleFilter {
         self.map
             .segments
             .get(q.seg)
-            .is_some_and(|s| q.x + self.sight.wall_near_m > s.mouth_down_m)
+            .is_some_and(|s| q.x + self.sight.wall_near_m > s.mouth_down_m && q.x < s.end_m)
     }
 
     /// With odometry, the visual step weighs how far each hypothesis moved: those that
@@ -739,6 +740,11 @@ impl ParticleFilter {
             looks.clutter * clutter / CLUTTER_SPAN_M,
         );
         let share = lost.at_a_mouth(self.lost.observe(lost.total, cloud, weight)?);
+        // Less than one hypothesis's worth at a mouth (no mouth shows, the profile says):
+        // nothing to re-place.
+        if share * (self.particles.len() as f64) < 0.5 {
+            return None;
+        }
         let before = self.weighted_mean(&w, |q| q.x);
         let segment = self.relocate(d, sd, share, &mouths, &w);
         Some(Relocation {

@@ -123,7 +123,8 @@ impl StopGo {
         self.changes[from.index()][to.index()] / self.seconds[from.index()]
     }
 
-    /// How often, per second, a hypothesis changes regime at most (the smoother's switch).
+    /// Every regime's exit rate summed, per second: a bound on how often any one
+    /// hypothesis changes regime (the smoother's switch).
     pub fn total_rate(&self) -> f64 {
         Regime::ALL
             .iter()
@@ -201,18 +202,24 @@ mod tests {
     }
 
     #[test]
-    fn frames_without_a_step_teach_nothing() {
+    fn frames_without_a_step_teach_no_rate() {
         let mut m = StopGo::new(HABITS);
         for k in 0..200 {
-            // Alternate step and no step: no two consecutive frames with a step.
-            m.observe(0.125, (k % 2 == 0).then_some(0.0));
+            // Alternate step and no step: no two consecutive frames with a step, so no
+            // change of regime is seen (each step stands, drives or backs).
+            let step = [0.0, 0.035, -0.025][k % 3];
+            m.observe(0.125, Some(step));
             m.observe(0.125, None);
         }
-        assert_eq!(m, {
-            let mut fresh = StopGo::new(HABITS);
-            fresh.last = None;
-            fresh
-        });
+        let fresh = StopGo::new(HABITS);
+        for from in Regime::ALL {
+            for to in Regime::ALL {
+                assert_eq!(m.rate(from, to), fresh.rate(from, to), "{from:?} → {to:?}");
+            }
+        }
+        // A backing frame still says how fast the robot backs: 66 of them at 0.2 m/s take
+        // the speed from the prior's 0.1 to (0.3 + 66 · 0.025) / (3 + 66 · 0.125).
+        assert!((m.back_speed() - 0.1736).abs() < 0.001, "{m:?}");
     }
 
     #[test]

@@ -155,8 +155,9 @@ mod tests {
     #[test]
     fn only_the_mouths_part_of_a_lost_share_is_re_placed() {
         let l = lost_likelihood(1, 0.6, (0.45, 0.02), 1.5, 0.95, 0.001);
+        // By hand: the mouth 0.95 · 0.6 · 0.45 / 6 = 0.04275, the joint 0.95 · 0.02 / 1.5
+        // = 0.012667, the floor 0.001: of 0.7 lost, 0.7 · 0.04275 / 0.056417 at a mouth.
         let share = l.at_a_mouth(0.7);
-        assert!(share > 0.5 && share < 0.7, "{share}");
-        assert!((share - 0.7 * l.mouth / l.total).abs() < 1e-15);
+        assert!((share - 0.530428).abs() < 1e-5, "{share}");
     }
 }

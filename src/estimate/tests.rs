@@ -31,8 +31,6 @@ struct Sim {
     /// A visual step every frame (vision only), reading this share of the true move while
     /// the wall it reads lies in the chamber ahead (None: no visual step).
     visual_in_chamber: Option<f64>,
-    /// Frames from this one on have no visual step (a faint wall).
-    visual_silent_from: u64,
     last_x: Option<f64>,
 }
 
@@ -50,7 +48,6 @@ impl Sim {
             in_band: false,
             manhole_up: false,
             visual_in_chamber: None,
-            visual_silent_from: u64::MAX,
             last_x: None,
         }
     }
@@ -102,7 +99,7 @@ impl Sim {
                 .any(|c| c > m && c - m < 1.0 && x > m - 0.2 && x < *c)
         });
         let visual_step_m = match (self.visual_in_chamber, self.last_x) {
-            (Some(share), Some(last)) if self.frame < self.visual_silent_from => {
+            (Some(share), Some(last)) => {
                 let read = if reads_chamber { share } else { 1.0 };
                 Some((x - last) * read + 0.001 * self.rng.gen_range(-1.0..1.0))
             }
@@ -621,15 +618,15 @@ fn a_visual_step_that_reads_the_chamber_short_does_not_leave_the_estimate_behind
 }
 
 #[test]
-fn back_offs_learned_from_the_visual_step_carry_the_estimate_through_a_silent_wall() {
+fn back_offs_in_the_motion_carry_the_estimate_through_a_silent_wall() {
     // The motion model alone (no rings). The crew drives 4 s at 0.25 m/s, stands 1.5 s,
     // backs 1.5 s at 0.12 m/s, stands 1.5 s, over and over (8.5 s a round, 0.82 m); the
     // visual step reads every frame for six rounds and 2 s of driving, then falls silent
-    // (a faint wall) for four rounds, in which the robot truly moves 3.28 m. The run's
-    // back-offs, learned from the steps, are in the motion the silent rounds are
-    // predicted by; read as stands (the two-regime model did), the cloud moves about
-    // 1.1 m too far. The profile's rates are this crew's, so that six rounds teach the
-    // chain its rates (the learning itself is `motion::tests`').
+    // (a faint wall) for four rounds, in which the robot truly moves 3.28 m. The profile's
+    // rates are this crew's (the learning of rates is `motion::tests`'), so what is
+    // checked is that the silent rounds are predicted with the back-offs in them: with
+    // every back-off read as a stand (as the two-regime model read them) the cloud moved
+    // 4.13 m, 0.85 m too far (docs/accuracy.md, twenty-fourth session).
     let round = [(40, 0.25), (15, 0.0), (15, -0.12), (15, 0.0)];
     let speeds: Vec<f64> = round
         .iter()
